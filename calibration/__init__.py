@@ -1,0 +1,1 @@
+"""Bench calibrations: spring and constraint stiffness, damping, friction, coil force."""

@@ -1,0 +1,1 @@
+"""Rig control: instruments, safety, campaigns, recording, comparison, REST API, CLI."""

@@ -1,0 +1,32 @@
+"""The ``capsule-rig`` command: one subcommand module per job."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+SUBCOMMAND_MODULES: tuple[str, ...] = ()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every subcommand module registered."""
+    parser = argparse.ArgumentParser(
+        prog="capsule-rig",
+        description="Run the vibro-impact capsule bench, its digital twin, tracking and calibration.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in SUBCOMMAND_MODULES:
+        importlib.import_module(name).register(commands)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return int(args.handler(args, parser) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

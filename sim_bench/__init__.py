@@ -1,0 +1,1 @@
+"""Physics of the vibro-impact capsule and the bench's digital twin."""
