@@ -1,0 +1,16 @@
+"""Nested command groups (``capsule-rig sim ...``) that several modules add to."""
+
+from __future__ import annotations
+
+import argparse
+
+_GROUPS: dict[int, dict[str, argparse._SubParsersAction]] = {}
+
+
+def subgroup(commands: argparse._SubParsersAction, name: str, help: str) -> argparse._SubParsersAction:
+    """The subcommands of group ``name`` under ``commands``, created on first use."""
+    groups = _GROUPS.setdefault(id(commands), {})
+    if name not in groups:
+        parser = commands.add_parser(name, help=help, description=help)
+        groups[name] = parser.add_subparsers(dest=f"{name}_command", required=True, metavar="COMMAND")
+    return groups[name]
