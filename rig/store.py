@@ -1,0 +1,280 @@
+"""The run index: a SQLite database of campaigns and their trials beside the MCAP files.
+
+Layout of a data folder::
+
+    DATA/index.sqlite
+    DATA/<campaign id>/campaign.mcap
+    DATA/<campaign id>/report/index.html, *.png, results.csv
+
+Every write is its own transaction (WAL journal), so the index stays consistent when the
+process is killed. :meth:`RunStore.reconcile` closes campaigns whose process died: their
+MCAP file is repaired and the index is rebuilt from the trials it holds.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import re
+import secrets
+import sqlite3
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Iterator
+
+CAMPAIGN_ID = re.compile(r"^[0-9]{8}T[0-9]{6}Z-[a-z0-9][a-z0-9-]{0,40}-[0-9a-f]{6}$")
+STATES = ("queued", "running", "paused", "completed", "failed", "aborted", "stopped")
+FINAL_STATES = ("completed", "failed", "aborted", "stopped")
+
+RESULT_COLUMNS = (
+    "trial", "setting", "repeat", "period_ms", "duty", "force_mN", "actual_period_ms", "actual_duty",
+    "voltage_V", "velocity_mm_s", "velocity_uncertainty_mm_s", "model_velocity_mm_s", "model_max_force_mN",
+    "model_impacting", "frames", "frames_lost", "status", "message",
+)
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS campaigns (
+    id TEXT PRIMARY KEY,
+    name TEXT NOT NULL,
+    rig TEXT NOT NULL,
+    state TEXT NOT NULL,
+    message TEXT NOT NULL DEFAULT '',
+    plan_json TEXT NOT NULL,
+    trials_planned INTEGER NOT NULL,
+    created_at REAL NOT NULL,
+    finished_at REAL,
+    pid INTEGER,
+    mcap_path TEXT NOT NULL,
+    report_path TEXT
+);
+CREATE TABLE IF NOT EXISTS trials (
+    campaign_id TEXT NOT NULL REFERENCES campaigns(id),
+    trial INTEGER NOT NULL,
+    setting INTEGER NOT NULL,
+    repeat INTEGER NOT NULL,
+    period_ms REAL NOT NULL,
+    duty REAL NOT NULL,
+    force_mN REAL NOT NULL,
+    actual_period_ms REAL,
+    actual_duty REAL,
+    voltage_V REAL,
+    velocity_mm_s REAL,
+    velocity_uncertainty_mm_s REAL,
+    model_velocity_mm_s REAL,
+    model_max_force_mN REAL,
+    model_impacting INTEGER,
+    frames INTEGER NOT NULL DEFAULT 0,
+    frames_lost INTEGER NOT NULL DEFAULT 0,
+    status TEXT NOT NULL,
+    message TEXT NOT NULL DEFAULT '',
+    PRIMARY KEY (campaign_id, trial)
+);
+"""
+
+
+class UnknownCampaign(KeyError):
+    """No campaign with that id in the index."""
+
+    def __str__(self) -> str:
+        return f"no campaign {self.args[0]!r} in the run index"
+
+
+def new_campaign_id(name: str, now: float | None = None) -> str:
+    """A sortable, path-safe id: UTC time, the plan's name as a slug, 6 random hex digits."""
+    when = datetime.fromtimestamp(time.time() if now is None else now, tz=timezone.utc)
+    slug = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")[:40].rstrip("-") or "campaign"
+    return f"{when:%Y%m%dT%H%M%SZ}-{slug}-{secrets.token_hex(3)}"
+
+
+def validate_campaign_id(campaign_id: str) -> str:
+    """The id itself when well formed; ``ValueError`` otherwise (ids are never joined into paths unchecked)."""
+    if not isinstance(campaign_id, str) or not CAMPAIGN_ID.match(campaign_id):
+        raise ValueError(f"campaign id {campaign_id!r} is not of the form YYYYMMDDTHHMMSSZ-name-xxxxxx")
+    return campaign_id
+
+
+@dataclass(frozen=True)
+class CampaignRow:
+    """One campaign as the index holds it."""
+
+    id: str
+    name: str
+    rig: str
+    state: str
+    message: str
+    plan: dict
+    trials_planned: int
+    created_at: float
+    finished_at: float | None
+    pid: int | None
+    mcap_path: str
+    report_path: str | None
+
+    def to_json(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def _pid_alive(pid: int | None) -> bool:
+    if not pid:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class RunStore:
+    """The data folder: campaign directories and the SQLite index. Safe to share between threads."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.index_path = self.root / "index.sqlite"
+        with self._db() as db:
+            db.executescript(_SCHEMA)
+
+    @contextmanager
+    def _db(self) -> Iterator[sqlite3.Connection]:
+        db = sqlite3.connect(self.index_path, timeout=30)
+        db.row_factory = sqlite3.Row
+        db.execute("PRAGMA journal_mode=WAL")
+        db.execute("PRAGMA synchronous=FULL")
+        try:
+            with db:
+                yield db
+        finally:
+            db.close()
+
+    def campaign_dir(self, campaign_id: str) -> Path:
+        """The folder of a campaign (its id validated first)."""
+        return self.root / validate_campaign_id(campaign_id)
+
+    def create_campaign(self, campaign_id: str, name: str, rig: str, plan: dict, trials_planned: int) -> CampaignRow:
+        """Register a new campaign in state ``queued``."""
+        folder = self.campaign_dir(campaign_id)
+        folder.mkdir(parents=True, exist_ok=False)
+        with self._db() as db:
+            db.execute(
+                "INSERT INTO campaigns (id, name, rig, state, plan_json, trials_planned, created_at, pid, mcap_path)"
+                " VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, ?)",
+                (campaign_id, name, rig, json.dumps(plan), trials_planned, time.time(), os.getpid(),
+                 str(folder / "campaign.mcap")),
+            )
+        return self.campaign(campaign_id)
+
+    def set_state(self, campaign_id: str, state: str, message: str = "") -> None:
+        """Move a campaign to ``state``; final states stamp the finish time."""
+        if state not in STATES:
+            raise ValueError(f"state {state!r} is not one of {', '.join(STATES)}")
+        finished = time.time() if state in FINAL_STATES else None
+        with self._db() as db:
+            db.execute(
+                "UPDATE campaigns SET state = ?, message = ?, finished_at = ? WHERE id = ?",
+                (state, message, finished, campaign_id),
+            )
+
+    def set_report(self, campaign_id: str, report_path: str | Path) -> None:
+        with self._db() as db:
+            db.execute("UPDATE campaigns SET report_path = ? WHERE id = ?", (str(report_path), campaign_id))
+
+    def record_trial(self, campaign_id: str, result: dict) -> None:
+        """Insert or replace one trial's result row (``/trial/result`` fields)."""
+        row = {name: result.get(name) for name in RESULT_COLUMNS}
+        row["model_impacting"] = None if row["model_impacting"] is None else int(bool(row["model_impacting"]))
+        row["frames"] = row["frames"] or 0
+        row["frames_lost"] = row["frames_lost"] or 0
+        row["message"] = row["message"] or ""
+        names = ", ".join(RESULT_COLUMNS)
+        marks = ", ".join("?" for _ in RESULT_COLUMNS)
+        with self._db() as db:
+            db.execute(
+                f"INSERT OR REPLACE INTO trials (campaign_id, {names}) VALUES (?, {marks})",
+                (campaign_id, *(row[n] for n in RESULT_COLUMNS)),
+            )
+
+    def campaign(self, campaign_id: str) -> CampaignRow:
+        """One campaign; :class:`UnknownCampaign` when absent."""
+        validate_campaign_id(campaign_id)
+        with self._db() as db:
+            row = db.execute("SELECT * FROM campaigns WHERE id = ?", (campaign_id,)).fetchone()
+        if row is None:
+            raise UnknownCampaign(campaign_id)
+        return self._row(row)
+
+    def campaigns(self, limit: int = 100) -> list[CampaignRow]:
+        """The most recent campaigns first."""
+        with self._db() as db:
+            rows = db.execute("SELECT * FROM campaigns ORDER BY created_at DESC LIMIT ?", (limit,)).fetchall()
+        return [self._row(r) for r in rows]
+
+    def trials(self, campaign_id: str) -> list[dict]:
+        """A campaign's recorded trials in run order, as ``/trial/result``-shaped dicts."""
+        validate_campaign_id(campaign_id)
+        with self._db() as db:
+            rows = db.execute(
+                "SELECT * FROM trials WHERE campaign_id = ? ORDER BY trial", (campaign_id,)
+            ).fetchall()
+        out = []
+        for r in rows:
+            item = {name: r[name] for name in RESULT_COLUMNS}
+            item["model_impacting"] = None if item["model_impacting"] is None else bool(item["model_impacting"])
+            out.append(item)
+        return out
+
+    def export_csv(self, campaign_id: str) -> str:
+        """The trials of a campaign as CSV text (header row with units in the names)."""
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        for trial in self.trials(campaign_id):
+            writer.writerow(trial)
+        return buffer.getvalue()
+
+    def reconcile(self) -> list[str]:
+        """Close every campaign left open by a process that no longer runs.
+
+        Its MCAP file is repaired (whole messages kept), the trials index is rebuilt from
+        the ``/trial/result`` messages the file holds, and the campaign is marked failed.
+        Returns the ids that were closed.
+        """
+        from rig.recording import repair_recording
+
+        with self._db() as db:
+            rows = db.execute(
+                "SELECT * FROM campaigns WHERE state IN ('queued', 'running', 'paused')"
+            ).fetchall()
+        closed = []
+        for row in map(self._row, rows):
+            if row.pid == os.getpid() or _pid_alive(row.pid):
+                continue
+            path = Path(row.mcap_path)
+            kept = 0
+            if path.exists() and path.stat().st_size > 0:
+                recording = repair_recording(path)
+                results = recording.on("/trial/result")
+                for result in results:
+                    self.record_trial(row.id, result)
+                kept = len(results)
+            self.set_state(
+                row.id, "failed",
+                f"interrupted: the runner (pid {row.pid}) ended without closing the campaign; "
+                f"{kept} completed trial(s) recovered",
+            )
+            closed.append(row.id)
+        return closed
+
+    @staticmethod
+    def _row(row: sqlite3.Row) -> CampaignRow:
+        return CampaignRow(
+            id=row["id"], name=row["name"], rig=row["rig"], state=row["state"], message=row["message"],
+            plan=json.loads(row["plan_json"]), trials_planned=row["trials_planned"], created_at=row["created_at"],
+            finished_at=row["finished_at"], pid=row["pid"], mcap_path=row["mcap_path"], report_path=row["report_path"],
+        )

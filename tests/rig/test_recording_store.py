@@ -1,0 +1,89 @@
+import os
+
+import jsonschema
+import pytest
+
+from rig.recording import CampaignRecorder, read_recording, repair_recording, stamp
+from rig.schemas import TOPICS
+from rig.store import RunStore, UnknownCampaign, new_campaign_id, validate_campaign_id
+
+
+def result(trial, status="ok"):
+    return {
+        "trial": trial, "setting": trial, "repeat": 0, "period_ms": 30.0, "duty": 0.8, "force_mN": 6.8,
+        "actual_period_ms": 30.0, "actual_duty": 0.8, "voltage_V": 5.0, "velocity_mm_s": 4.0 + trial,
+        "velocity_uncertainty_mm_s": 0.1, "model_velocity_mm_s": 5.0, "model_max_force_mN": 12.0,
+        "model_impacting": False, "frames": 60, "frames_lost": 0, "window_s": [0.5, 2.0], "status": status,
+        "message": "", "started_s": 0.0, "finished_s": 2.0,
+    }
+
+
+def test_messages_round_trip_and_validate(tmp_path):
+    path = tmp_path / "c.mcap"
+    recorder = CampaignRecorder(path)
+    recorder.metadata("software", {"capsule-rig": "0.1.0"})
+    recorder.write("/trial/result", result(0), 10)
+    recorder.write_image(b"\xff\xd8jpeg", 11)
+    recorder.log(20, "hello", t_ns=12)
+    recorder.close()
+    recording = read_recording(path)
+    assert recording.complete
+    assert recording.topics == set(TOPICS)
+    assert [m.topic for m in recording.messages] == ["/trial/result", "/camera/image", "/log"]
+    for message in recording.messages:
+        jsonschema.validate(message.data, message.schema)
+    assert recording.metadata["software"] == {"capsule-rig": "0.1.0"}
+    assert recording.on("/log")[0]["timestamp"] == stamp(12)
+
+
+def test_truncated_file_keeps_every_flushed_trial(tmp_path):
+    path = tmp_path / "c.mcap"
+    recorder = CampaignRecorder(path, chunk_size=4096)
+    for trial in range(3):
+        recorder.write("/trial/result", result(trial), trial)
+        recorder.flush()
+    flushed = path.stat().st_size
+    for i in range(200):
+        recorder.log(20, "in progress " * 10, t_ns=100 + i)
+    recorder._writer.flush()
+    data = path.read_bytes()
+    path.write_bytes(data[: flushed + (len(data) - flushed) // 2])
+    recording = read_recording(path)
+    assert not recording.complete
+    assert [r["trial"] for r in recording.on("/trial/result")] == [0, 1, 2]
+    repaired = repair_recording(path)
+    assert repaired.complete and len(repaired.on("/trial/result")) == 3
+    assert (tmp_path / "c.mcap.truncated").exists()
+
+
+def test_store_index_and_reconcile_after_dead_runner(tmp_path):
+    store = RunStore(tmp_path)
+    cid = new_campaign_id("Fig 15a short!")
+    assert validate_campaign_id(cid) == cid
+    row = store.create_campaign(cid, "Fig 15a short!", "sim", {"name": "x"}, 3)
+    assert row.state == "queued" and row.mcap_path.endswith("campaign.mcap")
+    store.set_state(cid, "running")
+    recorder = CampaignRecorder(row.mcap_path)
+    for trial in range(2):
+        recorder.write("/trial/result", result(trial), trial)
+        recorder.flush()
+        store.record_trial(cid, result(trial))
+    recorder.write("/trial/result", result(2), 3)  # never flushed: lost with the crash
+    with store._db() as db:
+        db.execute("UPDATE campaigns SET pid = ? WHERE id = ?", (2**22 + 12345, cid))
+    assert store.reconcile() == [cid]
+    row = store.campaign(cid)
+    assert row.state == "failed" and "2 completed trial(s) recovered" in row.message
+    assert [t["trial"] for t in store.trials(cid)] == [0, 1]
+    csv_text = store.export_csv(cid)
+    assert csv_text.splitlines()[0].startswith("trial,setting,repeat,period_ms")
+    assert len(csv_text.splitlines()) == 3
+
+
+def test_ids_are_validated(tmp_path):
+    store = RunStore(tmp_path)
+    for bad in ["../etc", "x", "20261213T120000Z-a-zzzzzz"]:
+        with pytest.raises(ValueError):
+            store.campaign(bad)
+    with pytest.raises(UnknownCampaign):
+        store.campaign("20261213T120000Z-a-abcdef")
