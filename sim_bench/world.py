@@ -1,0 +1,309 @@
+"""The digital twin's world: what the simulated instruments output, turned into capsule motion.
+
+The amplifier's output follows the PWM source, with the swing set by the supply (both
+read from the simulated devices' recorded histories through a :class:`DriveSource`).
+The coil current rises and falls with the winding's time constant L/R; the force on the
+magnet is that current times the coil's pull per ampere at the magnet's *current*
+distance from the coil; the capsule model is integrated with this force.
+
+The world deliberately differs from the model (each difference configurable in
+:class:`WorldConfig`):
+
+- intestinal friction that depends on the sliding velocity, the law of paper §2.2,
+  8.778·|V_c|^0.25 + 2.518. Read as F_f [mN] with V_c [m/s] it gives 4.1–7.5 mN at
+  sliding speeds of 1–100 mm/s (read with V_c in mm/s it would exceed the Coulomb P_f =
+  7.8 mN at every speed above 0.8 mm/s and stop the capsule, so m/s it is). Used as is
+  (``friction="velocity"``), its sliding friction is well below P_f and the capsule runs
+  about three times faster than the model, which contradicts the paper's remark that the
+  dynamics were "almost the same" as with Coulomb friction; the default
+  ``"velocity-scaled"`` keeps the law's shape and scales it to equal P_f at
+  ``friction_reference_speed``. Break-away from rest needs the static μ(M_m + M_c)g.
+- the coil pushes the magnet away from itself, so the force falls as the capsule moves
+  forward: by default exponentially over ``falloff_length``; with ``falloff="coil"``
+  through the coil model's pull at the magnet's actual distance (steep: about 8 % per mm
+  at 40 mm for the default coil);
+- the RL rise of the coil current instead of a rectangular force;
+- a small random scatter of the physical parameters around their nominal values.
+
+Integration is a fixed-step semi-implicit Euler scheme compiled with numba (5 µs steps,
+over 200 per contact oscillation of the stiffer end stop), with the stick–slip switch
+resolved per step; it runs far faster than real time.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+from typing import Protocol
+
+import numba
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim_bench.params import ModelParams
+
+
+class DriveSource(Protocol):
+    """The amplifier output as the simulated instruments actually produced it."""
+
+    def segments(self, t0: float, t1: float) -> list[tuple[float, float]]:
+        """Piecewise-constant amplifier output voltage over [t0, t1): ``[(t_start, volts), ...]``,
+        the first entry starting at ``t0`` [s, rig clock]."""
+
+
+class CoilForce(Protocol):
+    """What the world needs of the coil model (``sim_bench.coil.CoilDrive``)."""
+
+    coil_resistance: float
+    coil_inductance: float
+
+    def force_per_amp(self, position_m): ...
+
+
+class WorldConfig(BaseModel):
+    """How the twin's world differs from the model. SI units."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    params: ModelParams = Field(default_factory=ModelParams, description="nominal capsule parameters")
+    friction: str = Field("velocity-scaled", pattern="^(velocity|velocity-scaled|coulomb)$",
+                          description="sliding friction law")
+    friction_gain_mN: float = Field(8.778, ge=0, description="a in F_f[mN] = a·|V[m/s]|^b + c")
+    friction_exponent: float = Field(0.25, gt=0, description="b")
+    friction_offset_mN: float = Field(2.518, ge=0, description="c")
+    friction_reference_speed: float = Field(0.01, gt=0, description="speed at which the scaled law equals P_f [m/s]")
+    coil_distance: float = Field(0.040, gt=0, description="coil mid-plane to the magnet at the start mark [m]")
+    falloff: str = Field("exponential", pattern="^(exponential|coil|none)$",
+                         description="how the force falls as the magnet moves away from the coil")
+    falloff_length: float = Field(0.1, gt=0, description="e-folding length of the exponential falloff [m]")
+    coil_dynamics: bool = Field(True, description="RL rise of the coil current (else ideal rectangular force)")
+    scatter: float = Field(0.03, ge=0, le=0.3, description="relative standard deviation of k, c, mu, k1, k2")
+    seed: int = 0
+    dt: float = Field(5e-6, gt=0, le=1e-4, description="integration step [s]")
+    record_dt: float = Field(2.5e-4, gt=0, description="interval of the recorded trajectory [s]")
+
+
+@dataclass(frozen=True)
+class Physical:
+    """The world's actual parameter values (nominal values with their scatter)."""
+
+    m_magnet: float
+    m_capsule: float
+    k: float
+    c: float
+    k1: float
+    k2: float
+    gap1: float
+    gap2: float
+    static_friction: float  # break-away force [N]
+
+
+def scattered(params: ModelParams, scatter: float, seed: int) -> Physical:
+    """Nominal parameters with a relative Gaussian scatter (clipped at 3 sigma) on k, c, μ, k1, k2."""
+    rng = np.random.default_rng(seed)
+
+    def vary(value: float) -> float:
+        return float(value * (1.0 + scatter * np.clip(rng.standard_normal(), -3, 3)))
+
+    mu = vary(params.mu)
+    return Physical(
+        m_magnet=params.m_magnet,
+        m_capsule=params.m_capsule,
+        k=vary(params.k),
+        c=vary(params.c),
+        k1=vary(params.k1),
+        k2=vary(params.k2),
+        gap1=params.gap1,
+        gap2=params.gap2,
+        static_friction=mu * (params.m_magnet + params.m_capsule) * params.g,
+    )
+
+
+@numba.njit(cache=True)
+def _integrate(state, t0, t1, dt, volts, resistance, inductance, phys, friction, table_z, table_f,
+               dynamics, record_dt, next_record, out):
+    """Advance ``state`` = [xc, vc, xm, vm, current] from t0 to t1 at constant amplifier
+    output ``volts``; write (t, xc, xr, force) rows into ``out`` at every record time.
+    Returns (number of rows written, next record time)."""
+    mm, mc, k, c, k1, k2, g1, g2, fs = phys[0], phys[1], phys[2], phys[3], phys[4], phys[5], phys[6], phys[7], phys[8]
+    use_velocity, fa, fb, fc = friction[0] > 0, friction[1], friction[2], friction[3]
+    xc, vc, xm, vm, cur = state[0], state[1], state[2], state[3], state[4]
+    steps = int(math.ceil((t1 - t0) / dt - 1e-9))
+    if steps < 1:
+        steps = 1
+    h = (t1 - t0) / steps
+    final = volts / resistance
+    decay = math.exp(-h * resistance / inductance) if dynamics else 0.0
+    rows = 0
+    t = t0
+    for _ in range(steps):
+        per_amp = np.interp(xm, table_z, table_f)
+        force = cur * per_amp
+        xr = xm - xc
+        vr = vm - vc
+        fi = k * xr + c * vr
+        if xr >= g1:
+            fi += k1 * (xr - g1)
+        elif xr <= -g2:
+            fi += k2 * (xr + g2)
+        am = (force - fi) / mm
+        if vc == 0.0:
+            if abs(fi) <= fs:
+                ac = 0.0
+            else:
+                direction = 1.0 if fi > 0 else -1.0
+                kinetic = fc if use_velocity else fs
+                ac = (fi - direction * kinetic) / mc
+        else:
+            speed = abs(vc)
+            kinetic = (fa * speed**fb + fc) if use_velocity else fs
+            ac = (fi - (kinetic if vc > 0 else -kinetic)) / mc
+        vm += am * h
+        vc_new = vc + ac * h
+        if vc != 0.0 and vc_new * vc <= 0.0:
+            vc_new = 0.0
+        vc = vc_new
+        xm += vm * h
+        xc += vc * h
+        cur = final + (cur - final) * decay
+        t += h
+        while next_record <= t + 1e-12 and rows < out.shape[0]:
+            out[rows, 0] = next_record
+            out[rows, 1] = xc
+            out[rows, 2] = xm - xc
+            out[rows, 3] = force
+            rows += 1
+            next_record += record_dt
+    state[0], state[1], state[2], state[3], state[4] = xc, vc, xm, vm, cur
+    return rows, next_record
+
+
+@dataclass(frozen=True)
+class SquareWaveDrive:
+    """An ideal rectangular amplifier output: ``volts`` while (t - t_start) mod period < duty·period,
+    for ``cycles`` periods from ``t_start`` [s] (0 = forever); 0 V otherwise."""
+
+    period: float
+    duty: float
+    volts: float
+    t_start: float = 0.0
+    cycles: int = 0
+
+    def segments(self, t0: float, t1: float) -> list[tuple[float, float]]:
+        end = math.inf if self.cycles == 0 else self.t_start + self.cycles * self.period
+        edges: list[tuple[float, float]] = []
+        n = max(0, math.floor((t0 - self.t_start) / self.period))
+        while True:
+            start = self.t_start + n * self.period
+            if start >= t1 or start >= end:
+                break
+            edges.append((start, self.volts))
+            edges.append((start + self.duty * self.period, 0.0))
+            n += 1
+        edges.append((end, 0.0)) if end < t1 else None
+        level = 0.0
+        out = [(t0, 0.0)]
+        for t, v in edges:
+            if t <= t0:
+                level = v
+                out[0] = (t0, level)
+            elif t < t1:
+                out.append((t, v))
+        return out
+
+
+class World:
+    """The twin's physical world; thread-safe (the camera thread advances it, the runner resets it)."""
+
+    def __init__(self, config: WorldConfig, coil: CoilForce, drive: DriveSource, t_start: float):
+        self.config = config
+        self.coil = coil
+        self.drive = drive
+        self.physical = scattered(config.params, config.scatter, config.seed)
+        self._lock = threading.Lock()
+        self._phys = np.array([
+            self.physical.m_magnet, self.physical.m_capsule, self.physical.k, self.physical.c, self.physical.k1,
+            self.physical.k2, self.physical.gap1, self.physical.gap2, self.physical.static_friction,
+        ])
+        self._friction = self._friction_law()
+        self._table_z = np.linspace(-0.03, 0.12, 3001)
+        self._table_f = self._pull_table(self._table_z)
+        self._inductance = coil.coil_inductance if config.coil_dynamics else 1e-12
+        self._reset_locked(t_start)
+
+    def _friction_law(self) -> np.ndarray:
+        """[law on?, a, b, c] of the sliding friction a·|V|^b + c [N, m/s] for the kernel."""
+        cfg = self.config
+        if cfg.friction == "coulomb":
+            return np.array([0.0, 0.0, 1.0, 0.0])
+        a, b, c = cfg.friction_gain_mN * 1e-3, cfg.friction_exponent, cfg.friction_offset_mN * 1e-3
+        if cfg.friction == "velocity-scaled":
+            scale = self.physical.static_friction / (a * cfg.friction_reference_speed**b + c)
+            a, c = a * scale, c * scale
+        return np.array([1.0, a, b, c])
+
+    def _pull_table(self, displacement: np.ndarray) -> np.ndarray:
+        """Coil push per ampere [N/A] against the magnet's displacement from its start mark [m]."""
+        cfg = self.config
+        at_start = abs(float(np.asarray(self.coil.force_per_amp(cfg.coil_distance))))
+        if cfg.falloff == "coil":
+            return np.abs(np.asarray(self.coil.force_per_amp(cfg.coil_distance + displacement), dtype=float))
+        if cfg.falloff == "exponential":
+            return at_start * np.exp(-displacement / cfg.falloff_length)
+        return np.full_like(displacement, at_start)
+
+    def _reset_locked(self, t: float) -> None:
+        current = getattr(self, "_state", np.zeros(5))[4]
+        self._state = np.array([0.0, 0.0, 0.0, 0.0, current])
+        self._time = t
+        self._next_record = t
+        self._rows: list[np.ndarray] = []
+
+    def reset(self, t: float) -> None:
+        """Put the capsule back on its start mark at rest (the operator's job between trials),
+        the world's time moved on to ``t`` [s]; the coil's current is kept."""
+        with self._lock:
+            self.advance_locked(t)
+            self._reset_locked(t)
+
+    @property
+    def time(self) -> float:
+        """The world's current time [s, rig clock]."""
+        return self._time
+
+    def advance_to(self, t: float) -> None:
+        """Integrate up to time ``t`` [s] with the drive the instruments produced meanwhile."""
+        with self._lock:
+            self.advance_locked(t)
+
+    def advance_locked(self, t: float) -> None:
+        if t <= self._time:
+            return
+        segments = self.drive.segments(self._time, t)
+        bounds = [s for s, _ in segments[1:]] + [t]
+        out = np.empty((int((t - self._time) / self.config.record_dt) + 2, 4))
+        for (start, volts), end in zip(segments, bounds):
+            if end <= start:
+                continue
+            rows, self._next_record = _integrate(
+                self._state, start, end, self.config.dt, float(volts), self.coil.coil_resistance, self._inductance,
+                self._phys, self._friction, self._table_z, self._table_f, self.config.coil_dynamics, self.config.record_dt,
+                self._next_record, out,
+            )
+            if rows:
+                self._rows.append(out[:rows].copy())
+        self._time = t
+
+    def trajectory(self) -> np.ndarray:
+        """Rows (t [s], x_capsule [m], x_relative [m], force [N]) recorded since the last reset."""
+        with self._lock:
+            return np.concatenate(self._rows) if self._rows else np.empty((0, 4))
+
+    def capsule_position(self, times: np.ndarray | float) -> np.ndarray:
+        """Capsule displacement [m] from its start mark at ``times`` [s] (advancing as needed)."""
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        with self._lock:
+            self.advance_locked(float(times.max()))
+            rows = np.concatenate(self._rows) if self._rows else np.zeros((1, 4))
+        return np.interp(times, rows[:, 0], rows[:, 1])
