@@ -1,0 +1,58 @@
+"""Board entry point: USB-serial JSON lines in, replies and events out, watchdogs fed.
+
+On the Pico the root ``main.py`` calls ``run()``; the simulated board calls ``run``
+with the two ends of its pseudo-terminal and a ``keep_running`` callable.
+"""
+
+import sys
+
+import machine
+import micropython
+import select
+import time
+
+from firmware import protocol
+from firmware.controller import Controller
+from firmware.pulse_pio import PulseOutput
+
+HARDWARE_WATCHDOG_MS = 5000
+POLL_MS = 2
+
+
+class TickClock:
+    """MicroPython's tick functions (ms, µs and wrap-safe difference)."""
+
+    def ticks_ms(self):
+        return time.ticks_ms()
+
+    def ticks_us(self):
+        return time.ticks_us()
+
+    def ticks_diff(self, a, b):
+        return time.ticks_diff(a, b)
+
+
+def run(stdin=None, stdout=None, keep_running=None, clock=None):
+    """Serve the protocol until ``keep_running()`` returns False (forever on the board)."""
+    micropython.kbd_intr(-1)
+    stdin = stdin if stdin is not None else sys.stdin.buffer
+    stdout = stdout if stdout is not None else sys.stdout.buffer
+    output = PulseOutput()
+    controller = Controller(output, clock if clock is not None else TickClock())
+    reader = protocol.LineReader()
+    poller = select.poll()
+    poller.register(stdin, select.POLLIN)
+    watchdog = machine.WDT(timeout=HARDWARE_WATCHDOG_MS)
+    try:
+        while keep_running is None or keep_running():
+            watchdog.feed()
+            messages = []
+            if poller.poll(POLL_MS):
+                data = stdin.read(1)
+                for line in reader.feed(data):
+                    messages.extend(controller.handle(line))
+            messages.extend(controller.poll())
+            for message in messages:
+                stdout.write(protocol.encode(message))
+    finally:
+        output.stop()

@@ -1,0 +1,274 @@
+"""The simulated PWM board: the real firmware on a simulated RP2040 behind a pty.
+
+``SimulatedBoard`` runs ``firmware.main.run`` in a thread with the fake ``machine``,
+``rp2`` and ``micropython`` modules, so the bytes a driver sees are produced by the
+production firmware. A supervisor thread plays the hardware watchdog: if the firmware
+stops feeding it, the chip resets (pins low) and the firmware boots again.
+
+What the output actually did is read back on the host's ``time.monotonic()`` clock:
+
+- ``output_runs()`` → list of ``OutputRun``: one per excitation run (sync high), with
+  ``t_start_s`` (first rising edge), ``t_stop_s`` (sync low; None while running),
+  ``period_s`` and ``duty`` (exact, from whole clock cycles), ``cycles_done``
+  (rising edges emitted), ``pulses`` ((t_rise_s, t_fall_s) of every pulse; the last
+  fall is None while a pulse is high) and ``reason`` (``done``, ``host``,
+  ``watchdog``, ``limit``, ``fault``, ``reset`` or None while running).
+- ``drive_trace()`` / ``sync_trace()`` → every level change as ``(t_s, level)``.
+- ``drive_level(t_s)`` → the drive level at host time ``t_s``.
+- ``messages()`` / ``requests()`` → what the board sent / received, as
+  ``(t_s, dict)`` (received lines that are not JSON objects appear as ``{"raw": ...}``).
+
+``faults`` injects transport trouble in front of the firmware (dropped, garbled or
+altered replies), for testing how drivers cope.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import dataclass, field
+
+from sim_bench.devices import fake_hw
+from sim_bench.devices.pty_port import PtyPort
+
+WATCHDOG_CHECK_S = 0.01
+
+
+@dataclass(frozen=True)
+class OutputRun:
+    """One excitation run as the board's pins produced it (times: host monotonic, s)."""
+
+    t_start_s: float
+    t_stop_s: float | None
+    period_s: float | None
+    duty: float | None
+    cycles_done: int
+    pulses: tuple[tuple[float, float | None], ...]
+    reason: str | None
+
+
+@dataclass
+class BoardFaults:
+    """Trouble injected between the firmware and the pty (each count applies to replies).
+
+    ``drop_replies``: that many next replies are not sent. ``garble_replies``: that many
+    next replies are replaced by bytes that are not JSON. ``reply_overrides``: per
+    command name, fields merged into every reply to that command (e.g. a wrong
+    ``protocol`` in ``hello``).
+    """
+
+    drop_replies: int = 0
+    garble_replies: int = 0
+    reply_overrides: dict[str, dict] = field(default_factory=dict)
+
+
+class _FirmwareInput:
+    """The firmware's stdin: reads the pty and logs each received line."""
+
+    def __init__(self, board: "SimulatedBoard"):
+        self.board = board
+        self._line = bytearray()
+
+    def fileno(self) -> int:
+        return self.board.port.fileno()
+
+    def read(self, size: int) -> bytes:
+        data = self.board.port.read(size)
+        for byte in data:
+            if byte == 10:
+                self.board._log_request(bytes(self._line))
+                self._line.clear()
+            elif len(self._line) < 4096:
+                self._line.append(byte)
+        return data
+
+
+class _FirmwareOutput:
+    """The firmware's stdout: logs each message, applies faults, writes the pty."""
+
+    def __init__(self, board: "SimulatedBoard"):
+        self.board = board
+
+    def write(self, data: bytes) -> int:
+        board = self.board
+        message = json.loads(data)
+        with board._lock:
+            board._messages.append((time.monotonic(), message))
+            faults = board.faults
+            if "id" in message:
+                command = board._commands.get(message["id"])
+                if command in faults.reply_overrides:
+                    message = {**message, **faults.reply_overrides[command]}
+                    data = (json.dumps(message) + "\n").encode()
+                if faults.drop_replies:
+                    faults.drop_replies -= 1
+                    return len(data)
+                if faults.garble_replies:
+                    faults.garble_replies -= 1
+                    data = b"\x8f{id: garbled\xfe\n"
+        board.port.write(data)
+        return len(data)
+
+
+class SimulatedBoard:
+    """The PWM board on a pty; use as a context manager or call ``close()``."""
+
+    def __init__(self) -> None:
+        fake_hw.install()
+        from firmware import pulse_pio
+
+        self.drive_pin = pulse_pio.DRIVE_PIN
+        self.sync_pin = pulse_pio.SYNC_PIN
+        self.chip = fake_hw.Chip()
+        self.port = PtyPort()
+        self.path = self.port.path
+        self.faults = BoardFaults()
+        self._lock = threading.Lock()
+        self._messages: list[tuple[float, dict]] = []
+        self._requests: list[tuple[float, dict]] = []
+        self._commands: dict[int, str] = {}
+        self._closing = threading.Event()
+        self._hung = threading.Event()
+        self._firmware = threading.Thread(target=self._firmware_main, name="sim-board-firmware", daemon=True)
+        self._supervisor = threading.Thread(target=self._supervise, name="sim-board-watchdog", daemon=True)
+        self._firmware.start()
+        self._supervisor.start()
+
+    def __enter__(self) -> "SimulatedBoard":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the firmware (its output goes low) and close the pty."""
+        if self._closing.is_set():
+            return
+        self._closing.set()
+        self._firmware.join(timeout=5)
+        self._supervisor.join(timeout=5)
+        self.port.close()
+
+    def hang_firmware(self) -> None:
+        """Make the firmware loop hang (as a firmware bug would) until the watchdog resets it."""
+        self._hung.set()
+
+    @property
+    def resets(self) -> list[float]:
+        """Host times of hardware-watchdog resets."""
+        return list(self.chip.resets)
+
+    def _firmware_main(self) -> None:
+        from firmware.main import run
+
+        with self.chip.activated():
+            while not self._closing.is_set():
+                boot = len(self.chip.resets)
+
+                def keep_running() -> bool:
+                    while self._hung.is_set() and len(self.chip.resets) == boot and not self._closing.is_set():
+                        time.sleep(0.002)
+                    return not self._closing.is_set() and len(self.chip.resets) == boot
+
+                run(_FirmwareInput(self), _FirmwareOutput(self), keep_running, self.chip.clock)
+                self._hung.clear()
+
+    def _supervise(self) -> None:
+        while not self._closing.wait(WATCHDOG_CHECK_S):
+            self.chip.check_watchdog()
+
+    def _log_request(self, line: bytes) -> None:
+        try:
+            request = json.loads(line)
+        except ValueError:
+            request = None
+        if not isinstance(request, dict):
+            request = {"raw": line.decode("utf-8", "replace")}
+        with self._lock:
+            self._requests.append((time.monotonic(), request))
+            if isinstance(request.get("id"), int) and isinstance(request.get("cmd"), str):
+                self._commands[request["id"]] = request["cmd"]
+
+    def messages(self) -> list[tuple[float, dict]]:
+        """Every reply and event the firmware sent, with host send time [s]."""
+        with self._lock:
+            return list(self._messages)
+
+    def requests(self) -> list[tuple[float, dict]]:
+        """Every line the board received, with host receive time [s]."""
+        with self._lock:
+            return list(self._requests)
+
+    def events(self, name: str | None = None) -> list[tuple[float, dict]]:
+        """The firmware's events (optionally only ``name``), with host send time [s]."""
+        return [(t, m) for t, m in self.messages() if "evt" in m and (name is None or m["evt"] == name)]
+
+    def drive_trace(self) -> list[tuple[float, int]]:
+        """Level changes of the drive pin as ``(t_s, level)``, from boot to now."""
+        return self.chip.trace(self.drive_pin)
+
+    def sync_trace(self) -> list[tuple[float, int]]:
+        """Level changes of the sync pin as ``(t_s, level)``, from boot to now."""
+        return self.chip.trace(self.sync_pin)
+
+    def drive_level(self, t_s: float) -> int:
+        """Drive level at host time ``t_s`` (not later than now)."""
+        level = 0
+        for t, value in self.drive_trace():
+            if t > t_s:
+                break
+            level = value
+        return level
+
+    def output_runs(self) -> list[OutputRun]:
+        """Every excitation run so far, oldest first (see the module docstring)."""
+        with self.chip.lock:
+            drive = self.chip.trace(self.drive_pin)
+            sync = self.chip.trace(self.sync_pin)
+        stopped = self.events("stopped")
+        configs = [(t, m) for t, m in self.messages() if m.get("ok") and "period_cycles" in m]
+        runs = []
+        for t_start, t_stop in _high_intervals(sync):
+            pulses = [p for p in _high_intervals(drive) if t_start <= p[0] and (t_stop is None or p[0] < t_stop)]
+            period_s, duty = self._timing(pulses, configs, t_start)
+            runs.append(OutputRun(
+                t_start_s=t_start, t_stop_s=t_stop, period_s=period_s, duty=duty,
+                cycles_done=len(pulses), pulses=tuple(pulses),
+                reason=self._reason(t_start, t_stop, stopped)))
+        return runs
+
+    def _timing(self, pulses, configs, t_start):
+        clock = self.chip.clock_hz
+        if len(pulses) >= 2 and pulses[0][1] is not None:
+            rises = [p[0] for p in pulses]
+            period_cycles = round((rises[-1] - rises[0]) * clock / (len(rises) - 1))
+            high_cycles = round((pulses[0][1] - pulses[0][0]) * clock)
+            return period_cycles / clock, high_cycles / period_cycles
+        earlier = [m for t, m in configs if t <= t_start]
+        if not earlier:
+            return None, None
+        config = earlier[-1]
+        return config["period_cycles"] / clock, config["high_cycles"] / config["period_cycles"]
+
+    def _reason(self, t_start, t_stop, stopped):
+        if t_stop is None:
+            return None
+        if any(t_start <= t <= t_stop + 1e-9 for t in self.chip.resets):
+            return "reset"
+        after = [m["reason"] for t, m in stopped if t >= t_stop - 1e-6]
+        return after[0] if after else None
+
+
+def _high_intervals(trace: list[tuple[float, int]]) -> list[tuple[float, float | None]]:
+    """(t_rise, t_fall) of every high interval in a level trace; t_fall None if still high."""
+    intervals, rise = [], None
+    for t, level in trace:
+        if level and rise is None:
+            rise = t
+        elif not level and rise is not None:
+            intervals.append((rise, t))
+            rise = None
+    if rise is not None:
+        intervals.append((rise, None))
+    return intervals
