@@ -213,6 +213,39 @@ class SquareWaveDrive:
         return out
 
 
+class RecordedDrive:
+    """The amplifier output from the instruments' recorded histories.
+
+    ``drive_trace()`` gives the PWM output's level changes ``[(t, 0|1), ...]``;
+    ``supply_trace()`` the supply's output voltage changes ``[(t, volts), ...]`` (0 V
+    while its output is off). The amplifier gives the supply's voltage while the PWM is
+    high, 0 V otherwise. Times are the host's monotonic clock [s].
+    """
+
+    def __init__(self, drive_trace, supply_trace):
+        self.drive_trace = drive_trace
+        self.supply_trace = supply_trace
+
+    def segments(self, t0: float, t1: float) -> list[tuple[float, float]]:
+        changes = sorted(
+            [(t, "pwm", float(v)) for t, v in self.drive_trace() if t < t1]
+            + [(t, "supply", float(v)) for t, v in self.supply_trace() if t < t1]
+        )
+        level, volts = 0.0, 0.0
+        out: list[tuple[float, float]] = []
+        for t, which, value in changes:
+            if which == "pwm":
+                level = value
+            else:
+                volts = value
+            output = volts if level > 0 else 0.0
+            if t <= t0:
+                out = [(t0, output)]
+            elif not out or out[-1][1] != output:
+                out.append((t, output))
+        return out or [(t0, 0.0)]
+
+
 class World:
     """The twin's physical world; thread-safe (the camera thread advances it, the runner resets it)."""
 

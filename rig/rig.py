@@ -1,0 +1,113 @@
+"""The rig: the instruments a campaign drives, built for the bench or for the digital twin.
+
+A :class:`Rig` holds a PWM source (``rig.instruments.pwm_source.PwmSource``), a DC
+supply, a camera, the coil calibration (force → supply voltage) and the safety limits.
+:meth:`Rig.deenergise` is the one way the coil is made safe: PWM stopped, supply output
+off, each attempted even when the other fails; it may be called from any thread.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass, field
+from typing import Callable, NamedTuple, Protocol
+
+import numpy as np
+
+from rig.instruments.pwm_source import PwmSource
+from rig.safety import ForceToVoltage, SafetyLimits
+from sim_bench.params import ModelParams
+
+log = logging.getLogger(__name__)
+
+
+class Supply(Protocol):
+    """What the runner needs of the programmable DC supply (SI units)."""
+
+    def set_voltage(self, volts: float) -> None: ...
+    def set_current_limit(self, amps: float) -> None: ...
+    def set_output(self, on: bool) -> None: ...
+    def read_voltage(self) -> float: ...
+    def read_current(self) -> float: ...
+    def read_output(self) -> bool: ...
+    def identify(self) -> str: ...
+    def close(self) -> None: ...
+
+
+class Frame(NamedTuple):
+    """One camera frame: BGR image and its timestamp [s, host monotonic clock, mid-exposure]."""
+
+    image: np.ndarray
+    t: float
+
+
+class Camera(Protocol):
+    """A camera that films a trial: frames between :meth:`start` and :meth:`stop`."""
+
+    fps: float
+
+    def start(self) -> None: ...
+    def stop(self) -> list[Frame]: ...
+    def close(self) -> None: ...
+
+
+class DeenergiseFailed(RuntimeError):
+    """The coil could not be confirmed safe: the message says which step failed and why."""
+
+
+@dataclass
+class Rig:
+    """Instruments and calibration of one bench (``kind`` ``bench``) or of the twin (``sim``)."""
+
+    kind: str
+    pwm: PwmSource
+    supply: Supply
+    camera: Camera
+    coil: ForceToVoltage
+    limits: SafetyLimits
+    model_params: ModelParams
+    description: dict = field(default_factory=dict)
+    before_trial: Callable[[], None] | None = None
+    truth: Callable[[float, float], np.ndarray] | None = None
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self._safe_lock = threading.Lock()
+
+    def deenergise(self) -> list[str]:
+        """Stop the PWM and switch the supply output off; returns the failures (empty when safe)."""
+        failures = []
+        with self._safe_lock:
+            for what, action in (("stop the PWM", self.pwm.stop), ("switch the supply output off", lambda: self.supply.set_output(False))):
+                try:
+                    action()
+                except Exception as error:
+                    failures.append(f"could not {what}: {error}")
+                    log.error("could not %s: %s", what, error)
+        return failures
+
+    def identities(self) -> dict:
+        """Instrument identities and firmware versions, for the recording's metadata."""
+        out = {"rig": self.kind, **self.description}
+        out["pwm"] = dict(getattr(self.pwm, "identity", {}) or {})
+        try:
+            out["supply"] = self.supply.identify()
+        except Exception as error:
+            out["supply"] = f"unknown ({error})"
+        return out
+
+    def close(self) -> None:
+        """De-energise, then release every instrument (the twin's devices last)."""
+        self.deenergise()
+        for closer in (self.camera.close, self.pwm.close, self.supply.close, *self.closers):
+            try:
+                closer()
+            except Exception as error:
+                log.warning("closing the rig: %s", error)
+
+    def __enter__(self) -> "Rig":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

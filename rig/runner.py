@@ -1,0 +1,516 @@
+"""The campaign engine: runs a plan's trials on a rig, records them, reports progress.
+
+Bluesky-like split: the plan (``rig.plan``) is pure data; this engine executes it with
+checkpoints at trial boundaries (pause, resume, abort take effect there) and an
+emergency stop that de-energises the coil at once from any thread. Every way out of a
+trial — success, exception, a vanished port, Ctrl-C, SIGTERM — passes through
+:meth:`Rig.deenergise`; the campaign always ends ``completed``, ``failed`` or
+``aborted``, never ``running``.
+
+Use from a CLI (blocking, Ctrl-C arrives in the calling thread)::
+
+    engine = CampaignEngine(rig, store, tracker, predictor)
+    outcome = engine.run(plan)
+
+or from a server (background thread)::
+
+    campaign_id = engine.submit(plan)
+    engine.pause(); engine.resume(); engine.abort(); engine.emergency_stop()
+    engine.status(); engine.events.listen()
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import logging
+import math
+import platform
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from rig.analysis import Predictor, TrackedTrial, Tracker
+from rig.events import EventBus
+from rig.plan import Plan, TrialSpec, expand
+from rig.recording import CampaignRecorder
+from rig.rig import Frame, Rig
+from rig.safety import check_plan, trial_drive
+from rig.store import RunStore, new_campaign_id
+
+log = logging.getLogger(__name__)
+
+MONITOR_INTERVAL_S = 0.25
+STOP_GRACE_S = 2.0
+CAMERA_TAIL_S = 0.15
+READBACK_TOLERANCE_V = 0.1
+
+
+class CampaignBusy(RuntimeError):
+    """Another campaign is driving the rig."""
+
+    def __init__(self, campaign_id: str):
+        self.campaign_id = campaign_id
+        super().__init__(f"campaign {campaign_id} is already running on this rig")
+
+
+class EmergencyStop(Exception):
+    """Raised inside the engine thread after :meth:`CampaignEngine.emergency_stop`."""
+
+
+class TrialFailed(RuntimeError):
+    """A trial could not complete; the message says why."""
+
+
+@dataclass
+class CampaignStatus:
+    """A consistent snapshot of the engine's campaign."""
+
+    campaign_id: str | None = None
+    name: str = ""
+    state: str = "idle"
+    message: str = ""
+    trials_total: int = 0
+    trials_done: int = 0
+    current_trial: int | None = None
+    results: list[dict] = field(default_factory=list)
+    mcap_path: str | None = None
+    report_path: str | None = None
+
+    def to_json(self) -> dict:
+        return {
+            "campaign_id": self.campaign_id, "name": self.name, "state": self.state, "message": self.message,
+            "trials_total": self.trials_total, "trials_done": self.trials_done, "current_trial": self.current_trial,
+            "results": list(self.results), "mcap_path": self.mcap_path, "report_path": self.report_path,
+        }
+
+
+def software_versions() -> dict[str, str]:
+    """Versions of this software and of the libraries its results depend on."""
+    versions = {"python": platform.python_version()}
+    for name in ("capsule-rig", "numpy", "scipy", "opencv-python-headless", "mcap", "pydantic"):
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+class CampaignEngine:
+    """Runs one campaign at a time on ``rig``; every public method is thread-safe."""
+
+    def __init__(self, rig: Rig, store: RunStore, tracker: Tracker, predictor: Predictor,
+                 report: Callable[[str], str] | None = None, events: EventBus | None = None):
+        self.rig = rig
+        self.store = store
+        self.tracker = tracker
+        self.predictor = predictor
+        self.report = report
+        self.events = events or EventBus()
+        self._lock = threading.Lock()
+        self._status = CampaignStatus()
+        self._resume = threading.Event()
+        self._resume.set()
+        self._abort = threading.Event()
+        self._emergency = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._active = False
+        self._epoch = time.monotonic()
+        self._wall_offset = time.time() - time.monotonic()
+        self._pwm_events: list = []
+        rig.pwm.add_listener(self._on_pwm)
+
+    # -- control, from any thread ------------------------------------------------------
+
+    def prepare(self, plan: Plan) -> list[TrialSpec]:
+        """Expand and safety-check a plan; raises ``PlanRefused`` (nothing moves)."""
+        trials = expand(plan)
+        check_plan(trials, self.rig.coil, self.rig.limits)
+        return trials
+
+    def submit(self, plan: Plan) -> str:
+        """Start ``plan`` on a background thread; returns the campaign id at once."""
+        campaign_id, trials = self._begin(plan)
+        self._thread = threading.Thread(target=self._execute, args=(campaign_id, plan, trials), name="campaign", daemon=True)
+        self._thread.start()
+        return campaign_id
+
+    def run(self, plan: Plan) -> CampaignStatus:
+        """Run ``plan`` in the calling thread and return the final status.
+
+        ``KeyboardInterrupt`` and ``SystemExit`` (SIGTERM in the CLI) leave the coil
+        de-energised and the campaign ``aborted``, then propagate.
+        """
+        campaign_id, trials = self._begin(plan)
+        self._execute(campaign_id, plan, trials)
+        return self.status()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait for a submitted campaign to end; True when it has."""
+        thread = self._thread
+        if thread is not None:
+            thread.join(timeout)
+            return not thread.is_alive()
+        return True
+
+    def pause(self) -> None:
+        """Hold before the next trial (the running trial completes)."""
+        with self._lock:
+            if self._active and self._resume.is_set():
+                self._resume.clear()
+                self._publish("campaign_paused")
+
+    def resume(self) -> None:
+        with self._lock:
+            if self._active and not self._resume.is_set():
+                self._resume.set()
+                self._publish("campaign_resumed")
+
+    def abort(self) -> None:
+        """End the campaign after the running trial; no further trial starts."""
+        self._abort.set()
+        self._resume.set()
+
+    def emergency_stop(self, reason: str = "emergency stop") -> list[str]:
+        """De-energise the coil now, from any thread, and end the campaign.
+
+        Returns once the PWM is stopped and the supply output is off (the failures of
+        either step, if any, are returned and also raised in the engine thread).
+        """
+        self._emergency.set()
+        self._abort.set()
+        self._resume.set()
+        failures = self.rig.deenergise()
+        with self._lock:
+            campaign_id = self._status.campaign_id
+        if campaign_id:
+            self._publish("fault", message=reason, failures=failures)
+        return failures
+
+    def status(self) -> CampaignStatus:
+        with self._lock:
+            status = self._status
+            return CampaignStatus(**{**status.__dict__, "results": list(status.results)})
+
+    @property
+    def busy(self) -> bool:
+        with self._lock:
+            return self._active
+
+    # -- the campaign --------------------------------------------------------------------
+
+    def _begin(self, plan: Plan) -> tuple[str, list[TrialSpec]]:
+        trials = self.prepare(plan)
+        with self._lock:
+            if self._active:
+                raise CampaignBusy(self._status.campaign_id or "")
+            self._active = True
+            campaign_id = new_campaign_id(plan.name)
+            self._resume.set()
+            self._abort.clear()
+            self._emergency.clear()
+        try:
+            row = self.store.create_campaign(campaign_id, plan.name, self.rig.kind, plan.model_dump(mode="json"), len(trials))
+        except BaseException:
+            with self._lock:
+                self._active = False
+            raise
+        with self._lock:
+            self._status = CampaignStatus(campaign_id, plan.name, "queued", "", len(trials), mcap_path=row.mcap_path)
+        return campaign_id, trials
+
+    def _now(self) -> float:
+        return time.monotonic() - self._epoch
+
+    def _publish(self, kind: str, **data) -> None:
+        self.events.publish(kind, self._status.campaign_id or "", **data)
+
+    def _set_state(self, state: str, message: str = "") -> None:
+        with self._lock:
+            self._status.state = state
+            self._status.message = message
+        self.store.set_state(self._status.campaign_id, state, message)
+
+    def _execute(self, campaign_id: str, plan: Plan, trials: list[TrialSpec]) -> None:
+        recorder = CampaignRecorder(self._status.mcap_path)
+        state, message = "failed", "the campaign ended unexpectedly"
+        try:
+            self._start_recording(recorder, campaign_id, plan, trials)
+            self._set_state("running")
+            self._publish("campaign_started", name=plan.name, trials_total=len(trials))
+            state, message = self._trials(recorder, trials)
+        except (KeyboardInterrupt, SystemExit) as interrupt:
+            state = "aborted"
+            message = "interrupted by Ctrl-C" if isinstance(interrupt, KeyboardInterrupt) else "terminated by a signal"
+            raise
+        except BaseException as error:
+            state, message = "failed", f"{type(error).__name__}: {error}"
+            log.exception("campaign %s failed", campaign_id)
+        finally:
+            failures = self.rig.deenergise()
+            if failures:
+                state, message = "failed", f"{message}; COIL NOT CONFIRMED SAFE: {'; '.join(failures)}"
+            self._finish(recorder, state, message)
+
+    def _finish(self, recorder: CampaignRecorder, state: str, message: str) -> None:
+        try:
+            recorder.log(logging.INFO if state == "completed" else logging.ERROR, f"campaign {state}: {message}".rstrip(": "))
+            recorder.close()
+        except Exception as error:
+            log.error("closing the recording: %s", error)
+        report_path = None
+        if self.report is not None and self._status.trials_done:
+            try:
+                report_path = self.report(self._status.campaign_id)
+                self.store.set_report(self._status.campaign_id, report_path)
+            except Exception as error:
+                log.exception("report of campaign %s", self._status.campaign_id)
+                message = f"{message}; the report failed: {error}".lstrip("; ")
+        with self._lock:
+            self._status.report_path = report_path
+            self._status.current_trial = None
+        self._set_state(state, message)
+        self._publish("campaign_finished", state=state, message=message, report_path=report_path,
+                      mcap_path=self._status.mcap_path)
+        with self._lock:
+            self._active = False
+
+    def _start_recording(self, recorder: CampaignRecorder, campaign_id: str, plan: Plan, trials: list[TrialSpec]) -> None:
+        identities = self.rig.identities()
+        recorder.metadata("software", software_versions())
+        recorder.metadata("firmware", {k: json.dumps(v) if not isinstance(v, str) else v for k, v in identities.items()})
+        calibration = self.rig.description.get("calibration", {})
+        recorder.metadata("calibration", {"json": json.dumps(calibration)})
+        recorder.write("/rig/config", {
+            "campaign": campaign_id,
+            "plan_name": plan.name,
+            "rig": self.rig.kind,
+            "instruments": identities,
+            "limits": self.rig.limits.model_dump(),
+            "calibration": calibration,
+            "model_params": self.rig.model_params.model_dump(),
+            "plan": plan.model_dump(mode="json"),
+            "trials": len(trials),
+        })
+        recorder.log(logging.INFO, f"campaign {campaign_id}: {len(trials)} trial(s) of plan {plan.name!r} on the {self.rig.kind} rig")
+        recorder.flush()
+
+    def _trials(self, recorder: CampaignRecorder, trials: list[TrialSpec]) -> tuple[str, str]:
+        for trial in trials:
+            if not self._checkpoint():
+                break
+            result = self._trial(recorder, trial)
+            if result["status"] == "failed":
+                return "failed", f"trial {trial.index} failed: {result['message']}"
+            if result["status"] == "aborted":
+                break
+            if trial is not trials[-1] and trial.rest > 0:
+                self._rest(trial.rest)
+        if self._emergency.is_set():
+            return "aborted", "emergency stop"
+        if self._abort.is_set():
+            done = self._status.trials_done
+            return "aborted", f"aborted by the operator after {done} of {len(trials)} trial(s)"
+        return "completed", f"{len(trials)} trial(s)"
+
+    def _checkpoint(self) -> bool:
+        """Trial boundary: wait while paused; False when the campaign must end."""
+        if not self._resume.is_set():
+            self._set_state("paused")
+            while not self._resume.wait(0.1):
+                pass
+            if not self._abort.is_set():
+                self._set_state("running")
+        return not self._abort.is_set()
+
+    def _rest(self, seconds: float) -> None:
+        """Coil de-energised between trials; cut short by abort or emergency stop."""
+        self._abort.wait(seconds)
+
+    def _on_pwm(self, event) -> None:
+        with self._lock:
+            self._pwm_events.append(event)
+
+    def _check_emergency(self) -> None:
+        if self._emergency.is_set():
+            raise EmergencyStop("emergency stop")
+
+    # -- one trial -----------------------------------------------------------------------
+
+    def _trial(self, recorder: CampaignRecorder, trial: TrialSpec) -> dict:
+        with self._lock:
+            self._status.current_trial = trial.index
+        drive = trial_drive(trial, self.rig.coil, self.rig.limits)
+        spec = {**trial.to_edge(), "voltage_V": drive.voltage, "current_limit_A": drive.current_limit, "heat_J": drive.heat}
+        recorder.write("/trial/spec", spec)
+        self._publish("trial_started", **spec)
+        result = {
+            **{k: spec[k] for k in ("trial", "setting", "repeat", "period_ms", "duty", "force_mN")},
+            "actual_period_ms": None, "actual_duty": None, "voltage_V": drive.voltage,
+            "velocity_mm_s": None, "velocity_uncertainty_mm_s": None, "model_velocity_mm_s": None,
+            "model_max_force_mN": None, "model_impacting": None, "frames": 0, "frames_lost": 0,
+            "window_s": [trial.settle, trial.duration], "status": "ok", "message": "", "started_s": self._now(),
+        }
+        try:
+            tracked = self._excite_and_film(recorder, trial, drive, result)
+            self._analyse(recorder, trial, tracked, result)
+        except EmergencyStop:
+            result.update(status="aborted", message="emergency stop during the trial")
+        except (KeyboardInterrupt, SystemExit):
+            self.rig.deenergise()
+            result.update(status="aborted", message="interrupted during the trial")
+            self._record_result(recorder, result)
+            raise
+        except Exception as error:
+            log.exception("trial %d failed", trial.index)
+            result.update(status="failed", message=f"{type(error).__name__}: {error}")
+        finally:
+            failures = self.rig.deenergise()
+            if failures:
+                result.update(status="failed", message=f"{result['message']}; {'; '.join(failures)}".lstrip("; "))
+        self._record_result(recorder, result)
+        return result
+
+    def _record_result(self, recorder: CampaignRecorder, result: dict) -> None:
+        result["finished_s"] = self._now()
+        recorder.write("/trial/result", result)
+        if result["status"] != "ok":
+            recorder.log(logging.ERROR, f"trial {result['trial']} {result['status']}: {result['message']}")
+        recorder.flush()
+        self.store.record_trial(self._status.campaign_id, result)
+        with self._lock:
+            self._status.results.append(dict(result))
+            self._status.trials_done += 1
+        self._publish("trial_finished", **result)
+
+    def _excite_and_film(self, recorder: CampaignRecorder, trial: TrialSpec, drive, result: dict) -> tuple[list[Frame], float]:
+        """Set the supply, configure and run the PWM while filming; the frames and the
+        host time of the first pulse."""
+        rig = self.rig
+        self._check_emergency()
+        rig.supply.set_output(False)
+        rig.supply.set_current_limit(drive.current_limit)
+        rig.supply.set_voltage(drive.voltage)
+        period, duty = rig.pwm.configure(trial.period, trial.duty, trial.cycles)
+        result.update(actual_period_ms=period * 1e3, actual_duty=duty)
+        recorder.write("/pwm/event", self._pwm_message(trial, "configured", period_ms=period * 1e3, duty=duty, cycles=trial.cycles))
+        self._check_emergency()
+        if rig.before_trial is not None:
+            rig.before_trial()
+        rig.supply.set_output(True)
+        self._readback(recorder, trial, drive.voltage, check=True)
+        with self._lock:
+            self._pwm_events = []
+        rig.camera.start()
+        filming = True
+        try:
+            self._check_emergency()
+            t_start = time.monotonic()
+            rig.pwm.start()
+            recorder.write("/pwm/event", self._pwm_message(trial, "started", cycles=0))
+            deadline = t_start + trial.duration + STOP_GRACE_S
+            next_readback = 0.0
+            while True:
+                self._check_emergency()
+                now = time.monotonic()
+                if now >= next_readback:
+                    self._readback(recorder, trial, drive.voltage)
+                    next_readback = now + MONITOR_INTERVAL_S
+                status = rig.pwm.status()
+                elapsed = now - t_start
+                self._publish("trial_progress", trial=trial.index, elapsed_s=elapsed, duration_s=trial.duration,
+                              cycles=status.cycles)
+                if status.state == "fault":
+                    raise TrialFailed("the PWM source reports a fault")
+                if status.state == "idle" and elapsed > 0.05:
+                    break
+                if now > deadline:
+                    raise TrialFailed(f"the PWM source did not finish {trial.cycles} cycles within {trial.duration + STOP_GRACE_S:.1f} s")
+                time.sleep(min(MONITOR_INTERVAL_S, max(0.02, deadline - now)))
+            cycles_done = status.cycles
+            rig.deenergise()
+            with self._lock:
+                events = list(self._pwm_events)
+            stopped = [e for e in events if e.kind == "stopped"]
+            reason = stopped[-1].reason if stopped else "done"
+            recorder.write("/pwm/event", self._pwm_message(trial, "stopped", cycles=cycles_done, reason=reason))
+            if cycles_done is not None and cycles_done != trial.cycles:
+                raise TrialFailed(f"the PWM source stopped after {cycles_done} of {trial.cycles} cycles (reason {reason})")
+            time.sleep(CAMERA_TAIL_S)
+            frames = rig.camera.stop()
+            filming = False
+        finally:
+            if filming:
+                try:
+                    rig.camera.stop()
+                except Exception as error:
+                    log.warning("stopping the camera: %s", error)
+        with self._lock:
+            started = [e.t_s for e in self._pwm_events if e.kind == "started"]
+        return frames, (started[0] if started else t_start)
+
+    def _readback(self, recorder: CampaignRecorder, trial: TrialSpec, set_voltage: float, check: bool = False) -> None:
+        supply = self.rig.supply
+        volts, amps, on = supply.read_voltage(), supply.read_current(), supply.read_output()
+        message = {"trial": trial.index, "t_s": self._now(), "voltage_V": volts, "current_A": amps, "output_on": on,
+                   "set_voltage_V": set_voltage}
+        recorder.write("/supply/readback", message)
+        self._publish("supply_readback", **message)
+        if check and (not on or abs(volts - set_voltage) > READBACK_TOLERANCE_V + 0.02 * set_voltage):
+            raise TrialFailed(f"supply readback {volts:.3f} V, output {'on' if on else 'off'}; set {set_voltage:.3f} V, output on")
+
+    def _pwm_message(self, trial: TrialSpec, event: str, period_ms=None, duty=None, cycles=None, reason=None) -> dict:
+        return {"trial": trial.index, "event": event, "t_s": self._now(), "period_ms": period_ms, "duty": duty,
+                "cycles": cycles, "reason": reason, "source": type(self.rig.pwm).__name__}
+
+    def _analyse(self, recorder: CampaignRecorder, trial: TrialSpec, filmed: tuple[list[Frame], float], result: dict) -> None:
+        """Record the frames, track, predict, and fill ``result``."""
+        frames, pulse_start = filmed
+        if not frames:
+            raise TrialFailed("the camera delivered no frames")
+        for image, t in frames:
+            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+            recorder.write_image(jpeg.tobytes(), self._wall_ns(t))
+        tracked: TrackedTrial = self.tracker.track(frames, pulse_start, (trial.settle, trial.duration))
+        for k in range(tracked.frames):
+            message = {
+                "trial": trial.index, "t_s": float(tracked.t[k]), "x_mm": _finite(tracked.x[k] * 1e3),
+                "y_mm": _finite(tracked.y[k] * 1e3), "confidence": _finite(tracked.confidence[k]),
+                "uncertainty_mm": _finite(tracked.uncertainty[k] * 1e3), "lost": bool(tracked.lost[k]),
+            }
+            recorder.write("/tracking/capsule", message, self._wall_ns(tracked.t0_host + tracked.t[k]))
+        if tracked.frames:
+            last = tracked.frames - 1
+            self._publish("tracked_position", trial=trial.index, t_s=float(tracked.t[last]), x_mm=_finite(tracked.x[last] * 1e3))
+        if self.rig.truth is not None:
+            truth = self.rig.truth(tracked.t0_host, tracked.t0_host + trial.duration)
+            for t, x, xr, f in truth:
+                recorder.write("/twin/truth", {"trial": trial.index, "t_s": float(t - tracked.t0_host), "x_mm": float(x * 1e3),
+                                               "xr_mm": float(xr * 1e3), "force_mN": float(f * 1e3)}, self._wall_ns(t))
+        period, duty = result["actual_period_ms"] * 1e-3, result["actual_duty"]
+        prediction = self.predictor.predict(period, duty, trial.force)
+        result.update(
+            velocity_mm_s=_finite(tracked.velocity * 1e3),
+            velocity_uncertainty_mm_s=_finite(tracked.velocity_uncertainty * 1e3),
+            model_velocity_mm_s=_finite(prediction.velocity * 1e3),
+            model_max_force_mN=_finite(prediction.max_force * 1e3),
+            model_impacting=bool(prediction.impacting),
+            frames=tracked.frames,
+            frames_lost=tracked.frames_lost,
+            window_s=[float(tracked.window[0]), float(tracked.window[1])],
+        )
+        if result["velocity_mm_s"] is None:
+            result.update(status="failed", message=f"tracking gave no velocity ({tracked.frames_lost} of {tracked.frames} frames lost)")
+
+    def _wall_ns(self, t_monotonic: float) -> int:
+        """Host monotonic time [s] → wall clock [ns] (for MCAP log times)."""
+        return int((self._wall_offset + t_monotonic) * 1e9)
+
+
+def _finite(value) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None

@@ -1,0 +1,92 @@
+"""The twin's camera: films the world live, as a camera films the bench.
+
+Between :meth:`TwinCamera.start` and :meth:`TwinCamera.stop` a thread renders frame
+``k`` at host time ``t_start + k / fps`` once the world (and the instruments' recorded
+output it integrates) has reached that time, so every frame shows what the instruments
+actually did. If rendering falls behind real time the frames keep their exact
+timestamps and :meth:`stop` waits for the last of them.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+from sim_bench.camera import SyntheticCamera, Trajectory
+from sim_bench.world import World
+
+LATENCY_S = 0.01
+
+
+class TwinCamera:
+    """A camera over a :class:`World`; frames are ``(BGR image, host time [s])``."""
+
+    def __init__(self, camera: SyntheticCamera, world: World, sync: Callable[[np.ndarray], np.ndarray]):
+        self.renderer = camera
+        self.world = world
+        self.fps = camera.config.fps
+        self._trajectory = Trajectory.from_functions(world.capsule_position, sync)
+        self._thread: threading.Thread | None = None
+        self._stop_at: float | None = None
+        self._frames: list[tuple[np.ndarray, float]] = []
+        self._error: BaseException | None = None
+        self._lock = threading.Lock()
+
+    def start(self) -> None:
+        """Begin filming now."""
+        if self._thread is not None:
+            raise RuntimeError("the twin camera is already filming")
+        self._frames = []
+        self._error = None
+        self._stop_at = None
+        self._thread = threading.Thread(target=self._film, args=(time.monotonic(),), name="twin-camera", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> list[tuple[np.ndarray, float]]:
+        """Stop filming now; every frame up to now, in time order."""
+        if self._thread is None:
+            return []
+        with self._lock:
+            self._stop_at = time.monotonic()
+        self._thread.join()
+        self._thread = None
+        if self._error is not None:
+            raise RuntimeError(f"the twin camera failed: {self._error}") from self._error
+        return list(self._frames)
+
+    def close(self) -> None:
+        self.stop()
+
+    def _film(self, t_start: float) -> None:
+        half_exposure = self.renderer.config.exposure / 2
+        k = 0
+        try:
+            while True:
+                t = t_start + k / self.fps
+                with self._lock:
+                    stop_at = self._stop_at
+                if stop_at is not None and t > stop_at:
+                    return
+                wait = t + half_exposure + LATENCY_S - time.monotonic()
+                if wait > 0:
+                    time.sleep(min(wait, 0.05))
+                    continue
+                image, _ = self.renderer.render(t, self._trajectory, index=k)
+                self._frames.append((image, t))
+                k += 1
+        except BaseException as error:
+            self._error = error
+
+
+def level_at(trace: list[tuple[float, int]], times: np.ndarray) -> np.ndarray:
+    """Level of a pin trace ``[(t, level), ...]`` at ``times`` [s] (low before the first entry)."""
+    times = np.asarray(times, dtype=float)
+    if not trace:
+        return np.zeros(times.shape, dtype=bool)
+    t = np.array([e[0] for e in trace])
+    levels = np.array([e[1] for e in trace], dtype=bool)
+    index = np.searchsorted(t, times, side="right") - 1
+    return np.where(index >= 0, levels[np.clip(index, 0, None)], False)
