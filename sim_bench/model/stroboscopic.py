@@ -1,0 +1,258 @@
+"""Stroboscopic map z_k -> z_{k+1} at t = kT and its Newton-accelerated fixed points.
+
+z = (Xr, Vr, Vc) is the reduced state at the start of a period.  The kernel
+``find_orbit`` iterates the map from a start state, detects period-n closure, and
+every few periods tries Newton's method on P^n(z) = z with the exact monodromy
+matrix.  A Newton result is accepted only when it is a stable fixed point
+(spectral radius of the monodromy below 1) and the plain iterates were
+approaching it, so it is the attractor reached from the start state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from sim_bench.model.modes import P_VSCALE, P_XSCALE
+from sim_bench.model.stepper import (
+    N_STATS,
+    OK,
+    S_FMAX,
+    S_TK1,
+    S_TK2,
+    S_TSTICK,
+    S_XRMAX,
+    S_XRMIN,
+    advance_period,
+    initial_mode,
+    new_stats,
+)
+
+# layout of the kernel's output vector
+(
+    O_XR,
+    O_VR,
+    O_XC,
+    O_VC,
+    O_MULT,
+    O_CONVERGED,
+    O_PERIODS,
+    O_RESIDUAL,
+    O_DXC,
+    O_FMAX,
+    O_XRMIN,
+    O_XRMAX,
+    O_TK1,
+    O_TK2,
+    O_TSTICK,
+    O_STATUS,
+    O_RHO,
+    O_NEWTON,
+) = range(18)
+N_OUT = 18
+
+NEWTON_WARMUP = 6
+NEWTON_ITERATIONS = 12
+NEWTON_ATTEMPT_BELOW = 0.05
+
+
+@njit(cache=True)
+def distance(p, a, b):
+    """Scaled max-norm distance of two reduced states (Xr, Vr, Vc)."""
+    dx = abs(a[0] - b[0]) / p[P_XSCALE]
+    dv = abs(a[1] - b[1]) / p[P_VSCALE]
+    dc = abs(a[2] - b[2]) / p[P_VSCALE]
+    return max(dx, max(dv, dc))
+
+
+@njit(cache=True)
+def merge_stats(total, part):
+    """Fold the statistics of one period into those of an orbit."""
+    total[S_FMAX] = max(total[S_FMAX], part[S_FMAX])
+    total[S_XRMIN] = min(total[S_XRMIN], part[S_XRMIN])
+    total[S_XRMAX] = max(total[S_XRMAX], part[S_XRMAX])
+    total[S_TK1] += part[S_TK1]
+    total[S_TK2] += part[S_TK2]
+    total[S_TSTICK] += part[S_TSTICK]
+
+
+@njit(cache=True)
+def run_periods(p, period, duty, force, z, n, z_out, stats, jac, intermediate):
+    """P^n(z): n periods from reduced state z with its mode from eqs. (7)-(9).
+
+    Writes the end state to z_out, the orbit statistics to stats, the monodromy
+    to jac and the state after each period to intermediate[k].  Returns
+    (status, capsule displacement [m]).
+    """
+    u = np.array([z[0], z[1], 0.0, z[2]])
+    mode = np.zeros(2, dtype=np.int64)
+    initial_mode(p, u, mode)
+    part = np.zeros(N_STATS)
+    dummy_seg = np.zeros((0, 8))
+    dummy_ev = np.zeros((0, 4))
+    counts = np.zeros(2, dtype=np.int64)
+    for i in range(3):
+        for j in range(3):
+            jac[i, j] = 1.0 if i == j else 0.0
+    new_stats(stats, u[0])
+    for k in range(n):
+        new_stats(part, u[0])
+        status = advance_period(
+            p, period, duty, force, u, mode, 0.0, period, part, jac, True, False, dummy_seg, dummy_ev, counts
+        )
+        if status != OK:
+            return status, 0.0
+        merge_stats(stats, part)
+        intermediate[k, 0] = u[0]
+        intermediate[k, 1] = u[1]
+        intermediate[k, 2] = u[3]
+    z_out[0] = u[0]
+    z_out[1] = u[1]
+    z_out[2] = u[3]
+    return OK, u[2]
+
+
+@njit(cache=True)
+def _spectral_radius(jac):
+    ev = np.linalg.eigvals(jac.astype(np.complex128))
+    rho = 0.0
+    for v in ev:
+        rho = max(rho, abs(v))
+    return rho
+
+
+@njit(cache=True)
+def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermediate):
+    """Newton on P^n(z) = z from z_start; returns (found, residual, displacement)."""
+    z = z_start.copy()
+    zn = np.empty(3)
+    a = np.empty((3, 3))
+    for _ in range(NEWTON_ITERATIONS):
+        status, dxc = run_periods(p, period, duty, force, z, n, zn, stats, jac, intermediate)
+        if status != OK:
+            return False, np.inf, 0.0
+        res = distance(p, zn, z)
+        if res < tol:
+            z_fix[:] = z
+            return True, res, dxc
+        for i in range(3):
+            for j in range(3):
+                a[i, j] = jac[i, j] - (1.0 if i == j else 0.0)
+        rhs = z - zn
+        if abs(np.linalg.det(a)) < 1e-300:
+            return False, res, 0.0
+        delta = np.linalg.solve(a, rhs)
+        for i in range(3):
+            z[i] += delta[i]
+        if not (np.isfinite(z[0]) and np.isfinite(z[1]) and np.isfinite(z[2])):
+            return False, np.inf, 0.0
+    return False, np.inf, 0.0
+
+
+@njit(cache=True)
+def _write(out, z, xc, dxc, mult, converged, periods, residual, stats, rho, newton):
+    out[O_XR], out[O_VR], out[O_VC] = z[0], z[1], z[2]
+    out[O_XC] = xc
+    out[O_DXC] = dxc
+    out[O_MULT] = mult
+    out[O_CONVERGED] = 1.0 if converged else 0.0
+    out[O_PERIODS] = periods
+    out[O_RESIDUAL] = residual
+    out[O_FMAX] = stats[S_FMAX]
+    out[O_XRMIN] = stats[S_XRMIN]
+    out[O_XRMAX] = stats[S_XRMAX]
+    out[O_TK1] = stats[S_TK1]
+    out[O_TK2] = stats[S_TK2]
+    out[O_TSTICK] = stats[S_TSTICK]
+    out[O_RHO] = rho
+    out[O_NEWTON] = 1.0 if newton else 0.0
+
+
+@njit(cache=True)
+def _write_history_orbit(out, hist_z, hist_xc, hist_stats, k, n, converged, residual):
+    """Results for the orbit made of the last n plain periods ending at period k."""
+    hsize = hist_z.shape[0]
+    start = (k - n) % hsize
+    stats = np.zeros(N_STATS)
+    new_stats(stats, hist_z[start, 0])
+    for m in range(1, n + 1):
+        merge_stats(stats, hist_stats[(k - n + m) % hsize])
+    dxc = hist_xc[k % hsize] - hist_xc[start]
+    _write(out, hist_z[start], hist_xc[start], dxc, n, converged, k, residual, stats, np.nan, False)
+
+
+@njit(cache=True)
+def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerate, out):
+    """Steady orbit reached from u0 = (Xr, Vr, Xc, Vc) at phase 0; results into ``out`` (see O_*).
+
+    Plain iteration stops at the smallest n <= max_mult with |z_k - z_{k-n}| < tol
+    (scaled max-norm).  With ``accelerate``, Newton on P^n is tried once the
+    iterates are within NEWTON_ATTEMPT_BELOW of closing, at growing intervals
+    after failures.
+    """
+    hsize = max_mult + 1
+    hist_z = np.zeros((hsize, 3))
+    hist_xc = np.zeros(hsize)
+    hist_stats = np.zeros((hsize, N_STATS))
+    u = u0.copy()
+    mode = np.zeros(2, dtype=np.int64)
+    initial_mode(p, u, mode)
+    hist_z[0, 0], hist_z[0, 1], hist_z[0, 2] = u[0], u[1], u[3]
+    hist_xc[0] = u[2]
+    part = np.zeros(N_STATS)
+    jac = np.eye(3)
+    dummy_seg = np.zeros((0, 8))
+    dummy_ev = np.zeros((0, 4))
+    counts = np.zeros(2, dtype=np.int64)
+    z_fix = np.zeros(3)
+    z_end = np.zeros(3)
+    orbit_stats = np.zeros(N_STATS)
+    intermediate = np.zeros((max_mult, 3))
+    next_attempt = NEWTON_WARMUP
+    attempt_gap = NEWTON_WARMUP
+    out[:] = 0.0
+    best_n = 1
+    best_r = np.inf
+    for k in range(1, max_periods + 1):
+        new_stats(part, u[0])
+        status = advance_period(
+            p, period, duty, force, u, mode, 0.0, period, part, jac, False, False, dummy_seg, dummy_ev, counts
+        )
+        if status != OK:
+            out[O_STATUS] = status
+            out[O_PERIODS] = k
+            return
+        slot = k % hsize
+        hist_z[slot, 0], hist_z[slot, 1], hist_z[slot, 2] = u[0], u[1], u[3]
+        hist_xc[slot] = u[2]
+        hist_stats[slot, :] = part
+        best_n = 1
+        best_r = np.inf
+        for n in range(1, min(max_mult, k) + 1):
+            r = distance(p, hist_z[slot], hist_z[(k - n) % hsize])
+            if r < tol:
+                _write_history_orbit(out, hist_z, hist_xc, hist_stats, k, n, True, r)
+                return
+            if r < 0.1 * best_r:
+                best_n, best_r = n, r
+        if accelerate and k >= next_attempt and best_r < NEWTON_ATTEMPT_BELOW:
+            n = best_n
+            found, res, dxc = _newton(p, period, duty, force, hist_z[slot], n, tol, z_fix, orbit_stats, jac, intermediate)
+            if found:
+                rho = _spectral_radius(jac)
+                d_now = distance(p, hist_z[slot], z_fix)
+                d_before = distance(p, hist_z[(k - n) % hsize], z_fix)
+                if rho < 1.0 and d_now <= d_before:
+                    mult = n
+                    for d in range(1, n):
+                        if n % d == 0 and distance(p, intermediate[d - 1], z_fix) < tol:
+                            mult = d
+                            break
+                    if mult != n:
+                        status, dxc = run_periods(p, period, duty, force, z_fix, mult, z_end, orbit_stats, jac, intermediate)
+                        res = distance(p, z_end, z_fix)
+                    _write(out, z_fix, u[2], dxc, mult, True, k, res, orbit_stats, rho, True)
+                    return
+            attempt_gap *= 2
+            next_attempt = k + attempt_gap
+    _write_history_orbit(out, hist_z, hist_xc, hist_stats, max_periods, best_n, False, best_r)
