@@ -15,7 +15,7 @@ from firmware import protocol
 from firmware.controller import Controller
 from firmware.pulse_pio import PulseOutput
 
-HARDWARE_WATCHDOG_MS = 5000
+HARDWARE_WATCHDOG_MS = 2000
 POLL_MS = 2
 
 
