@@ -1,0 +1,118 @@
+"""What every fit returns: named estimates with standard uncertainties, details, a plot."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from scipy import stats
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A value with its standard (1-sigma) uncertainty in SI ``unit``.
+
+    ``dof`` is the effective degrees of freedom of the uncertainty (None: large), which
+    sets the coverage factor of the 95 % interval (Student t).
+    """
+
+    name: str
+    value: float
+    uncertainty: float
+    unit: str
+    dof: float | None = None
+
+    @property
+    def coverage_factor(self) -> float:
+        """k such that value +- k * uncertainty is the 95 % interval."""
+        return float(stats.t.ppf(0.975, self.dof)) if self.dof else 1.959963984540054
+
+    @property
+    def interval95(self) -> tuple[float, float]:
+        """The 95 % interval (low, high)."""
+        half = self.coverage_factor * self.uncertainty
+        return self.value - half, self.value + half
+
+    def text(self, scale: float = 1.0, unit: str | None = None) -> str:
+        """'name = value +- uncertainty unit' with digits matched to the uncertainty."""
+        value, u = self.value * scale, self.uncertainty * scale
+        digits = 2 - int(math.floor(math.log10(u))) if u > 0 and math.isfinite(u) else 4
+        digits = max(digits, 0)
+        return f"{self.name} = {value:.{digits}f} ± {u:.{digits}f} {unit or self.unit}"
+
+
+@dataclass
+class FitResult:
+    """The outcome of one bench fit.
+
+    ``estimates`` lists the values to store, headline first; ``details`` holds the
+    quantities a person reads beside them (R^2, hysteresis, cross-checks), JSON-ready;
+    ``method`` names the procedure; ``source`` is the input file and its SHA-256.
+    """
+
+    kind: str
+    method: str
+    estimates: list[Estimate]
+    details: dict[str, Any] = field(default_factory=dict)
+    source_file: str | None = None
+    source_sha256: str | None = None
+    draw: Callable[[Figure], None] | None = None
+
+    @property
+    def headline(self) -> Estimate:
+        """The value this fit exists for."""
+        return self.estimates[0]
+
+    def estimate(self, name: str) -> Estimate:
+        """The estimate called ``name``."""
+        for estimate in self.estimates:
+            if estimate.name == name:
+                return estimate
+        raise KeyError(name)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON object: headline value, uncertainty, unit, interval, then all estimates."""
+        head = self.headline
+        return {
+            "kind": self.kind,
+            "name": head.name,
+            "value": head.value,
+            "uncertainty": head.uncertainty,
+            "unit": head.unit,
+            "interval95": list(head.interval95),
+            "method": self.method,
+            "estimates": {
+                e.name: {"value": e.value, "uncertainty": e.uncertainty, "unit": e.unit,
+                         "interval95": list(e.interval95)}
+                for e in self.estimates
+            },
+            "details": self.details,
+            "source_file": self.source_file,
+            "source_sha256": self.source_sha256,
+        }
+
+    def plot(self, path: str | Path) -> Path:
+        """Write the lab-notebook figure (data, fit, residuals, value in the title) to ``path``."""
+        if self.draw is None:
+            raise ValueError(f"the {self.kind} fit has no plot")
+        figure = Figure(figsize=(8.0, 6.5), layout="constrained")
+        FigureCanvasAgg(figure)
+        self.draw(figure)
+        path = Path(path)
+        figure.savefig(path, dpi=120)
+        return path
+
+
+def data_and_residual_axes(figure: Figure, title: str, source: str | None):
+    """The two stacked axes of a notebook plot (data on top, residuals below) and the title."""
+    top, bottom = figure.subplots(2, 1, sharex=True, height_ratios=(3, 1))
+    figure.suptitle(title + (f"\n{Path(source).name}" if source else ""), fontsize=11)
+    bottom.axhline(0.0, color="0.4", lw=0.8)
+    bottom.set_ylabel("residual")
+    top.grid(alpha=0.3)
+    bottom.grid(alpha=0.3)
+    return top, bottom
