@@ -1,0 +1,96 @@
+"""Ka3005pSupply against the simulated KA3005P over a pty."""
+
+import time
+
+import pytest
+
+from rig.instruments.errors import GarbledReply, PortError, ReadbackMismatch, ReplyTimeout, SettingOutOfRange
+from rig.instruments.ka3005p import Ka3005pSupply
+from sim_bench.devices.ka3005p import SimulatedKa3005p
+
+
+@pytest.fixture
+def supply_sim():
+    with SimulatedKa3005p(load_ohm=10.0) as sim:
+        yield sim
+
+
+def test_every_command_round_trips_and_the_history_records_it(supply_sim):
+    with Ka3005pSupply(supply_sim.path) as supply:
+        assert supply.identity.startswith("KORAD KA3005P")
+        supply.set_voltage(12.34)
+        supply.set_current_limit(2.0)
+        assert (supply.voltage_setpoint, supply.current_limit) == (12.34, 2.0)
+        supply.output_on()
+        status = supply.status()
+        assert status.output_on and status.constant_voltage
+        assert supply.measure() == (12.34, 1.234)
+        t_on = time.monotonic()
+        supply.set_current_limit(0.5)
+        assert not supply.status().constant_voltage
+        assert supply.measure() == (5.0, 0.5)
+    states = [(s.voltage_set_V, s.current_limit_A, s.output_on) for s in supply_sim.history()]
+    assert states == [(0.0, 0.0, False), (12.34, 0.0, False), (12.34, 2.0, False), (12.34, 2.0, True),
+                      (12.34, 0.5, True), (12.34, 0.5, False)]
+    assert supply_sim.output_voltage_at(t_on) == 12.34
+    assert supply_sim.output_voltage_at(time.monotonic()) == 0.0
+    assert supply_sim.ignored() == []
+
+
+def test_the_extra_byte_after_iset_is_discarded_and_replies_stay_aligned(supply_sim):
+    with Ka3005pSupply(supply_sim.path) as supply:
+        supply.set_current_limit(1.5)
+        assert supply.current_limit == 1.5
+        assert supply.voltage_setpoint == 0.0
+
+
+def test_commands_sent_too_close_together_merge_and_are_ignored(supply_sim):
+    with Ka3005pSupply(supply_sim.path) as supply:
+        supply.transport.min_gap_s = 0.0
+        supply.write("VSET1:05.00")
+        supply.write("OUT1")
+        supply.transport.min_gap_s = 0.05
+        assert supply.voltage_setpoint == 0.0
+        assert not supply.status().output_on
+    assert supply_sim.ignored()[0][1] == b"VSET1:05.00OUT1"
+
+
+def test_readback_mismatch_is_detected_and_switches_the_output_off(supply_sim):
+    with Ka3005pSupply(supply_sim.path) as supply:
+        supply.set_voltage(5.0)
+        supply.output_on()
+        supply_sim.faults.voltage_readback_offset_V = 0.5
+        with pytest.raises(ReadbackMismatch, match=r"voltage_setpoint set to 6.0 V but reads back 6.5 V"):
+            supply.set_voltage(6.0)
+        assert not supply_sim.state.output_on
+
+
+def test_out_of_range_setting_names_the_field(supply_sim):
+    with Ka3005pSupply(supply_sim.path) as supply:
+        with pytest.raises(SettingOutOfRange, match=r"voltage_setpoint=31.0 .*0.0..30.0 V"):
+            supply.set_voltage(31.0)
+
+
+def test_garbled_reply_raises_and_switches_the_output_off(supply_sim):
+    with Ka3005pSupply(supply_sim.path) as supply:
+        supply.set_voltage(5.0)
+        supply.output_on()
+        supply_sim.faults.garble_replies = 1
+        with pytest.raises(GarbledReply, match="VOUT1"):
+            supply.measure()
+        assert not supply_sim.state.output_on
+
+
+def test_missing_reply_times_out_and_switches_the_output_off(supply_sim):
+    with Ka3005pSupply(supply_sim.path, timeout_s=0.2) as supply:
+        supply.set_voltage(5.0)
+        supply.output_on()
+        supply_sim.faults.drop_replies = 1
+        with pytest.raises(ReplyTimeout, match=r"got 0 of 5 bytes"):
+            supply.set_voltage(6.0)
+        assert not supply_sim.state.output_on
+
+
+def test_missing_port_is_a_port_error():
+    with pytest.raises(PortError):
+        Ka3005pSupply("/dev/does-not-exist-supply")
