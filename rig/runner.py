@@ -392,7 +392,7 @@ class CampaignEngine:
         host time of the first pulse."""
         rig = self.rig
         self._check_emergency()
-        rig.supply.set_output(False)
+        rig.supply.output_off()
         rig.supply.set_current_limit(drive.current_limit)
         rig.supply.set_voltage(drive.voltage)
         period, duty = rig.pwm.configure(trial.period, trial.duty, trial.cycles)
@@ -401,7 +401,7 @@ class CampaignEngine:
         self._check_emergency()
         if rig.before_trial is not None:
             rig.before_trial()
-        rig.supply.set_output(True)
+        rig.supply.output_on()
         self._readback(recorder, trial, drive.voltage, check=True)
         with self._lock:
             self._pwm_events = []
@@ -455,7 +455,8 @@ class CampaignEngine:
 
     def _readback(self, recorder: CampaignRecorder, trial: TrialSpec, set_voltage: float, check: bool = False) -> None:
         supply = self.rig.supply
-        volts, amps, on = supply.read_voltage(), supply.read_current(), supply.read_output()
+        volts, amps = supply.measure()
+        on = bool(supply.status().output_on)
         message = {"trial": trial.index, "t_s": self._now(), "voltage_V": volts, "current_A": amps, "output_on": on,
                    "set_voltage_V": set_voltage}
         recorder.write("/supply/readback", message)

@@ -1,0 +1,132 @@
+"""Build a :class:`Rig` for the bench (from the rig configuration) or for the digital twin.
+
+The twin (``--rig sim``) runs in this process: the real firmware on the simulated
+board and the simulated KA3005P, each behind a pty and driven by the production
+drivers; the world integrates what they output; the twin camera films the world.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from rig.coil_calibration import CoilCalibration
+from rig.config import RigConfig
+from rig.instruments.ka3005p import Ka3005pSupply
+from rig.instruments.pwm_board import PwmBoard
+from rig.instruments.pwm_source import open_pwm_source
+from rig.rig import Rig
+from sim_bench.coil import AxialMagnet, CoilDrive
+
+TRUTH_INTERVAL_S = 2e-3
+
+
+def coil_calibration(config: RigConfig) -> CoilCalibration:
+    """The coil model with the configured electrical values and magnet moment."""
+    settings = config.coil
+    drive = CoilDrive(
+        magnet=AxialMagnet(moment=settings.magnet_moment_A_m2) if settings.magnet_moment_A_m2 else AxialMagnet(),
+        axial_offset=settings.axial_offset_mm * 1e-3,
+        resistance=settings.resistance_ohm,
+        inductance=settings.inductance_H,
+    )
+    return CoilCalibration(drive, settings.position_mm * 1e-3, settings.force_min_mN * 1e-3, settings.force_max_mN * 1e-3)
+
+
+def build_rig(kind: str, config: RigConfig) -> Rig:
+    """``kind`` is ``sim`` or ``bench``."""
+    if kind == "sim":
+        return build_twin(config)
+    if kind == "bench":
+        return build_bench(config)
+    raise ValueError(f"--rig {kind!r}: allowed are sim, bench")
+
+
+def build_bench(config: RigConfig) -> Rig:
+    """Connect the bench instruments named in the configuration."""
+    from rig.camera import OpenCvCamera
+
+    config.require_bench()
+    coil = coil_calibration(config)
+    params = config.model_params()
+    pwm = open_pwm_source(config.pwm.kind, config.pwm.url, **({"watchdog_s": config.pwm.watchdog_s} if config.pwm.kind == "board" else {}))
+    try:
+        supply = Ka3005pSupply(config.supply.url)
+        try:
+            camera = OpenCvCamera(config.camera.source, config.camera.fps, config.camera.width, config.camera.height)
+        except BaseException:
+            supply.close()
+            raise
+    except BaseException:
+        pwm.close()
+        raise
+    return Rig(
+        kind="bench", pwm=pwm, supply=supply, camera=camera, coil=coil, limits=config.limits, model_params=params,
+        description={"calibration": coil.to_json(), "pwm_url": config.pwm.url, "supply_url": config.supply.url,
+                     "camera_source": str(config.camera.source), "marker_mm": config.camera.marker_mm},
+    )
+
+
+def twin_camera_config(config: RigConfig):
+    """The twin camera's settings: 640 x 360 at 30 fps, 5 px/mm, mild noise and JPEG, unless configured."""
+    from sim_bench.camera import CameraConfig
+
+    defaults = {"width": 640, "height": 360, "fps": 30.0, "px_per_mm": 5.0, "noise_sigma": 2.0, "jpeg_quality": 90}
+    return CameraConfig(**{**defaults, **config.twin.camera})
+
+
+def build_twin(config: RigConfig) -> Rig:
+    """Start the simulated devices, connect the production drivers, assemble world and camera."""
+    from sim_bench.camera import SyntheticCamera
+    from sim_bench.devices.board import SimulatedBoard
+    from sim_bench.devices.ka3005p import SimulatedKa3005p
+    from sim_bench.twin_camera import TwinCamera, level_at
+    from sim_bench.world import RecordedDrive, World, WorldConfig
+
+    coil = coil_calibration(config)
+    params = config.model_params()
+    world_config = WorldConfig(**{"params": params, "coil_distance": coil.position, **config.twin.world})
+    board = SimulatedBoard()
+    supply_device = SimulatedKa3005p(load_ohm=coil.coil_resistance)
+    opened: list = []
+    try:
+        pwm = PwmBoard(board.path, watchdog_s=config.pwm.watchdog_s if config.pwm else 2.0)
+        opened.append(pwm)
+        supply = Ka3005pSupply(supply_device.path)
+        opened.append(supply)
+
+        def supply_trace() -> list[tuple[float, float]]:
+            return [(s.t_s, s.voltage_set_V if s.output_on else 0.0) for s in supply_device.history()]
+
+        world = World(world_config, coil.drive, RecordedDrive(board.drive_trace, supply_trace), time.monotonic())
+        camera_config = twin_camera_config(config)
+        camera = TwinCamera(SyntheticCamera(camera_config), world, lambda t: level_at(board.sync_trace(), t))
+    except BaseException:
+        for instrument in reversed(opened):
+            instrument.close()
+        supply_device.close()
+        board.close()
+        raise
+
+    def truth(t0: float, t1: float) -> np.ndarray:
+        rows = world.trajectory()
+        rows = rows[(rows[:, 0] >= t0) & (rows[:, 0] <= t1)]
+        step = max(1, int(round(TRUTH_INTERVAL_S / world_config.record_dt)))
+        return rows[::step]
+
+    return Rig(
+        kind="sim", pwm=pwm, supply=supply, camera=camera, coil=coil, limits=config.limits, model_params=params,
+        description={
+            "calibration": coil.to_json(),
+            "pwm_port": board.path,
+            "supply_port": supply_device.path,
+            "marker_mm": camera_config.marker_mm,
+            "world": world_config.model_dump(mode="json"),
+            "world_physical": world.physical.__dict__,
+            "camera": camera_config.model_dump(mode="json"),
+        },
+        before_trial=lambda: world.reset(time.monotonic()),
+        truth=truth,
+        closers=[supply_device.close, board.close],
+    )
