@@ -129,4 +129,5 @@ def build_twin(config: RigConfig) -> Rig:
         before_trial=lambda: world.reset(time.monotonic()),
         truth=truth,
         closers=[supply_device.close, board.close],
+        twin={"board": board, "supply": supply_device, "world": world},
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
 import cv2
 
@@ -18,7 +19,8 @@ class OpenCvCamera:
     """Grabs frames on a thread between :meth:`start` and :meth:`stop`.
 
     Each frame is stamped with the host's monotonic clock when it was read [s]; the
-    tracker aligns video time with the excitation through the sync LED.
+    tracker aligns video time with the excitation through the sync LED. A video file as
+    the source plays at its own frame rate, as a camera would deliver it.
     """
 
     def __init__(self, source: int | str, fps: float | None = None, width: int | None = None, height: int | None = None):
@@ -34,6 +36,7 @@ class OpenCvCamera:
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
         self._error: str | None = None
+        self._paced = isinstance(source, str) and Path(source).is_file()
 
     def start(self) -> None:
         self._frames = []
@@ -56,7 +59,10 @@ class OpenCvCamera:
         self._capture.release()
 
     def _grab(self) -> None:
+        started = time.monotonic()
         while self._running.is_set():
+            if self._paced:
+                time.sleep(max(0.0, started + len(self._frames) / self.fps - time.monotonic()))
             ok, image = self._capture.read()
             now = time.monotonic()
             if not ok:

@@ -59,7 +59,13 @@ class DeenergiseFailed(RuntimeError):
 
 @dataclass
 class Rig:
-    """Instruments and calibration of one bench (``kind`` ``bench``) or of the twin (``sim``)."""
+    """Instruments and calibration of one bench (``kind`` ``bench``) or of the twin (``sim``).
+
+    ``before_trial`` runs just before the supply output goes on (the twin puts the
+    capsule back on its start mark); ``truth(t0, t1)`` gives the twin's true
+    trajectory rows (t [s], X_c [m], X_r [m], force [N]); ``twin`` holds the simulated
+    devices and world by name (empty on the bench).
+    """
 
     kind: str
     pwm: PwmSource
@@ -72,6 +78,7 @@ class Rig:
     before_trial: Callable[[], None] | None = None
     truth: Callable[[float, float], np.ndarray] | None = None
     closers: list[Callable[[], None]] = field(default_factory=list)
+    twin: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._safe_lock = threading.Lock()

@@ -1,0 +1,68 @@
+"""Everything a campaign needs, put together: rig, store, tracker, model, report, engine.
+
+Shared by the command line and the REST API so both run campaigns the same way.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from rig.assemble import build_rig, coil_calibration
+from rig.compare import build_report
+from rig.config import RigConfig
+from rig.plan import Plan, expand
+from rig.prediction import ModelPredictor
+from rig.rig import Rig
+from rig.runner import CampaignEngine
+from rig.safety import check_plan
+from rig.store import RunStore
+from rig.tracker import VideoTracker
+
+DATA_ENV = "CAPSULE_RIG_DATA"
+
+
+def default_data_dir() -> Path:
+    """``$CAPSULE_RIG_DATA`` or ``./runs``."""
+    return Path(os.environ.get(DATA_ENV, "runs"))
+
+
+def check_before_connecting(plan: Plan, config: RigConfig) -> None:
+    """The safety check with the configured coil and limits, before any instrument is opened."""
+    check_plan(expand(plan), coil_calibration(config), config.limits)
+
+
+@dataclass
+class Session:
+    """A connected rig with its engine; close it to release the instruments."""
+
+    rig: Rig
+    store: RunStore
+    engine: CampaignEngine
+    predictor: ModelPredictor
+
+    def close(self) -> None:
+        self.rig.close()
+
+    def __enter__(self) -> "Session":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def open_session(kind: str, config: RigConfig, data_dir: str | Path) -> Session:
+    """Connect the rig (``sim`` or ``bench``) and build its engine over the data folder."""
+    store = RunStore(data_dir)
+    store.reconcile()
+    rig = build_rig(kind, config)
+    try:
+        predictor = ModelPredictor(rig.model_params)
+        tracker = VideoTracker(marker_mm=float(rig.description.get("marker_mm", 10.0)))
+        engine = CampaignEngine(rig, store, tracker, predictor,
+                                report=lambda campaign_id: str(build_report(store, campaign_id, predictor)))
+    except BaseException:
+        rig.close()
+        raise
+    return Session(rig, store, engine, predictor)

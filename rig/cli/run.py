@@ -1,0 +1,222 @@
+"""``capsule-rig run``, ``capsule-rig demo`` and ``capsule-rig runs list|show|export``."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from rig.campaign import check_before_connecting, default_data_dir, open_session
+from rig.config import ConfigError, load_rig_config
+from rig.events import CampaignEvent
+from rig.plan import PlanError, load_plan
+from rig.safety import PlanRefused
+from rig.store import RunStore, UnknownCampaign
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+DEMO_PLAN = "fig15a.toml"
+EXIT_STATES = {"completed": 0, "failed": 1, "aborted": 3}
+
+
+def _error(message: str) -> int:
+    print(f"capsule-rig: error: {message}", file=sys.stderr)
+    return 2
+
+
+class ProgressPrinter:
+    """One line per trial: the setting when it starts, its result when it ends."""
+
+    def __init__(self, total: int, stream=sys.stdout):
+        self.total = total
+        self.stream = stream
+        self.live = stream.isatty()
+        self._lock = threading.Lock()
+
+    def __call__(self, event: CampaignEvent) -> None:
+        d = event.data
+        with self._lock:
+            if event.kind == "trial_started":
+                self._head = (f"trial {d['trial'] + 1:>3}/{self.total}  T = {d['period_ms']:6.2f} ms  D = {d['duty']:.3f}  "
+                              f"P_d = {d['force_mN']:5.2f} mN  ({d['voltage_V']:.2f} V)")
+                self._write(self._head + "  running", final=False)
+            elif event.kind == "trial_progress" and self.live:
+                self._write(f"{self._head}  {d['elapsed_s']:4.1f}/{d['duration_s']:.1f} s", final=False)
+            elif event.kind == "trial_finished":
+                if d["status"] == "ok":
+                    tail = (f"v = {d['velocity_mm_s']:6.2f} ± {d['velocity_uncertainty_mm_s']:.2f} mm/s  "
+                            f"model {d['model_velocity_mm_s']:6.2f} mm/s")
+                else:
+                    tail = f"{d['status'].upper()}: {d['message']}"
+                self._write(f"{getattr(self, '_head', 'trial')}  {tail}", final=True)
+            elif event.kind == "fault":
+                self._write(f"FAULT: {d.get('message')}", final=True)
+
+    def _write(self, text: str, final: bool) -> None:
+        if self.live:
+            self.stream.write("\r\x1b[K" + text + ("\n" if final else ""))
+        elif final:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+def _result_table(results: list[dict]) -> str:
+    head = f"{'trial':>5} {'rep':>3} {'T [ms]':>8} {'D':>6} {'P_d [mN]':>8} {'v [mm/s]':>9} {'± [mm/s]':>8} {'model':>7} {'impact':>6}  status"
+    lines = [head]
+    for r in results:
+        def num(key, fmt):
+            return format(r[key], fmt) if r.get(key) is not None else "–"
+        lines.append(
+            f"{r['trial']:>5} {r['repeat']:>3} {num('actual_period_ms', '8.3f'):>8} {num('actual_duty', '6.3f'):>6} "
+            f"{r['force_mN']:>8.2f} {num('velocity_mm_s', '9.3f'):>9} {num('velocity_uncertainty_mm_s', '8.3f'):>8} "
+            f"{num('model_velocity_mm_s', '7.3f'):>7} {('yes' if r['model_impacting'] else 'no') if r.get('model_impacting') is not None else '–':>6}  {r['status']}"
+        )
+    return "\n".join(lines)
+
+
+def _terminate(signum, frame) -> None:
+    raise SystemExit(128 + signum)
+
+
+def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None) -> int:
+    """Load, check, connect, run, report; returns the exit code."""
+    try:
+        plan = load_plan(plan_path)
+        config = load_rig_config(config_path)
+        if rig_kind == "bench":
+            config.require_bench()
+        check_before_connecting(plan, config)
+    except PlanRefused as refused:
+        print(f"capsule-rig: error: {refused}", file=sys.stderr)
+        print("nothing was started.", file=sys.stderr)
+        return 2
+    except (PlanError, ConfigError) as error:
+        return _error(str(error))
+    data_dir = Path(out) if out else default_data_dir()
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        try:
+            session = open_session(rig_kind, config, data_dir)
+        except Exception as error:
+            return _error(f"cannot connect the {rig_kind} rig: {error}")
+        with session:
+            trials = session.engine.prepare(plan)
+            print(f"campaign {plan.name!r}: {len(trials)} trial(s) on the {rig_kind} rig; data in {data_dir}")
+            printer = ProgressPrinter(len(trials))
+            unsubscribe = session.engine.events.subscribe(printer)
+            started = time.monotonic()
+            try:
+                status = session.engine.run(plan)
+            except KeyboardInterrupt:
+                session.engine.events.drain()
+                print("\ninterrupted: PWM stopped, supply output off; campaign marked aborted.", file=sys.stderr)
+                return 130
+            except SystemExit as exit_:
+                session.engine.events.drain()
+                print("terminated: PWM stopped, supply output off; campaign marked aborted.", file=sys.stderr)
+                return int(exit_.code or 143)
+            session.engine.events.drain()
+            unsubscribe()
+            print()
+            print(_result_table(status.results))
+            print()
+            print(f"campaign {status.campaign_id}: {status.state} ({status.message}) in {time.monotonic() - started:.0f} s")
+            print(f"recording: {status.mcap_path}")
+            if status.report_path:
+                print(f"report:    {status.report_path}")
+            print(f"index:     {session.store.index_path}")
+            return EXIT_STATES.get(status.state, 1)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    return run_campaign(args.plan, args.rig, args.config, args.out)
+
+
+def _demo(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    plan = EXAMPLES / DEMO_PLAN
+    if not plan.exists():
+        return _error(f"the demo plan {plan} is missing (run from a source checkout installed with pip install -e .)")
+    print(f"demo: {plan.name} (the paper's Fig. 15a sweep) on the digital twin")
+    return run_campaign(str(plan), "sim", None, args.out)
+
+
+def _store(args: argparse.Namespace) -> RunStore:
+    return RunStore(Path(args.out) if args.out else default_data_dir())
+
+
+def _runs_list(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    store = _store(args)
+    store.reconcile()
+    rows = store.campaigns(args.limit)
+    if not rows:
+        print(f"no campaigns in {store.root}")
+        return 0
+    print(f"{'id':<48} {'state':<10} {'trials':>7}  name")
+    for row in rows:
+        done = len(store.trials(row.id))
+        print(f"{row.id:<48} {row.state:<10} {done:>3}/{row.trials_planned:<3}  {row.name}")
+    return 0
+
+
+def _runs_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    store = _store(args)
+    try:
+        row = store.campaign(args.id)
+    except (ValueError, UnknownCampaign) as error:
+        return _error(str(error))
+    print(f"campaign {row.id}: {row.name} on the {row.rig} rig")
+    print(f"state:     {row.state}{' (' + row.message + ')' if row.message else ''}")
+    print(f"recording: {row.mcap_path}")
+    if row.report_path:
+        print(f"report:    {row.report_path}")
+    print()
+    print(_result_table(store.trials(row.id)))
+    return 0
+
+
+def _runs_export(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    store = _store(args)
+    try:
+        text = store.export_csv(args.id)
+        store.campaign(args.id)
+    except (ValueError, UnknownCampaign) as error:
+        return _error(str(error))
+    if args.csv in (None, "-"):
+        sys.stdout.write(text)
+    else:
+        Path(args.csv).write_text(text, encoding="utf-8")
+        print(f"wrote {args.csv}")
+    return 0
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    run = commands.add_parser("run", help="run a campaign plan on the bench or the twin",
+                              description="Run a campaign plan (TOML or JSON) with a live progress line per trial.")
+    run.add_argument("plan", help="plan file (.toml or .json)")
+    run.add_argument("--rig", choices=("sim", "bench"), required=True, help="the digital twin or the bench")
+    run.add_argument("--config", help="rig configuration file (TOML); required for --rig bench")
+    run.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
+    run.set_defaults(handler=_run)
+
+    demo = commands.add_parser("demo", help="run the Fig. 15a period sweep on the digital twin",
+                               description="Run examples/fig15a.toml on the twin and print where the report is.")
+    demo.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
+    demo.set_defaults(handler=_demo)
+
+    runs = commands.add_parser("runs", help="recorded campaigns: list, show, export",
+                               description="Browse the run index of a data folder.")
+    runs_commands = runs.add_subparsers(dest="runs_command", required=True, metavar="COMMAND")
+    listing = runs_commands.add_parser("list", help="campaigns, newest first")
+    listing.add_argument("--limit", type=int, default=50)
+    show = runs_commands.add_parser("show", help="one campaign and its trials")
+    show.add_argument("id")
+    export = runs_commands.add_parser("export", help="a campaign's trials as CSV")
+    export.add_argument("id")
+    export.add_argument("--csv", nargs="?", const="-", default="-", metavar="FILE", help="write to FILE (default stdout)")
+    for sub, handler in ((listing, _runs_list), (show, _runs_show), (export, _runs_export)):
+        sub.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
+        sub.set_defaults(handler=handler)
