@@ -1,5 +1,13 @@
-"""Exact event-driven capsule model (paper eqs. 1-13): simulation, steady states, sweeps, maps."""
+"""Exact event-driven capsule model (paper eqs. 1-13): simulation, steady states, sweeps and maps.
 
+The public state vector is x = (Xm, Vm, Xc, Vc) [m, m/s, m, m/s] at phase 0 of the
+forcing; the kernels work on u = (Xr, Vr, Xc, Vc) and the stroboscopic map on
+z = (Xr, Vr, Vc) (see ``sim_bench.model.modes``).  Per-mode closed-form
+propagation, flow Jacobians and saltation matrices are in ``modes``; event
+location on the closed form in ``events``; the period kernel in ``stepper``.
+"""
+
+from sim_bench.model.simulate import Event, SimulationResult, simulate
 from sim_bench.model.steady_state import SteadyState, steady_state
 
-__all__ = ["SteadyState", "steady_state"]
+__all__ = ["Event", "SimulationResult", "SteadyState", "simulate", "steady_state"]

@@ -201,6 +201,8 @@ def flow_jacobian(p, contact, slip, fe, dt, jac):
     """``jac`` = d z(dt) / d z(0) of a mode for the reduced state z = (Xr, Vr, Vc).
 
     The flow is affine in z, so this 3x3 matrix is exact for any starting state.
+    A stuck capsule is held at Vc = 0 (the constrained Filippov flow), so its Vc
+    row is zero: a perturbation of Vc dies at the stick it returns to.
     """
     stiffness, offset, xeq, alpha, w0sq, rate = mode_coefficients(p, contact, slip, fe)
     ec, es = damped_basis(dt, alpha, w0sq)
@@ -213,11 +215,12 @@ def flow_jacobian(p, contact, slip, fe, dt, jac):
     if slip == STICK:
         jac[2, 0] = 0.0
         jac[2, 1] = 0.0
+        jac[2, 2] = 0.0
     else:
         ratio = p[P_MM] / p[P_MTOT]
         jac[2, 0] = -ratio * jac[1, 0]
         jac[2, 1] = ratio * (1.0 - jac[1, 1])
-    jac[2, 2] = 1.0
+        jac[2, 2] = 1.0
 
 
 @njit(cache=True)

@@ -52,8 +52,11 @@ from sim_bench.model.stepper import (
 N_OUT = 18
 
 NEWTON_WARMUP = 6
-NEWTON_ITERATIONS = 12
+NEWTON_ITERATIONS = 10
 NEWTON_ATTEMPT_BELOW = 0.05
+# a period-n closure counts only when every shorter closure error is this much larger,
+# so a slowly rotating transient is not mistaken for a period-n orbit
+CLOSURE_SEPARATION = 1e3
 
 
 @njit(cache=True)
@@ -123,10 +126,16 @@ def _spectral_radius(jac):
 
 @njit(cache=True)
 def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermediate):
-    """Newton on P^n(z) = z from z_start; returns (found, residual, displacement)."""
+    """Newton on P^n(z) = z from z_start; returns (found, residual, displacement).
+
+    Gives up as soon as an iteration fails to halve the residual: the map is only
+    piecewise smooth, and a stalled Newton iteration is cheaper to abandon than to
+    continue.
+    """
     z = z_start.copy()
     zn = np.empty(3)
     a = np.empty((3, 3))
+    previous = np.inf
     for _ in range(NEWTON_ITERATIONS):
         status, dxc = run_periods(p, period, duty, force, z, n, zn, stats, jac, intermediate)
         if status != OK:
@@ -135,6 +144,9 @@ def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermed
         if res < tol:
             z_fix[:] = z
             return True, res, dxc
+        if res > 0.5 * previous:
+            return False, res, 0.0
+        previous = res
         for i in range(3):
             for j in range(3):
                 a[i, j] = jac[i, j] - (1.0 if i == j else 0.0)
@@ -169,16 +181,16 @@ def _write(out, z, xc, dxc, mult, converged, periods, residual, stats, rho, newt
 
 
 @njit(cache=True)
-def _write_history_orbit(out, hist_z, hist_xc, hist_stats, k, n, converged, residual):
-    """Results for the orbit made of the last n plain periods ending at period k."""
-    hsize = hist_z.shape[0]
-    start = (k - n) % hsize
+def _measure_orbit(p, period, duty, force, z, n, xc, converged, periods, residual, newton, out, max_mult):
+    """Write the results for the orbit of n periods starting at z (capsule at xc)."""
     stats = np.zeros(N_STATS)
-    new_stats(stats, hist_z[start, 0])
-    for m in range(1, n + 1):
-        merge_stats(stats, hist_stats[(k - n + m) % hsize])
-    dxc = hist_xc[k % hsize] - hist_xc[start]
-    _write(out, hist_z[start], hist_xc[start], dxc, n, converged, k, residual, stats, np.nan, False)
+    jac = np.eye(3)
+    z_end = np.zeros(3)
+    intermediate = np.zeros((max(n, max_mult), 3))
+    status, dxc = run_periods(p, period, duty, force, z, n, z_end, stats, jac, intermediate)
+    rho = _spectral_radius(jac)
+    _write(out, z, xc, dxc, n, converged, periods, residual, stats, rho, newton)
+    out[O_STATUS] = status
 
 
 @njit(cache=True)
@@ -186,37 +198,36 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
     """Steady orbit reached from u0 = (Xr, Vr, Xc, Vc) at phase 0; results into ``out`` (see O_*).
 
     Plain iteration stops at the smallest n <= max_mult with |z_k - z_{k-n}| < tol
-    (scaled max-norm).  With ``accelerate``, Newton on P^n is tried once the
-    iterates are within NEWTON_ATTEMPT_BELOW of closing, at growing intervals
-    after failures.
+    (scaled max-norm) while every shorter closure error is CLOSURE_SEPARATION
+    times larger.  With ``accelerate``, Newton on P^n is tried once the
+    iterates are within NEWTON_ATTEMPT_BELOW of closing, every NEWTON_WARMUP
+    periods; an unstable period-n fixed point makes later attempts look for 2n.
+    The measures come from one final pass over the orbit.
     """
     hsize = max_mult + 1
     hist_z = np.zeros((hsize, 3))
     hist_xc = np.zeros(hsize)
-    hist_stats = np.zeros((hsize, N_STATS))
     u = u0.copy()
     mode = np.zeros(2, dtype=np.int64)
     initial_mode(p, u, mode)
     hist_z[0, 0], hist_z[0, 1], hist_z[0, 2] = u[0], u[1], u[3]
     hist_xc[0] = u[2]
-    part = np.zeros(N_STATS)
+    no_stats = np.zeros(0)
     jac = np.eye(3)
     dummy_seg = np.zeros((0, 8))
     dummy_ev = np.zeros((0, 4))
     counts = np.zeros(2, dtype=np.int64)
     z_fix = np.zeros(3)
-    z_end = np.zeros(3)
     orbit_stats = np.zeros(N_STATS)
     intermediate = np.zeros((max_mult, 3))
     next_attempt = NEWTON_WARMUP
-    attempt_gap = NEWTON_WARMUP
+    min_n = 1
     out[:] = 0.0
     best_n = 1
     best_r = np.inf
     for k in range(1, max_periods + 1):
-        new_stats(part, u[0])
         status = advance_period(
-            p, period, duty, force, u, mode, 0.0, period, part, jac, False, False, dummy_seg, dummy_ev, counts
+            p, period, duty, force, u, mode, 0.0, period, no_stats, jac, False, False, dummy_seg, dummy_ev, counts
         )
         if status != OK:
             out[O_STATUS] = status
@@ -225,34 +236,41 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
         slot = k % hsize
         hist_z[slot, 0], hist_z[slot, 1], hist_z[slot, 2] = u[0], u[1], u[3]
         hist_xc[slot] = u[2]
-        hist_stats[slot, :] = part
         best_n = 1
         best_r = np.inf
+        smallest_shorter = np.inf
         for n in range(1, min(max_mult, k) + 1):
             r = distance(p, hist_z[slot], hist_z[(k - n) % hsize])
-            if r < tol:
-                _write_history_orbit(out, hist_z, hist_xc, hist_stats, k, n, True, r)
+            if r < tol and smallest_shorter > CLOSURE_SEPARATION * r:
+                start = (k - n) % hsize
+                _measure_orbit(p, period, duty, force, hist_z[start], n, hist_xc[start], True, k, r, False, out, max_mult)
                 return
             if r < 0.1 * best_r:
                 best_n, best_r = n, r
+            smallest_shorter = min(smallest_shorter, r)
         if accelerate and k >= next_attempt and best_r < NEWTON_ATTEMPT_BELOW:
-            n = best_n
+            n = max(best_n, min_n)
             found, res, dxc = _newton(p, period, duty, force, hist_z[slot], n, tol, z_fix, orbit_stats, jac, intermediate)
             if found:
-                rho = _spectral_radius(jac)
-                d_now = distance(p, hist_z[slot], z_fix)
-                d_before = distance(p, hist_z[(k - n) % hsize], z_fix)
-                if rho < 1.0 and d_now <= d_before:
-                    mult = n
-                    for d in range(1, n):
-                        if n % d == 0 and distance(p, intermediate[d - 1], z_fix) < tol:
-                            mult = d
-                            break
-                    if mult != n:
-                        status, dxc = run_periods(p, period, duty, force, z_fix, mult, z_end, orbit_stats, jac, intermediate)
-                        res = distance(p, z_end, z_fix)
+                mult = n
+                for d in range(1, n):
+                    if n % d == 0 and distance(p, intermediate[d - 1], z_fix) < tol:
+                        mult = d
+                        break
+                if mult != n:
+                    _measure_orbit(p, period, duty, force, z_fix, mult, u[2], True, k, res, True, out, max_mult)
+                    rho = out[O_RHO]
+                else:
+                    rho = _spectral_radius(jac)
                     _write(out, z_fix, u[2], dxc, mult, True, k, res, orbit_stats, rho, True)
+                d_now = distance(p, hist_z[slot], z_fix)
+                d_before = distance(p, hist_z[(k - mult) % hsize], z_fix)
+                if rho < 1.0 and d_now <= d_before:
                     return
-            attempt_gap *= 2
-            next_attempt = k + attempt_gap
-    _write_history_orbit(out, hist_z, hist_xc, hist_stats, max_periods, best_n, False, best_r)
+                out[:] = 0.0
+                if rho >= 1.0 and 2 * mult <= max_mult:
+                    # an unstable period-n orbit: the attractor has a longer period
+                    min_n = 2 * mult
+            next_attempt = k + NEWTON_WARMUP
+    start = (max_periods - best_n) % hsize
+    _measure_orbit(p, period, duty, force, hist_z[start], best_n, hist_xc[start], False, max_periods, best_r, False, out, max_mult)
