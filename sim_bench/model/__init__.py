@@ -4,10 +4,24 @@ The public state vector is x = (Xm, Vm, Xc, Vc) [m, m/s, m, m/s] at phase 0 of t
 forcing; the kernels work on u = (Xr, Vr, Xc, Vc) and the stroboscopic map on
 z = (Xr, Vr, Vc) (see ``sim_bench.model.modes``).  Per-mode closed-form
 propagation, flow Jacobians and saltation matrices are in ``modes``; event
-location on the closed form in ``events``; the period kernel in ``stepper``.
+location on the closed form in ``events``; the period kernel in ``stepper``;
+the stroboscopic map and its Newton acceleration in ``stroboscopic``.
 """
 
+from sim_bench.model.maps import MapResult, map
 from sim_bench.model.simulate import Event, SimulationResult, simulate
 from sim_bench.model.steady_state import SteadyState, steady_state
+from sim_bench.model.sweep import SolutionTable, SweepResult, sweep
 
-__all__ = ["Event", "SimulationResult", "SteadyState", "simulate", "steady_state"]
+__all__ = [
+    "Event",
+    "MapResult",
+    "SimulationResult",
+    "SolutionTable",
+    "SteadyState",
+    "SweepResult",
+    "map",
+    "simulate",
+    "steady_state",
+    "sweep",
+]

@@ -1,0 +1,446 @@
+"""``capsule-rig model point|sweep|map``: the capsule model from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from rig.cli.groups import subgroup
+
+
+class ArgumentError(Exception):
+    """A bad command-line value; the message names the argument."""
+
+
+def parse_number(text: str, name: str) -> float:
+    """A finite float from ``text``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise ArgumentError(f"{name}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ArgumentError(f"{name}: {text!r} is not a finite number")
+    return value
+
+
+def parse_values(text: str, name: str, allow_range: bool = True) -> np.ndarray:
+    """One number, or an inclusive ``start:stop:step`` range, as an array."""
+    parts = text.split(":")
+    if len(parts) == 1:
+        return np.array([parse_number(text, name)])
+    if not allow_range:
+        raise ArgumentError(f"{name}: expected one number, got the range {text!r}")
+    if len(parts) != 3:
+        raise ArgumentError(f"{name}: {text!r} is neither a number nor start:stop:step")
+    start, stop, step = (parse_number(p, name) for p in parts)
+    if step <= 0:
+        raise ArgumentError(f"{name}: step must be > 0 in {text!r}")
+    if stop < start:
+        raise ArgumentError(f"{name}: empty range {text!r} (stop < start)")
+    count = int(math.floor((stop - start) / step + 1e-9)) + 1
+    return start + step * np.arange(count)
+
+
+def check_excitation(name: str, values: np.ndarray) -> None:
+    """Range checks of one excitation argument (user units)."""
+    for v in values:
+        if name == "--period-ms" and not v > 0:
+            raise ArgumentError(f"--period-ms: {v:g} must be > 0 ms")
+        if name == "--duty" and not 0 < v < 1:
+            raise ArgumentError(f"--duty: {v:g} outside the allowed range (0, 1)")
+        if name == "--force-mN" and v < 0:
+            raise ArgumentError(f"--force-mN: {v:g} must be >= 0 mN")
+
+
+def excitation_values(args, allow_range: bool) -> dict[str, np.ndarray]:
+    """Validated period_ms, duty, force_mN arrays from the arguments."""
+    values = {}
+    for option, attr in (("--period-ms", "period_ms"), ("--duty", "duty"), ("--force-mN", "force_mN")):
+        arr = parse_values(getattr(args, attr), option, allow_range)
+        check_excitation(option, arr)
+        values[attr] = arr
+    return values
+
+
+def load_params(path: str | None):
+    """ModelParams from ``--params`` (Table 2 when None)."""
+    from pydantic import ValidationError
+
+    from sim_bench.params import ModelParams
+
+    if path is None:
+        return ModelParams()
+    try:
+        return ModelParams.load(path)
+    except FileNotFoundError:
+        raise ArgumentError(f"--params: no such file {path!r}") from None
+    except json.JSONDecodeError as exc:
+        raise ArgumentError(f"--params: {path!r} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        field = ".".join(str(x) for x in err["loc"]) or "?"
+        raise ArgumentError(f"--params: field {field!r} = {err.get('input')!r}: {err['msg']}") from None
+    except (OSError, TypeError, AttributeError) as exc:
+        raise ArgumentError(f"--params: cannot read {path!r}: {exc}") from None
+
+
+def _check_output(path: str | None, option: str) -> None:
+    if path is not None and not Path(path).resolve().parent.is_dir():
+        raise ArgumentError(f"{option}: directory of {path!r} does not exist")
+
+
+def _progress_bar(total: int, args):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="pt", file=sys.stderr, disable=args.no_progress, dynamic_ncols=True)
+
+
+def _bool(v) -> str:
+    return "true" if bool(v) else "false"
+
+
+def point_record(state, period_ms: float, duty: float, force_mN: float) -> dict:
+    """The JSON / CSV record of one steady state, in user units."""
+    return {
+        "period_ms": period_ms,
+        "duty": duty,
+        "force_mN": force_mN,
+        "velocity_mm_s": state.velocity * 1e3,
+        "max_force_mN": state.max_force * 1e3,
+        "period_multiplicity": state.multiplicity,
+        "touches_k1": state.touches_k1,
+        "touches_k2": state.touches_k2,
+        "capsule_sticks": state.capsule_sticks,
+        "converged": state.converged,
+        "xr_min_mm": state.xr_min * 1e3,
+        "xr_max_mm": state.xr_max * 1e3,
+        "periods": state.periods,
+        "residual": state.residual,
+    }
+
+
+def run_point(args, parser) -> int:
+    """``model point``: one steady state."""
+    from sim_bench.model import steady_state
+    from sim_bench.params import Excitation
+
+    values = excitation_values(args, allow_range=False)
+    params = load_params(args.params)
+    period_ms, duty, force_mN = (float(values[k][0]) for k in ("period_ms", "duty", "force_mN"))
+    state = steady_state(params, Excitation(period=period_ms * 1e-3, duty=duty, force=force_mN * 1e-3))
+    record = point_record(state, period_ms, duty, force_mN)
+    if args.json:
+        print(json.dumps(record))
+    else:
+        print(f"T = {period_ms:g} ms, D = {duty:g}, P_d = {force_mN:g} mN")
+        print(f"V_avg = {record['velocity_mm_s']:.6g} mm/s, A_f = {record['max_force_mN']:.6g} mN")
+        print(
+            f"period-{state.multiplicity} orbit, touches k1: {_bool(state.touches_k1)}, "
+            f"touches k2: {_bool(state.touches_k2)}, capsule sticks: {_bool(state.capsule_sticks)}"
+        )
+        status = "converged" if state.converged else f"NOT converged: {state.message}"
+        print(f"{status} after {state.periods} periods (residual {state.residual:.2e})")
+    return 0
+
+
+SWEEP_COLUMNS = (
+    "branch",
+    "period_ms",
+    "duty",
+    "force_mN",
+    "velocity_mm_s",
+    "max_force_mN",
+    "period_multiplicity",
+    "touches_k1",
+    "touches_k2",
+    "capsule_sticks",
+    "converged",
+    "xr_min_mm",
+    "xr_max_mm",
+)
+USER_UNITS = {"period": ("period_ms", 1e3, "period T [ms]"), "duty": ("duty", 1.0, "duty D [-]"), "force": ("force_mN", 1e3, "force P_d [mN]")}
+
+
+def _write_csv(path: str, columns, rows) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow(_bool(v) if isinstance(v, (bool, np.bool_)) else v for v in row)
+
+
+def sweep_rows(result):
+    """CSV rows (SWEEP_COLUMNS order) of a sweep, per branch and point."""
+    for branch, table in result.branches.items():
+        for i in range(result.values.size):
+            ex = result.excitation(i)
+            yield (
+                branch,
+                repr(round(ex.period * 1e3, 12)),
+                repr(round(ex.duty, 12)),
+                repr(round(ex.force * 1e3, 12)),
+                repr(float(table.velocity[i] * 1e3)),
+                repr(float(table.max_force[i] * 1e3)),
+                int(table.multiplicity[i]),
+                bool(table.touches_k1[i]),
+                bool(table.touches_k2[i]),
+                bool(table.capsule_sticks[i]),
+                bool(table.converged[i]),
+                repr(float(table.xr_min[i] * 1e3)),
+                repr(float(table.xr_max[i] * 1e3)),
+            )
+
+
+def plot_sweep(result, path: str) -> None:
+    """V_avg and A_f against the swept parameter, one series per branch (cf. Fig. 3a-b)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    _, scale, label = USER_UNITS[result.parameter]
+    x = result.values * scale
+    styles = {
+        "rest": dict(ls="none", marker="o", ms=2.5, color="tab:blue"),
+        "forward": dict(ls="-", lw=1.2, color="tab:orange"),
+        "backward": dict(ls="--", lw=1.2, color="tab:green"),
+    }
+    fig, (ax_v, ax_f) = plt.subplots(2, 1, sharex=True, figsize=(7, 6), constrained_layout=True)
+    for branch, table in result.branches.items():
+        ax_v.plot(x, table.velocity * 1e3, label=branch, **styles[branch])
+        ax_f.plot(x, table.max_force * 1e3, label=branch, **styles[branch])
+    ax_v.set_ylabel("V_avg [mm/s]")
+    ax_f.set_ylabel("A_f [mN]")
+    ax_f.set_xlabel(label)
+    fixed = ", ".join(
+        f"{USER_UNITS[k][0]} = {v * USER_UNITS[k][1]:g}" for k, v in result.fixed.items()
+    )
+    ax_v.set_title(f"Steady states, {fixed}")
+    for ax in (ax_v, ax_f):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run_sweep(args, parser) -> int:
+    """``model sweep``: one swept excitation parameter, three branches."""
+    from sim_bench.model import sweep
+
+    values = excitation_values(args, allow_range=True)
+    ranged = [k for k, v in values.items() if v.size > 1 or ":" in getattr(args, k)]
+    if len(ranged) != 1:
+        raise ArgumentError(
+            "--period-ms/--duty/--force-mN: exactly one must be a start:stop:step range, "
+            f"got {len(ranged)}"
+        )
+    branches = tuple(b.strip() for b in args.branches.split(",") if b.strip())
+    bad = [b for b in branches if b not in ("rest", "forward", "backward")]
+    if bad or not branches:
+        raise ArgumentError(f"--branches: {args.branches!r}; allowed: rest, forward, backward")
+    _check_output(args.out, "--out")
+    _check_output(args.plot, "--plot")
+    params = load_params(args.params)
+    key = ranged[0]
+    period = values["period_ms"] * 1e-3
+    duty = values["duty"]
+    force = values["force_mN"] * 1e-3
+    kwargs = {"period": period if key == "period_ms" else float(period[0]),
+              "duty": duty if key == "duty" else float(duty[0]),
+              "force": force if key == "force_mN" else float(force[0])}
+    n_points = values[key].size
+    with _progress_bar(n_points * len(branches), args) as bar:
+        result = sweep(params, branches=branches, progress=bar.update, **kwargs)
+    if args.out:
+        _write_csv(args.out, SWEEP_COLUMNS, sweep_rows(result))
+    if args.plot:
+        plot_sweep(result, args.plot)
+    rest = result.branches[branches[0]]
+    best = int(np.nanargmax(rest.velocity))
+    print(
+        f"{n_points} points x {len(branches)} branches; fastest on {branches[0]}: "
+        f"{rest.velocity[best] * 1e3:.4g} mm/s at {USER_UNITS[result.parameter][0]} = "
+        f"{result.values[best] * USER_UNITS[result.parameter][1]:g}; "
+        f"not converged: {sum(int((~t.converged).sum()) for t in result.branches.values())}"
+    )
+    return 0
+
+
+MAP_COLUMNS = (
+    "period_ms",
+    "duty",
+    "force_mN",
+    "velocity_mm_s",
+    "max_force_mN",
+    "period_multiplicity",
+    "touches_k1",
+    "touches_k2",
+    "capsule_sticks",
+    "impacting",
+    "converged",
+)
+
+
+def map_rows(result):
+    """CSV rows (MAP_COLUMNS order), duty-major."""
+    t = result.table
+    for i, duty in enumerate(result.duties):
+        for j, period in enumerate(result.periods):
+            yield (
+                repr(round(period * 1e3, 12)),
+                repr(round(float(duty), 12)),
+                repr(round(result.force * 1e3, 12)),
+                repr(float(t.velocity[i, j] * 1e3)),
+                repr(float(t.max_force[i, j] * 1e3)),
+                int(t.multiplicity[i, j]),
+                bool(t.touches_k1[i, j]),
+                bool(t.touches_k2[i, j]),
+                bool(t.capsule_sticks[i, j]),
+                bool(t.impacting[i, j]),
+                bool(t.converged[i, j]),
+            )
+
+
+def plot_map(result, path: str) -> None:
+    """V_avg and A_f heat maps over (T, D) with the impacting / non-impacting boundary."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = result.table
+    x = result.periods * 1e3
+    y = result.duties
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True, sharey=True)
+    panels = ((t.velocity * 1e3, "V_avg [mm/s]", "RdBu_r"), (t.max_force * 1e3, "A_f [mN]", "viridis"))
+    for ax, (data, label, cmap) in zip(axes, panels):
+        if cmap == "RdBu_r":
+            lim = float(np.nanmax(np.abs(data))) or 1.0
+            mesh = ax.pcolormesh(x, y, data, shading="nearest", cmap=cmap, vmin=-lim, vmax=lim)
+        else:
+            mesh = ax.pcolormesh(x, y, data, shading="nearest", cmap=cmap)
+        fig.colorbar(mesh, ax=ax, label=label)
+        impacting = t.impacting.astype(float)
+        if x.size > 1 and y.size > 1 and 0 < impacting.mean() < 1:
+            ax.contour(x, y, impacting, levels=[0.5], colors="k", linewidths=1.5)
+        ax.set_xlabel("period T [ms]")
+        ax.set_title(f"{label.split(' ')[0]} at P_d = {result.force * 1e3:g} mN (black: impact boundary)")
+    axes[0].set_ylabel("duty D [-]")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _executor(args):
+    if args.dask is None:
+        return None, None
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ArgumentError("--dask: dask.distributed is not installed (install capsule-rig[dask])") from None
+    try:
+        client = Client(args.dask, timeout=10)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ArgumentError(f"--dask: cannot connect to {args.dask!r}: {exc}") from None
+    return client, client.get_executor()
+
+
+def run_map(args, parser) -> int:
+    """``model map``: steady states over a (period, duty) grid."""
+    from sim_bench.model import map as model_map
+
+    periods = parse_values(args.period_ms, "--period-ms")
+    check_excitation("--period-ms", periods)
+    duties = parse_values(args.duty, "--duty")
+    check_excitation("--duty", duties)
+    force = parse_values(args.force_mN, "--force-mN", allow_range=False)
+    check_excitation("--force-mN", force)
+    workers = None
+    if args.workers is not None:
+        if not args.workers.isdigit() or int(args.workers) < 1:
+            raise ArgumentError(f"--workers: {args.workers!r} must be a whole number >= 1")
+        workers = int(args.workers)
+    _check_output(args.out, "--out")
+    _check_output(args.plot, "--plot")
+    params = load_params(args.params)
+    client, executor = _executor(args)
+    try:
+        with _progress_bar(periods.size * duties.size, args) as bar:
+            result = model_map(
+                params, periods * 1e-3, duties, float(force[0]) * 1e-3,
+                executor=executor, workers=workers, progress=bar.update,
+            )
+    finally:
+        if client is not None:
+            client.close()
+    if args.out:
+        _write_csv(args.out, MAP_COLUMNS, map_rows(result))
+    if args.plot:
+        plot_map(result, args.plot)
+    t = result.table
+    print(
+        f"{duties.size} x {periods.size} map; V_avg {np.nanmin(t.velocity) * 1e3:.4g} .. "
+        f"{np.nanmax(t.velocity) * 1e3:.4g} mm/s; impacting {int(t.impacting.sum())} points; "
+        f"not converged: {int((~t.converged).sum())}"
+    )
+    return 0
+
+
+def _guarded(handler):
+    def run(args, parser) -> int:
+        try:
+            return handler(args, parser)
+        except ArgumentError as exc:
+            print(f"capsule-rig model {args.model_command}: error: {exc}", file=sys.stderr)
+            return 2
+
+    return run
+
+
+def _excitation_arguments(p: argparse.ArgumentParser, ranges: bool) -> None:
+    what = "value or start:stop:step" if ranges else "value"
+    p.add_argument("--period-ms", required=True, metavar="T", help=f"excitation period [ms] ({what})")
+    p.add_argument("--duty", required=True, metavar="D", help=f"duty cycle in (0, 1) ({what})")
+    p.add_argument("--force-mN", required=True, metavar="P", help=f"force amplitude P_d [mN] ({what})")
+    p.add_argument("--params", metavar="FILE", help="model parameter or calibration file (JSON); Table 2 otherwise")
+
+
+def register(commands) -> None:
+    """Add ``model point``, ``model sweep`` and ``model map``."""
+    group = subgroup(commands, "model", "capsule model: steady states, sweeps and (T, D) maps")
+
+    point = group.add_parser("point", help="steady state at one (T, D, P_d)", description="Steady state of the capsule model from rest.")
+    _excitation_arguments(point, ranges=False)
+    point.add_argument("--json", action="store_true", help="print one JSON object")
+    point.set_defaults(handler=_guarded(run_point))
+
+    sweep = group.add_parser(
+        "sweep",
+        help="steady states along T, D or P_d (rest, forward and backward continuation)",
+        description="Exactly one of --period-ms, --duty, --force-mN is a start:stop:step range (stop included).",
+    )
+    _excitation_arguments(sweep, ranges=True)
+    sweep.add_argument("--branches", default="rest,forward,backward", help="comma-separated subset of rest,forward,backward")
+    sweep.add_argument("--out", metavar="CSV", help="write one row per point and branch")
+    sweep.add_argument("--plot", metavar="PNG", help="plot V_avg and A_f against the swept parameter")
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sweep.set_defaults(handler=_guarded(run_sweep))
+
+    grid = group.add_parser(
+        "map",
+        help="steady states over a (T, D) grid, in parallel",
+        description="--period-ms and --duty are values or start:stop:step ranges; every point starts from rest.",
+    )
+    _excitation_arguments(grid, ranges=True)
+    workers = grid.add_mutually_exclusive_group()
+    workers.add_argument("--workers", metavar="N", help="local worker processes (default: one per core)")
+    workers.add_argument("--dask", metavar="ADDRESS", help="dask.distributed scheduler address, e.g. tcp://host:8786")
+    grid.add_argument("--out", metavar="CSV", help="write one row per grid point")
+    grid.add_argument("--plot", metavar="PNG", help="V_avg and A_f heat maps with the impact boundary")
+    grid.add_argument("--no-progress", action="store_true", help="no progress bar")
+    grid.set_defaults(handler=_guarded(run_map))
