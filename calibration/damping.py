@@ -1,0 +1,274 @@
+"""Damping coefficient c from a free-vibration test by the logarithmic decrement.
+
+A block of known mass on the spring is displaced, held and released; a laser sensor
+records its displacement. The record is cleaned (sensor dropouts removed), the release
+found (the largest excursion), and a damped sinusoid with a linear baseline
+x = A exp(-sigma t) cos(omega_d t + phi) + b0 + b1 t is fitted by least squares: its
+baseline removes the sensor's stand-off and drift, and it is the cross-check. On the
+baseline-free record every extremum is located between samples (vertex of a parabola
+through the samples around it). The logarithmic decrement delta is the slope of
+ln|X_j| against the half-cycle index j (times -2), by weighted least squares over all
+extrema above the noise floor; delta over n whole cycles, (1/n) ln(X_0/X_n), is given
+beside it as the paper does. Then zeta = delta / sqrt(4 pi^2 + delta^2) (exact; the
+small-damping form delta / 2 pi beside it), omega_d from the spacing of the extrema,
+omega_n = omega_d / sqrt(1 - zeta^2) and c = 2 m omega_n zeta = m delta omega_d / pi.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from calibration.errors import CalibrationError
+from calibration.result import Estimate, FitResult, data_and_residual_axes
+from calibration.robust import robust_sigma, spikes
+from calibration.table import BenchTable
+
+MIN_SAMPLES = 50
+MIN_CYCLES = 3
+NOISE_FLOOR = 20.0
+"""Extrema smaller than this many noise sigmas are left out of the decrement."""
+
+
+def _crossings(y: np.ndarray, hysteresis: float) -> np.ndarray:
+    """Indices where y has changed sign, ignoring wiggles smaller than ``hysteresis``.
+
+    Each index is the first sample beyond the hysteresis band on the new side.
+    """
+    side = np.sign(y) * (np.abs(y) > hysteresis)
+    beyond = np.flatnonzero(side)
+    sides = side[beyond]
+    return beyond[1:][sides[1:] != sides[:-1]]
+
+
+def _largest_in_half_cycles(y: np.ndarray, crossings: np.ndarray) -> np.ndarray:
+    """Index of the largest |y| between each pair of successive crossings."""
+    return np.array([a + int(np.argmax(np.abs(y[a:b]))) for a, b in zip(crossings[:-1], crossings[1:])], dtype=int)
+
+
+def _local_parabolas(t: np.ndarray, y: np.ndarray, centres: np.ndarray, half_width: int) -> list:
+    """(centre time, coefficients, covariance factor) of a parabola fitted to the samples
+    within ``half_width`` of each centre index."""
+    out = []
+    for i in centres:
+        lo, hi = max(i - half_width, 0), min(i + half_width + 1, y.size)
+        design = np.vander(t[lo:hi] - t[i], 3)
+        coef, *_ = np.linalg.lstsq(design, y[lo:hi], rcond=None)
+        out.append((t[i], coef, np.linalg.inv(design.T @ design)))
+    return out
+
+
+def _extremum_times(parabolas: list) -> np.ndarray:
+    """Sub-sample time of each extremum: the vertex of its parabola (the sample if none)."""
+    times = []
+    for centre, (a, b, _), _ in parabolas:
+        vertex = -b / (2 * a) if a != 0 else 0.0
+        times.append(centre + (vertex if abs(vertex) < 1.0 else 0.0))
+    return np.asarray(times)
+
+
+def _values_at(parabolas: list, times: np.ndarray, noise_variance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each parabola evaluated at the given time: values and their variances."""
+    values, variances = [], []
+    for (centre, coef, factor), time in zip(parabolas, times):
+        row = np.array([(time - centre) ** 2, time - centre, 1.0])
+        values.append(row @ coef)
+        variances.append(noise_variance * row @ factor @ row)
+    return np.asarray(values), np.asarray(variances)
+
+
+def _release(x: np.ndarray, noise: float) -> int:
+    """Index of the last sample before the block leaves its held (largest) excursion."""
+    deviation = x - np.median(x[int(0.7 * x.size):])
+    top = int(np.argmax(np.abs(deviation)))
+    level = np.sign(deviation[top]) * deviation
+    plateau = float(np.median(level[level >= level[top] - 8.0 * noise]))
+    below = np.flatnonzero(level[top:] < plateau - 6.0 * noise)
+    return top + (int(below[0]) - 1 if below.size else 0)
+
+
+def _weighted_line(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Weighted straight line y = p0 + p1 x: coefficients, covariance scaled by the scatter, dof."""
+    design = np.column_stack([np.ones_like(x), x])
+    sw = np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(design * sw[:, None], y * sw, rcond=None)
+    dof = x.size - 2
+    chi2 = float((w * (y - design @ coef) ** 2).sum())
+    covariance = np.linalg.inv((design * w[:, None]).T @ design) * chi2 / dof
+    return coef, covariance, dof
+
+
+def _model(p: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    amplitude, sigma, omega, phase, b0, b1 = p
+    return amplitude * np.exp(-sigma * tau) * np.cos(omega * tau + phase) + b0 + b1 * tau
+
+
+def _jacobian(p: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    amplitude, sigma, omega, phase, _, _ = p
+    decay = np.exp(-sigma * tau)
+    cos, sin = np.cos(omega * tau + phase), np.sin(omega * tau + phase)
+    return np.column_stack([
+        decay * cos,
+        -amplitude * tau * decay * cos,
+        -amplitude * tau * decay * sin,
+        -amplitude * decay * sin,
+        np.ones_like(tau),
+        tau,
+    ])
+
+
+def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_uncertainty: float = 0.0,
+                name: str = "c", source: BenchTable | None = None) -> FitResult:
+    """Damping coefficient [N s/m] from time [s] and displacement [m] of a block of ``mass`` [kg]."""
+    where = f"{source.path}: " if source else ""
+    t = np.asarray(time, dtype=float)
+    x = np.asarray(displacement, dtype=float)
+    if not (mass > 0 and math.isfinite(mass)):
+        raise CalibrationError(f"the vibrating mass must be > 0 kg, got {mass} kg")
+    if mass_uncertainty < 0:
+        raise CalibrationError(f"the mass uncertainty must be >= 0 kg, got {mass_uncertainty} kg")
+    if t.size < MIN_SAMPLES:
+        raise CalibrationError(f"{where}{t.size} samples, at least {MIN_SAMPLES} are needed")
+    if np.any(np.diff(t) <= 0):
+        row = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise CalibrationError(f"{where}time does not increase at sample {row} ({t[row]:g} s after {t[row - 1]:g} s)")
+    dropouts = spikes(x, window=7)
+    t, x = t[~dropouts], x[~dropouts]
+    noise = robust_sigma(np.diff(x, 2)) / math.sqrt(6.0)
+    release = _release(x, noise)
+    tau, y = t[release:] - t[release], x[release:]
+    baseline = float(np.mean(y[y.size // 2:]))
+    crossings = _crossings(y - baseline, 5.0 * noise)
+    if crossings.size < 2 * MIN_CYCLES + 1:
+        raise CalibrationError(
+            f"{where}the record holds {max(crossings.size - 1, 0) / 2:g} cycles of free vibration after the "
+            f"release at {t[release]:g} s, at least {MIN_CYCLES} are needed"
+        )
+    half_period = float(np.median(np.diff(tau[crossings])))
+    omega0 = math.pi / half_period
+    first = y[0] - baseline
+    start = np.array([first, 0.1 / half_period, omega0, 0.0, baseline, 0.0])
+    later = np.abs(y[crossings[2]:crossings[3]] - baseline).max() if crossings.size > 3 else abs(first) / 2
+    start[1] = max(math.log(abs(first) / max(later, 1e-30)) / (2 * half_period), 1e-6)
+    scale = np.array([abs(first), start[1], omega0, 1.0, abs(first), abs(first) / tau[-1]])
+    robust = least_squares(lambda p: _model(p, tau) - y, start, lambda p: _jacobian(p, tau),
+                           loss="soft_l1", f_scale=3 * noise, x_scale=scale)
+    residual = y - _model(robust.x, tau)
+    inliers = np.abs(residual) <= 5.0 * robust_sigma(residual)
+    fit = least_squares(lambda p: _model(p, tau[inliers]) - y[inliers], robust.x,
+                        lambda p: _jacobian(p, tau[inliers]), x_scale=scale)
+    if not fit.success or fit.x[1] <= 0 or fit.x[2] <= 0:
+        raise CalibrationError(f"{where}the damped-sinusoid fit did not converge ({fit.message})")
+    dof_ls = int(inliers.sum()) - fit.x.size
+    s2 = 2.0 * fit.cost / dof_ls
+    cov_ls = np.linalg.inv(fit.jac.T @ fit.jac) * s2
+    sigma_ls, u_sigma_ls = float(fit.x[1]), float(math.sqrt(cov_ls[1, 1]))
+
+    free = y - (fit.x[4] + fit.x[5] * tau)
+    crossings = _crossings(free, 5.0 * noise)
+    samples_per_cycle = 2 * half_period / float(np.median(np.diff(tau)))
+    half_width = max(2, int(round(samples_per_cycle / 16)))
+    parabolas = _local_parabolas(tau, free, _largest_in_half_cycles(free, crossings), half_width)
+    rough_times = _extremum_times(parabolas)
+    rough_values, _ = _values_at(parabolas, rough_times, s2)
+    usable = np.abs(rough_values) > NOISE_FLOOR * math.sqrt(s2)
+    if usable.size:
+        usable &= np.cumsum(~usable) == 0
+    if usable.sum() < 2 * MIN_CYCLES:
+        raise CalibrationError(
+            f"{where}only {usable.sum()} extrema stand {NOISE_FLOOR:g} noise sigmas above the noise, "
+            f"{2 * MIN_CYCLES} ({MIN_CYCLES} cycles) are needed"
+        )
+    rough_times = rough_times[usable]
+    index = np.concatenate([[0.0], np.cumsum(np.rint(np.diff(rough_times) / half_period))])
+    period_coef, period_cov, _ = _weighted_line(index, rough_times, np.ones_like(rough_times))
+    # The extrema of a damped oscillation are evenly spaced. Fitting each parabola around
+    # the sample nearest its time on the fitted grid (not around the noisy largest
+    # sample) and evaluating it there keeps the amplitude linear in the data, unbiased.
+    times = period_coef[0] + period_coef[1] * index
+    nearest = np.clip(np.searchsorted(tau, times), 1, tau.size - 1)
+    nearest -= (times - tau[nearest - 1]) < (tau[nearest] - times)
+    parabolas = _local_parabolas(tau, free, nearest, half_width)
+    values, variances = _values_at(parabolas, times, s2)
+    log_amplitude = np.log(np.abs(values)) + variances / (2.0 * values**2)
+    # weights A^2 / var(A) from the fitted envelope, not from the noisy amplitudes
+    # themselves (that would favour extrema that noise has enlarged and bias delta low)
+    coef, _, _ = _weighted_line(index, log_amplitude, values**2 / variances)
+    envelope = np.exp(coef[0] + coef[1] * index)
+    coef, cov, dof = _weighted_line(index, log_amplitude, envelope**2 / variances)
+    delta, u_delta = float(-2.0 * coef[1]), float(2.0 * math.sqrt(cov[1, 1]))
+    if delta <= 0:
+        raise CalibrationError(f"{where}the oscillation does not decay (logarithmic decrement {delta:g})")
+    omega_d = math.pi / period_coef[1]
+    u_omega_d = omega_d * math.sqrt(period_cov[1, 1]) / period_coef[1]
+    zeta = delta / math.sqrt(4 * math.pi**2 + delta**2)
+    u_zeta = u_delta * 4 * math.pi**2 / (4 * math.pi**2 + delta**2) ** 1.5
+    omega_n = omega_d / math.sqrt(1.0 - zeta**2)
+    c = mass * delta * omega_d / math.pi
+    u_c = c * math.sqrt((u_delta / delta) ** 2 + (u_omega_d / omega_d) ** 2 + (mass_uncertainty / mass) ** 2)
+    peaks = (index - index[0]) % 2 == 0
+    whole = int((index[peaks][-1] - index[0]) // 2)
+    delta_n = float(math.log(abs(values[0]) / abs(values[peaks][-1])) / whole)
+    c_ls = 2.0 * mass * sigma_ls
+    u_c_ls = c_ls * math.sqrt((u_sigma_ls / sigma_ls) ** 2 + (mass_uncertainty / mass) ** 2)
+
+    estimates = [
+        Estimate(name, c, u_c, "N s/m", dof),
+        Estimate("zeta", zeta, u_zeta, "1", dof),
+        Estimate("omega_n", omega_n, u_omega_d, "rad/s", dof),
+    ]
+    details = {
+        "logarithmic_decrement": delta,
+        "logarithmic_decrement_uncertainty": u_delta,
+        "logarithmic_decrement_over_n_cycles": {"n": whole, "delta": delta_n},
+        "zeta_small_damping": delta / (2 * math.pi),
+        "omega_d_rad_s": omega_d,
+        "omega_n_rad_s": omega_n,
+        "mass_kg": mass,
+        "extrema_used": int(values.size),
+        "release_time_s": float(t[release]),
+        "samples_rejected_as_dropouts": int(dropouts.sum() + (~inliers).sum()),
+        "least_squares": {
+            "c": c_ls, "uncertainty": u_c_ls,
+            "zeta": sigma_ls / math.hypot(sigma_ls, fit.x[2]), "omega_d_rad_s": float(fit.x[2]),
+            "offset_m": float(fit.x[4]), "drift_m_per_s": float(fit.x[5]),
+            "residual_sd_m": math.sqrt(s2),
+            "agrees_with_decrement": bool(abs(c - c_ls) <= 2.0 * math.hypot(u_c, u_c_ls)),
+        },
+    }
+
+    def draw(figure) -> None:
+        title = f"{estimates[0].text()},  ζ = {zeta:.5f},  ω_n = {omega_n:.2f} rad/s"
+        top, bottom = data_and_residual_axes(figure, title, source and str(source.path))
+        tau_fine = np.linspace(0, tau[-1], 4000)
+        top.plot(tau, free * 1e3, ".", ms=1.5, color="tab:blue", label="data, baseline removed")
+        top.plot(tau_fine, (_model(fit.x, tau_fine) - fit.x[4] - fit.x[5] * tau_fine) * 1e3, "-", lw=0.7,
+                 color="k", label=f"damped sinusoid, c = {c_ls:.4g} ± {u_c_ls:.2g} N s/m")
+        envelope = np.exp(coef[0] + coef[1] * (tau_fine - times[0]) / half_period) * 1e3
+        top.plot(tau_fine, envelope, "--", color="tab:red", lw=1, label=f"decrement δ = {delta:.4f} ± {u_delta:.4f}")
+        top.plot(tau_fine, -envelope, "--", color="tab:red", lw=1)
+        top.plot(times, values * 1e3, "o", ms=3, mfc="none", color="tab:red", label="extrema (sub-sample)")
+        top.set_ylabel("displacement [mm]")
+        top.legend(loc="upper right", fontsize=8)
+        bottom.plot(tau[inliers], (y - _model(fit.x, tau))[inliers] * 1e6, ".", ms=1.5, color="k")
+        bottom.set_ylabel("residual [µm]")
+        bottom.set_xlabel("time after release [s]")
+
+    return FitResult(
+        kind="damping",
+        method="free vibration, logarithmic decrement (exact zeta), cross-checked by a damped-sinusoid fit",
+        estimates=estimates,
+        details=details,
+        source_file=str(source.path) if source else None,
+        source_sha256=source.sha256 if source else None,
+        draw=draw,
+    )
+
+
+def damping_from_table(table: BenchTable, mass: float, mass_uncertainty: float = 0.0, name: str = "c") -> FitResult:
+    """Fit a free-vibration file: columns time and displacement."""
+    t = table.require_increasing("time", "s")
+    x = table.get("displacement", "m")
+    return fit_damping(t, x, mass, mass_uncertainty, name=name, source=table)
