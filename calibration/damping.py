@@ -245,9 +245,9 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
         tau_fine = np.linspace(0, tau[-1], 4000)
         top.plot(tau, free * 1e3, ".", ms=1.5, color="tab:blue", label="data, baseline removed")
         top.plot(tau_fine, (_model(fit.x, tau_fine) - fit.x[4] - fit.x[5] * tau_fine) * 1e3, "-", lw=0.7,
-                 color="k", label=f"damped sinusoid, c = {c_ls:.4g} ± {u_c_ls:.2g} N s/m")
+                 color="k", label=f"damped sinusoid, c = {c_ls:.5g} ± {u_c_ls:.1e} N s/m")
         envelope = np.exp(coef[0] + coef[1] * (tau_fine - times[0]) / half_period) * 1e3
-        top.plot(tau_fine, envelope, "--", color="tab:red", lw=1, label=f"decrement δ = {delta:.4f} ± {u_delta:.4f}")
+        top.plot(tau_fine, envelope, "--", color="tab:red", lw=1, label=f"decrement δ = {delta:.5f} ± {u_delta:.1e}")
         top.plot(tau_fine, -envelope, "--", color="tab:red", lw=1)
         top.plot(times, values * 1e3, "o", ms=3, mfc="none", color="tab:red", label="extrema (sub-sample)")
         top.set_ylabel("displacement [mm]")

@@ -1,0 +1,213 @@
+"""Coil force from balance readings: the magnet's moment and the axial offset of the datum.
+
+The coil is held above the magnet, which sits on a lab balance; at each coil position
+the balance is read at 0 A (the zero) and at several currents. The pull is
+F = g (m_zero - m_reading), with the zero interpolated in row order between the zero
+readings around each row (the balance drifts). The analytic on-axis model of
+:mod:`sim_bench.coil` (thick solenoid of the given radii, length and turns acting on an
+axially magnetised cylinder) is fitted with the magnet's moment and the axial offset
+(coil mid-plane to the position datum) free: robustly first, then by generalised least
+squares on the readings within 5 robust sigmas (readings that share a zero reading share
+its noise), whose covariance gives the uncertainties. The coil
+resistance is fitted from a voltage column when one is logged, else taken as given.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+from scipy.linalg import cholesky, solve_triangular
+from scipy.optimize import least_squares
+
+from calibration.errors import CalibrationError
+from calibration.result import Estimate, FitResult, data_and_residual_axes
+from calibration.robust import robust_sigma
+from calibration.table import BenchTable
+from sim_bench.coil import AxialMagnet, CoilDrive, SolenoidGeometry
+from sim_bench.params import ModelParams
+
+MIN_READINGS = 6
+MIN_POSITIONS = 3
+ZERO_CURRENT = 1e-6
+"""Readings with |current| below this [A] are zero readings."""
+
+GEOMETRY_NAMES = {
+    "coil_inner_radius": ("inner_radius", "m"),
+    "coil_outer_radius": ("outer_radius", "m"),
+    "coil_length": ("length", "m"),
+    "coil_turns": ("turns", "1"),
+}
+"""Calibration value name -> (SolenoidGeometry field, unit)."""
+
+
+def zero_corrected_lift(current: np.ndarray, mass: np.ndarray, g: float, where: str = "") -> tuple[np.ndarray, np.ndarray]:
+    """Pull [N] of each reading, g (interpolated zero reading - reading) [kg], and the tare weights.
+
+    The second array W (rows x zero readings) gives each row's tare as W @ zeros; the
+    pulls' noise covariance is then proportional to W W^T + I (readings share zeros).
+    """
+    zero = np.abs(current) < ZERO_CURRENT
+    if not zero.any():
+        raise CalibrationError(f"{where}no zero reading (a row at 0 A) to tare the balance")
+    rows = np.arange(current.size)
+    weights = np.column_stack([np.interp(rows, rows[zero], column) for column in np.eye(int(zero.sum()))])
+    return g * (weights @ mass[zero] - mass), weights
+
+
+def drive_from_values(values: dict[str, float]) -> CoilDrive:
+    """A :class:`CoilDrive` from calibration values (names as in a calibration file, SI).
+
+    Missing names keep the nominal bench coil of :mod:`sim_bench.coil`.
+    """
+    nominal = CoilDrive()
+    geometry = nominal.geometry
+    for name, (attribute, _) in GEOMETRY_NAMES.items():
+        if name in values:
+            value = values[name]
+            geometry = replace(geometry, **{attribute: int(round(value)) if attribute == "turns" else value})
+    magnet = AxialMagnet(moment=values.get("coil_moment", nominal.magnet.moment),
+                         length=values.get("magnet_length", nominal.magnet.length))
+    return CoilDrive(geometry=geometry, magnet=magnet, axial_offset=values.get("coil_axial_offset", 0.0),
+                     resistance=values.get("coil_resistance"), inductance=values.get("coil_inductance"),
+                     amplifier_drop=values.get("amplifier_drop", 0.0))
+
+
+def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geometry: SolenoidGeometry = SolenoidGeometry(),
+             magnet_length: float = AxialMagnet().length, voltage: np.ndarray | None = None,
+             resistance: float | None = None, inductance: float | None = None,
+             magnet_position: float | None = None, g: float = ModelParams().g,
+             source: BenchTable | None = None) -> FitResult:
+    """Moment [A m^2] and axial offset [m] from positions [m], currents [A], balance readings [kg].
+
+    ``voltage`` [V] per reading gives the measured coil resistance; else ``resistance``
+    [ohm] as given, else the winding's estimate. ``inductance`` [H] defaults to Wheeler's
+    formula. ``magnet_position`` [m] (same datum as ``position``) is where the magnet sits
+    in the capsule on the bench; it is stored for the rig.
+    """
+    where = f"{source.path}: " if source else ""
+    p, i, m = (np.asarray(a, dtype=float) for a in (position, current, mass))
+    lift, tare_weights = zero_corrected_lift(i, m, g, where)
+    on = np.abs(i) >= ZERO_CURRENT
+    if on.sum() < MIN_READINGS:
+        raise CalibrationError(f"{where}{int(on.sum())} readings with current, at least {MIN_READINGS} are needed")
+    if np.unique(np.round(p[on], 9)).size < MIN_POSITIONS:
+        raise CalibrationError(f"{where}readings at {np.unique(p[on]).size} coil positions, at least {MIN_POSITIONS} are needed")
+    p_on, i_on, f_on = p[on], i[on], lift[on]
+    unit = CoilDrive(geometry=geometry, magnet=AxialMagnet(1.0, magnet_length))
+
+    def residual(q: np.ndarray, sel=slice(None)) -> np.ndarray:
+        return q[0] * unit.force(p_on[sel] + q[1], i_on[sel]) - f_on[sel]
+
+    offsets = np.linspace(-0.5 * p_on.min() + 1e-4, 0.05, 101)
+    if offsets[0] >= offsets[-1]:
+        offsets = np.linspace(-0.05, 0.05, 101)
+    starts = []
+    for offset in offsets:
+        h = unit.force(p_on + offset, i_on)
+        moment = float(h @ f_on / (h @ h)) if h @ h > 0 else 0.0
+        starts.append((float(((moment * h - f_on) ** 2).sum()), moment, offset))
+    _, m0, z0 = min(starts)
+    scale_f = robust_sigma(f_on - m0 * unit.force(p_on + z0, i_on)) or 1e-6
+    robust = least_squares(residual, [m0, z0], loss="soft_l1", f_scale=3 * scale_f, x_scale=[abs(m0) or 1.0, 1e-3])
+    inliers = np.abs(residual(robust.x)) <= 5.0 * max(robust_sigma(residual(robust.x)), 1e-12)
+    # generalised least squares: whiten with the covariance of readings that share zeros
+    shared = tare_weights[on][inliers]
+    whitening = cholesky(shared @ shared.T + np.eye(shared.shape[0]), lower=True)
+    fit = least_squares(lambda q: solve_triangular(whitening, residual(q, inliers), lower=True), robust.x,
+                        x_scale=[abs(robust.x[0]) or 1.0, 1e-3])
+    dof = int(inliers.sum()) - 2
+    if not fit.success or dof < 2:
+        raise CalibrationError(f"{where}the coil-force fit did not converge ({fit.message})")
+    s2 = 2.0 * fit.cost / dof
+    try:
+        covariance = np.linalg.inv(fit.jac.T @ fit.jac) * s2
+    except np.linalg.LinAlgError as exc:
+        raise CalibrationError(f"{where}the moment and the axial offset cannot both be fitted from these readings") from exc
+    moment, offset = (float(v) for v in fit.x)
+    u_moment, u_offset = (float(math.sqrt(v)) for v in np.diag(covariance))
+    if not (math.isfinite(u_moment) and math.isfinite(u_offset)) or u_offset > 0.05:
+        raise CalibrationError(f"{where}the coil-force fit did not converge (axial offset undetermined)")
+    f_fit = fit.x[0] * unit.force(p_on + fit.x[1], i_on)
+    r2 = 1.0 - float(((f_on - f_fit)[inliers] ** 2).sum() / ((f_on[inliers] - f_on[inliers].mean()) ** 2).sum())
+
+    estimates = [
+        Estimate("coil_moment", moment, u_moment, "A m^2", dof),
+        Estimate("coil_axial_offset", offset, u_offset, "m", dof),
+    ]
+    if voltage is not None:
+        v_on = np.asarray(voltage, dtype=float)[on]
+        r_fit = float(v_on @ i_on / (i_on @ i_on))
+        scatter = v_on - r_fit * i_on
+        u_r = float(math.sqrt((scatter @ scatter) / (i_on.size - 1) / (i_on @ i_on)))
+        estimates.append(Estimate("coil_resistance", r_fit, u_r, "ohm", i_on.size - 1))
+        resistance_method = "fitted from the logged coil voltage"
+    elif resistance is not None:
+        estimates.append(Estimate("coil_resistance", resistance, 0.0, "ohm"))
+        resistance_method = "given"
+    else:
+        estimates.append(Estimate("coil_resistance", geometry.resistance, 0.1 * geometry.resistance, "ohm"))
+        resistance_method = "estimated from the wire length (26 AWG copper at 20 degC), 10 %"
+    wheeler = inductance is None
+    estimates.append(Estimate("coil_inductance", geometry.inductance if wheeler else inductance,
+                              0.1 * geometry.inductance if wheeler else 0.0, "H"))
+    for name, (attribute, unit_name) in GEOMETRY_NAMES.items():
+        estimates.append(Estimate(name, float(getattr(geometry, attribute)), 0.0, unit_name))
+    estimates.append(Estimate("magnet_length", magnet_length, 0.0, "m"))
+    if magnet_position is not None:
+        estimates.append(Estimate("coil_magnet_position", magnet_position, 0.0, "m"))
+
+    drive = drive_from_values({e.name: e.value for e in estimates})
+    details: dict = {
+        "readings": int(on.sum()),
+        "readings_rejected": int((~inliers).sum()),
+        "zero_readings": int((~on).sum()),
+        "balance_noise_sd_N": math.sqrt(s2),
+        "r_squared": r2,
+        "resistance_method": resistance_method,
+        "inductance_method": "Wheeler's multilayer formula, 10 %" if wheeler else "given",
+        "time_constant_s": drive.time_constant,
+        "correlation_moment_offset": float(covariance[0, 1] / (u_moment * u_offset)),
+    }
+    if magnet_position is not None:
+        details["force_per_amp_at_magnet_position_N_per_A"] = float(drive.force_per_amp(magnet_position))
+
+    def draw(figure) -> None:
+        title = (f"{estimates[0].text()},  axial offset = {offset * 1e3:.3f} ± {u_offset * 1e3:.3f} mm"
+                 f",  R² = {r2:.5f}")
+        top, bottom = data_and_residual_axes(figure, title, source and str(source.path))
+        grid = np.linspace(p_on.min(), p_on.max(), 300)
+        for n, level in enumerate(np.unique(np.round(i_on, 6))):
+            sel = np.isclose(i_on, level)
+            colour = f"C{n % 10}"
+            top.plot(p_on[sel] * 1e3, f_on[sel] * 1e3, "o", ms=4, color=colour, label=f"{level * 1e3:g} mA")
+            top.plot(grid * 1e3, drive.force(grid, level) * 1e3, "-", lw=1, color=colour)
+            bottom.plot(p_on[sel] * 1e3, (f_on - f_fit)[sel] * 1e3, "o", ms=3, color=colour)
+        if (~inliers).any():
+            top.plot(p_on[~inliers] * 1e3, f_on[~inliers] * 1e3, "x", ms=9, color="tab:red", label="rejected")
+        if magnet_position is not None:
+            top.axvline(magnet_position * 1e3, color="0.3", ls=":", label="magnet on the bench")
+        top.set_ylabel("pull on the magnet [mN]")
+        top.legend(loc="upper right", fontsize=8, ncols=2)
+        bottom.set_ylabel("residual [mN]")
+        bottom.set_xlabel("coil position [mm]")
+
+    return FitResult(
+        kind="coil",
+        method="balance readings, analytic thick-solenoid on-axis model (moment and axial offset fitted)",
+        estimates=estimates,
+        details=details,
+        source_file=str(source.path) if source else None,
+        source_sha256=source.sha256 if source else None,
+        draw=draw,
+    )
+
+
+def coil_from_table(table: BenchTable, **options) -> FitResult:
+    """Fit a balance file: columns position, current, mass (and optionally voltage)."""
+    position = table.get("position", "m")
+    current = table.require("current", "A", np.isfinite, "is not a current")
+    mass = table.require("mass", "kg", lambda m: m > 0, "is not a balance reading (must be > 0 g)")
+    voltage = table.get("voltage", "V") if table.has("voltage") else None
+    return fit_coil(position, current, mass, voltage=voltage, source=table, **options)
