@@ -155,7 +155,7 @@ def _velocity_figure(path: Path, comparison: CampaignComparison, sweep: list[Set
     ys = [t["velocity_mm_s"] for t in trials if t["setting"] in on_sweep and t["status"] == "ok" and t["velocity_mm_s"] is not None]
     ax.plot(xs, ys, "o", color="0.6", ms=4, label="measured, each repeat")
     ax.errorbar([getattr(s, axis) for s in sweep], [s.velocity_mm_s for s in sweep], yerr=[s.velocity_sd_mm_s or 0 for s in sweep],
-                fmt="s", color="tab:red", ms=6, capsize=3, label="measured mean ± s.d.")
+                fmt="s", color="tab:red", mfc="none", ms=7, capsize=3, label="measured mean ± s.d.")
     ax.axhline(0, color="0.8", lw=0.8)
     ax.set_xlabel(AXES[axis])
     ax.set_ylabel("average velocity [mm/s]")
@@ -183,11 +183,11 @@ def _history_figure(path: Path, recording, picks: list[dict], predictor: Predict
             tt = np.array([m["t_s"] for m in truth])
             xt = np.array([m["x_mm"] for m in truth])
             ax.plot(tt, xt - np.interp(0.0, tt, xt), ":", color="0.3", lw=1, label="twin ground truth")
-        duration = t.max() if t.size else trial["window_s"][1]
+        window = (trial["window_start_s"], trial["window_end_s"])
         tm, xm = predictor.displacement(trial["actual_period_ms"] * 1e-3, trial["actual_duty"], trial["force_mN"] * 1e-3,
-                                        max(duration, 0.1), 1000.0)
+                                        max(window[1], 0.1), 1000.0)
         ax.plot(tm, xm * 1e3, "-", color="tab:blue", lw=1.2, label="model from rest")
-        ax.axvspan(*trial["window_s"], color="tab:green", alpha=0.07, label="v_avg window")
+        ax.axvspan(*window, color="tab:green", alpha=0.07, label="v_avg window")
         ax.set_title(f"trial {trial['trial']}: T = {trial['actual_period_ms']:.2f} ms, D = {trial['actual_duty']:.3f}, "
                      f"P_d = {trial['force_mN']:.2f} mN; v = {trial['velocity_mm_s']:.2f} mm/s, model {trial['model_velocity_mm_s']:.2f} mm/s",
                      fontsize=9)

@@ -34,7 +34,7 @@ FINAL_STATES = ("completed", "failed", "aborted", "stopped")
 RESULT_COLUMNS = (
     "trial", "setting", "repeat", "period_ms", "duty", "force_mN", "actual_period_ms", "actual_duty",
     "voltage_V", "velocity_mm_s", "velocity_uncertainty_mm_s", "model_velocity_mm_s", "model_max_force_mN",
-    "model_impacting", "frames", "frames_lost", "status", "message",
+    "model_impacting", "frames", "frames_lost", "window_start_s", "window_end_s", "status", "message",
 )
 
 _SCHEMA = """
@@ -70,6 +70,8 @@ CREATE TABLE IF NOT EXISTS trials (
     model_impacting INTEGER,
     frames INTEGER NOT NULL DEFAULT 0,
     frames_lost INTEGER NOT NULL DEFAULT 0,
+    window_start_s REAL,
+    window_end_s REAL,
     status TEXT NOT NULL,
     message TEXT NOT NULL DEFAULT '',
     PRIMARY KEY (campaign_id, trial)
@@ -188,6 +190,8 @@ class RunStore:
     def record_trial(self, campaign_id: str, result: dict) -> None:
         """Insert or replace one trial's result row (``/trial/result`` fields)."""
         row = {name: result.get(name) for name in RESULT_COLUMNS}
+        window = result.get("window_s") or [None, None]
+        row["window_start_s"], row["window_end_s"] = window[0], window[1]
         row["model_impacting"] = None if row["model_impacting"] is None else int(bool(row["model_impacting"]))
         row["frames"] = row["frames"] or 0
         row["frames_lost"] = row["frames_lost"] or 0

@@ -23,7 +23,8 @@ The world deliberately differs from the model (each difference configurable in
   through the coil model's pull at the magnet's actual distance (steep: about 8 % per mm
   at 40 mm for the default coil);
 - the RL rise of the coil current instead of a rectangular force;
-- a small random scatter of the physical parameters around their nominal values.
+- a small random scatter of the physical parameters around their nominal values, and of
+  the friction from one trial to the next, so that repeats differ.
 
 Integration is a fixed-step semi-implicit Euler scheme compiled with numba (5 µs steps,
 over 200 per contact oscillation of the stiffer end stop), with the stick–slip switch
@@ -79,6 +80,9 @@ class WorldConfig(BaseModel):
     falloff_length: float = Field(0.1, gt=0, description="e-folding length of the exponential falloff [m]")
     coil_dynamics: bool = Field(True, description="RL rise of the coil current (else ideal rectangular force)")
     scatter: float = Field(0.03, ge=0, le=0.3, description="relative standard deviation of k, c, mu, k1, k2")
+    trial_scatter: float = Field(0.03, ge=0, le=0.3,
+                                 description="relative standard deviation of the friction from one trial to the next "
+                                             "(the intestine is not the same everywhere the capsule is put down)")
     seed: int = 0
     dt: float = Field(5e-6, gt=0, le=1e-4, description="integration step [s]")
     record_dt: float = Field(2.5e-4, gt=0, description="interval of the recorded trajectory [s]")
@@ -259,7 +263,11 @@ class World:
             self.physical.m_magnet, self.physical.m_capsule, self.physical.k, self.physical.c, self.physical.k1,
             self.physical.k2, self.physical.gap1, self.physical.gap2, self.physical.static_friction,
         ])
-        self._friction = self._friction_law()
+        self._friction_base = self._friction_law()
+        self._static_base = self.physical.static_friction
+        self._friction = self._friction_base.copy()
+        self._rng = np.random.default_rng([config.seed, 1])
+        self.friction_factor = 1.0
         self._table_z = np.linspace(-0.03, 0.12, 3001)
         self._table_f = self._pull_table(self._table_z)
         self._inductance = coil.coil_inductance if config.coil_dynamics else 1e-12
@@ -295,10 +303,17 @@ class World:
 
     def reset(self, t: float) -> None:
         """Put the capsule back on its start mark at rest (the operator's job between trials),
-        the world's time moved on to ``t`` [s]; the coil's current is kept."""
+        the world's time moved on to ``t`` [s]; the coil's current is kept and the friction
+        where the capsule now lies drawn afresh (``trial_scatter``)."""
         with self._lock:
             self.advance_locked(t)
             self._reset_locked(t)
+            factor = 1.0 + self.config.trial_scatter * float(np.clip(self._rng.standard_normal(), -3, 3))
+            self.friction_factor = factor
+            self._phys[8] = self._static_base * factor
+            self._friction = self._friction_base.copy()
+            self._friction[1] *= factor
+            self._friction[3] *= factor
 
     @property
     def time(self) -> float:
