@@ -1,0 +1,88 @@
+"""A small campaign on the digital twin through the command line, read back from MCAP."""
+
+import base64
+import csv
+import io
+import re
+import subprocess
+import sys
+
+import cv2
+import jsonschema
+import numpy as np
+
+from campaign_helpers import capsule_rig, write_plan
+from rig.recording import read_recording
+from rig.schemas import TOPICS
+from rig.store import RunStore
+
+
+def truth_velocity(truth, trial, window, exposure_s):
+    """Twin ground truth v_avg over the window, positions averaged over the camera's exposure."""
+    rows = [m for m in truth if m["trial"] == trial]
+    t = np.array([m["t_s"] for m in rows])
+    x = np.array([m["x_mm"] for m in rows])
+
+    def seen(tc):
+        return np.interp(np.linspace(tc - exposure_s / 2, tc + exposure_s / 2, 21), t, x).mean()
+
+    return (seen(window[1]) - seen(window[0])) / (window[1] - window[0])
+
+
+def test_small_campaign_on_the_twin(tmp_path):
+    plan = write_plan(tmp_path / "small.toml", "e2e small", [30.0, 45.0], duration_s=1.2, repeats=2)
+    out = tmp_path / "data"
+    run = capsule_rig("run", plan, "--rig", "sim", "--out", out)
+    stdout, stderr = run.communicate(timeout=170)
+    assert run.returncode == 0, stderr
+    assert len(re.findall(r"^trial +\d/4 .* v = ", stdout, re.M)) == 4
+    assert "completed" in stdout and "report:" in stdout
+
+    store = RunStore(out)
+    [campaign] = store.campaigns()
+    assert campaign.state == "completed"
+    trials = store.trials(campaign.id)
+    assert [t["status"] for t in trials] == ["ok"] * 4
+
+    recording = read_recording(campaign.mcap_path)
+    assert recording.complete
+    seen = {m.topic for m in recording.messages}
+    assert set(TOPICS) <= seen
+    for message in recording.messages:
+        jsonschema.validate(message.data, message.schema)
+    assert recording.schemas["foxglove.CompressedImage"]["title"] == "foxglove.CompressedImage"
+    assert {"software", "firmware", "calibration"} <= set(recording.metadata)
+    images = recording.on("/camera/image")
+    for image in images[:: max(1, len(images) // 10)]:
+        frame = cv2.imdecode(np.frombuffer(base64.b64decode(image["data"]), np.uint8), cv2.IMREAD_COLOR)
+        assert frame is not None and frame.shape == (360, 640, 3)
+
+    results = recording.on("/trial/result")
+    assert [r["trial"] for r in results] == [t["trial"] for t in trials]
+    exposure = recording.on("/rig/config")[0]["instruments"]["camera"]["exposure_s"]
+    truth = recording.on("/twin/truth")
+    for result in results:
+        assert abs(result["actual_period_ms"] - result["period_ms"]) < 1e-3
+        expected = truth_velocity(truth, result["trial"], result["window_s"], exposure)
+        assert abs(result["velocity_mm_s"] - expected) <= 3 * result["velocity_uncertainty_mm_s"], (result, expected)
+        assert result["model_velocity_mm_s"] is not None and result["model_impacting"] is not None
+
+    report = campaign.report_path
+    folder = tmp_path / "data" / campaign.id / "report"
+    assert report == str(folder / "index.html")
+    page = (folder / "index.html").read_text()
+    assert "velocity.png" in page and "histories.png" in page
+    for name in ("velocity.png", "histories.png"):
+        assert cv2.imread(str(folder / name)) is not None
+    rows = list(csv.DictReader(io.StringIO((folder / "settings.csv").read_text())))
+    assert [float(r["period_ms"]) for r in rows] == [30.0, 45.0]
+
+    listing = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "list", "--out", out], capture_output=True, text=True)
+    assert campaign.id in listing.stdout and "completed" in listing.stdout
+    shown = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "show", campaign.id, "--out", out], capture_output=True, text=True)
+    assert shown.returncode == 0 and "30.000" in shown.stdout
+    exported = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "export", campaign.id, "--csv", "--out", out],
+                              capture_output=True, text=True)
+    assert list(csv.DictReader(io.StringIO(exported.stdout)))[0]["status"] == "ok"
+    bad = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "show", "../../etc", "--out", out], capture_output=True, text=True)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
