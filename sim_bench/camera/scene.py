@@ -117,7 +117,7 @@ class StaticScene:
     @property
     def card_mm(self) -> float:
         """Edge of the white card a marker is printed on [mm]."""
-        return self.config.marker_mm * 1.6
+        return self.config.marker_mm * 2.0
 
     def _draw_markers(self, albedo: np.ndarray) -> None:
         cfg = self.config

@@ -1,0 +1,269 @@
+"""``track_video``: a video in, the capsule's displacement and average velocity out."""
+
+from __future__ import annotations
+
+from typing import Callable, Iterable
+
+import cv2
+import numpy as np
+
+from .detect import CapsuleOutline, find_capsule
+from .errors import TrackingError
+from .geometry import PlaneGeometry
+from .kinematics import average_velocity, velocity
+from .markers import detect_markers, perspective_fit, similarity_fit
+from .registration import TemplateTracker
+from .result import TrackResult
+from .sync import LedRecorder
+from .video import frame_source
+
+METHOD = "inverse-compositional Lucas-Kanade (translation, affine lighting), coarse-to-fine, NCC re-acquisition"
+_HAMPEL_HALF = 3
+_HAMPEL_K = 6.0
+_HAMPEL_FLOOR_PX = 0.5
+
+
+def _marker_axis_deg(markers: dict[int, np.ndarray]) -> float:
+    """Coil-axis direction printed on the markers, counter-clockwise from image +x [deg]."""
+    h = similarity_fit(markers, 1.0).homography
+    return float(np.rad2deg(np.arctan2(-h[0, 1], h[0, 0])))
+
+
+def build_geometry(markers: dict[int, np.ndarray], marker_mm: float, mm_per_px: float | None = None,
+                   known_length=None, axis_deg: float | None = None, perspective: bool = True,
+                   camera_matrix=None, dist_coeffs=None, dictionary: str = "DICT_4X4_50") -> PlaneGeometry:
+    """The image-to-bench mapping from what is given, else from the markers.
+
+    Precedence of the scale: ``known_length = ((x1, y1), (x2, y2), length_mm)``, then
+    ``mm_per_px``, then the markers (a homography from four or more when
+    ``perspective``, else their mean edge). The axis: ``axis_deg`` if given, else the
+    markers' printed x direction, else image +x.
+    """
+    probe = PlaneGeometry(np.eye(3), 0.0, camera_matrix, dist_coeffs)
+    flat = {i: probe.undistort(c) for i, c in markers.items()}
+    if known_length is not None:
+        p1, p2, length_mm = known_length
+        a, b = probe.undistort(np.array([p1, p2], dtype=np.float64))
+        dist = float(np.linalg.norm(b - a))
+        if dist <= 0 or not length_mm > 0:
+            raise TrackingError(f"known_length: points {p1}, {p2} and length {length_mm} mm do not give a positive scale")
+        mm_per_px = length_mm / dist
+    if mm_per_px is not None:
+        angle = axis_deg if axis_deg is not None else (_marker_axis_deg(flat) if flat else 0.0)
+        return PlaneGeometry.similarity(mm_per_px, angle, 0.0, camera_matrix, dist_coeffs, source="given")
+    if not flat:
+        raise TrackingError(f"no {dictionary} markers found in the first frame and no scale given (--marker-mm needs visible markers; or give mm_per_px / known_length)")
+    if perspective and len(flat) >= 4 and axis_deg is None:
+        fit = perspective_fit(flat, marker_mm)
+        return PlaneGeometry(fit.homography, fit.scale_rel_sigma, camera_matrix, dist_coeffs,
+                             source=f"{len(flat)} markers, homography")
+    fit = similarity_fit(flat, marker_mm)
+    mm = float(np.sqrt(abs(np.linalg.det(fit.homography[:2, :2]))))
+    angle = axis_deg if axis_deg is not None else _marker_axis_deg(flat)
+    return PlaneGeometry.similarity(mm, angle, fit.scale_rel_sigma, camera_matrix, dist_coeffs,
+                                    source=f"{len(flat)} markers")
+
+
+def _template(first: np.ndarray, outline: CapsuleOutline | None, roi) -> tuple[TemplateTracker, tuple[int, int, int, int]]:
+    gray = cv2.cvtColor(first, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    h, w = gray.shape
+    if roi is not None:
+        box = tuple(int(v) for v in roi)
+        weights = outline.inside_weights(box) if outline is not None else np.ones((box[3], box[2]), np.float32)
+        ref = (box[2] / 2.0, box[3] / 2.0) if outline is None else (outline.center[0] - box[0], outline.center[1] - box[1])
+    else:
+        box = outline.box()
+        weights = outline.inside_weights(box)
+        ref = (outline.center[0] - box[0], outline.center[1] - box[1])
+    x, y, bw, bh = box
+    if x < 0 or y < 0 or x + bw > w or y + bh > h or bw < 8 or bh < 8:
+        raise TrackingError(f"capsule box {box} (x, y, w, h) must lie inside the {w}x{h} frame and be at least 8x8 px")
+    if weights.sum() < 64:
+        weights = np.ones_like(weights)
+    return TemplateTracker(gray[y:y + bh, x:x + bw], weights, ref), box
+
+
+def _crop_gray(frame: np.ndarray, cx: float, cy: float, half_w: int, half_h: int) -> tuple[np.ndarray, int, int]:
+    h, w = frame.shape[:2]
+    x0, y0 = max(int(cx) - half_w, 0), max(int(cy) - half_h, 0)
+    x1, y1 = min(int(cx) + half_w + 1, w), min(int(cy) + half_h + 1, h)
+    return cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY), x0, y0
+
+
+def _hampel(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Isolated position spikes: off the running median by more than K robust sigmas."""
+    n = len(x)
+    flags = np.zeros(n, bool)
+    for series in (x, y):
+        for k in np.flatnonzero(np.isfinite(series)):
+            lo, hi = max(0, k - _HAMPEL_HALF), min(n, k + _HAMPEL_HALF + 1)
+            win = series[lo:hi]
+            win = win[np.isfinite(win)]
+            if win.size < 4:
+                continue
+            med = np.median(win)
+            mad = 1.4826 * np.median(np.abs(win - med))
+            if abs(series[k] - med) > max(_HAMPEL_K * mad, _HAMPEL_FLOOR_PX) and abs(series[k] - med) > 2 * np.max(np.abs(np.diff(win))) / 2:
+                flags[k] = True
+    return flags
+
+
+def track_video(
+    source,
+    *,
+    marker_mm: float = 10.0,
+    dictionary: str = "DICT_4X4_50",
+    mm_per_px: float | None = None,
+    known_length=None,
+    axis_deg: float | None = None,
+    perspective: bool = True,
+    camera_matrix=None,
+    dist_coeffs=None,
+    roi: tuple[int, int, int, int] | None = None,
+    window: tuple[float, float] | None = None,
+    sync: bool = True,
+    sync_roi: tuple[int, int, int, int] | None = None,
+    exposure_s: float | None = None,
+    velocity_method: str = "savgol",
+    velocity_window_frames: int = 7,
+    min_confidence: float = 0.6,
+    max_step_px: float | None = None,
+    fps: float | None = None,
+    progress: Callable[[int, int | None], None] | None = None,
+) -> TrackResult:
+    """Track the capsule through a video and measure its average velocity (eq. 14).
+
+    ``source``: a video file path, or an iterable of ``(BGR uint8 frame, timestamp_s)``.
+    Scale and axis: see :func:`build_geometry` (``marker_mm`` is the black square's edge
+    of the ArUco markers of ``dictionary``; ``camera_matrix`` / ``dist_coeffs`` in the
+    OpenCV model undo lens distortion). ``roi = (x, y, w, h)`` boxes the capsule in the
+    first frame [px] instead of finding it. ``window = (t0, t1)`` [s from time zero]
+    is where v_avg is taken (default the whole track after time zero). Time zero is the
+    first lighting of the sync LED (``sync``; found automatically or in ``sync_roi``;
+    a frame's exposure, default ``1/fps``, is centred on its timestamp), else the first
+    frame. A frame whose match has normalised correlation below ``min_confidence``, or
+    whose position is an isolated spike, is reported lost rather than guessed.
+    ``progress(frames_done, frames_total_or_None)`` is called as frames are read.
+    """
+    if not 0.0 < min_confidence < 1.0:
+        raise TrackingError(f"min_confidence={min_confidence} must be in (0, 1)")
+    if not marker_mm > 0:
+        raise TrackingError(f"marker_mm={marker_mm} must be > 0")
+    frames, info = frame_source(source)
+    total = info.frame_count if info is not None else None
+    iterator = iter(frames)
+    try:
+        first, t_first = next(iterator)
+    except StopIteration:
+        raise TrackingError("the video has no frames") from None
+    if first is None or first.ndim != 3 or first.shape[2] != 3:
+        raise TrackingError("frames must be BGR images of shape (h, w, 3)")
+    first_gray = cv2.cvtColor(first, cv2.COLOR_BGR2GRAY)
+    markers = detect_markers(first_gray, dictionary) if (mm_per_px is None and known_length is None) or axis_deg is None else {}
+    geometry = build_geometry(markers, marker_mm, mm_per_px, known_length, axis_deg, perspective,
+                              camera_matrix, dist_coeffs, dictionary)
+    outline = find_capsule(first, list(markers.values()), roi) if roi is None else _outline_in(first, markers, roi)
+    tracker, box = _template(first, outline, roi)
+    start = np.array([box[0] + tracker.ref[0], box[1] + tracker.ref[1]])
+    bw, bh = tracker.box_size
+    base_margin = 12 if max_step_px is None else int(np.ceil(max_step_px)) + 6
+    leds = LedRecorder(sync_roi) if sync else None
+
+    times, xs, ys, sx, sy, conf = [], [], [], [], [], []
+    last, prev, lost_run = start.copy(), None, 0
+
+    def record(t, fix_xy, sig, c):
+        times.append(t)
+        xs.append(fix_xy[0]); ys.append(fix_xy[1]); sx.append(sig[0]); sy.append(sig[1]); conf.append(c)
+
+    record(t_first, start, (0.0, 0.0), 1.0)
+    if leds is not None:
+        leds.add(first)
+    if progress is not None:
+        progress(1, total)
+    for frame, t in iterator:
+        if leds is not None:
+            leds.add(frame)
+        velocity_px = (last - prev) if (prev is not None and lost_run == 0) else np.zeros(2)
+        guess = last + velocity_px
+        margin = base_margin + int(np.ceil(np.abs(velocity_px).max()))
+        crop, ox, oy = _crop_gray(frame, guess[0], guess[1], bw // 2 + margin, bh // 2 + margin)
+        fix = tracker.locate(crop, guess[0] - ox, guess[1] - oy) if lost_run == 0 else None
+        if fix is None or not fix.converged or fix.confidence < min_confidence or np.hypot(fix.x + ox - guess[0], fix.y + oy - guess[1]) > margin:
+            reach = 2 * max(bw, bh) if lost_run else max(bw, bh) // 2
+            wide, wx, wy = _crop_gray(frame, last[0], last[1], bw // 2 + reach, bh // 2 + reach)
+            mx, my, score = tracker.search(wide)
+            fix = tracker.locate(wide, mx, my) if score >= min_confidence else None
+            ox, oy = wx, wy
+        if fix is not None and fix.converged and fix.confidence >= min_confidence:
+            pos = np.array([fix.x + ox, fix.y + oy])
+            prev, last = (last if lost_run == 0 else None), pos
+            lost_run = 0
+            record(t, pos, (fix.sigma_x, fix.sigma_y), fix.confidence)
+        else:
+            lost_run += 1
+            record(t, (np.nan, np.nan), (np.nan, np.nan), 0.0 if fix is None else fix.confidence)
+        if progress is not None:
+            progress(len(times), total)
+
+    return _finish(np.array(times), np.array(xs), np.array(ys), np.array(sx), np.array(sy), np.array(conf),
+                   geometry, start, leds, box, info, fps, exposure_s, window, velocity_method, velocity_window_frames)
+
+
+def _outline_in(first: np.ndarray, markers, roi) -> CapsuleOutline | None:
+    try:
+        return find_capsule(first, list(markers.values()), roi)
+    except TrackingError:
+        return None
+
+
+def _finish(times, xs, ys, sx, sy, conf, geometry: PlaneGeometry, start, leds, box, info, fps, exposure_s,
+            window, velocity_method, velocity_window_frames) -> TrackResult:
+    warnings = list(info.warnings) if info is not None else []
+    frame_rate = fps or (info.fps if info is not None else None)
+    if frame_rate is None:
+        steps = np.diff(times)
+        frame_rate = 1.0 / float(np.median(steps)) if steps.size else 1.0
+    spikes = _hampel(xs, ys)
+    lost = ~np.isfinite(xs) | spikes
+    xs, ys = np.where(lost, np.nan, xs), np.where(lost, np.nan, ys)
+    bench = geometry.to_mm(np.stack([xs, ys], axis=1))
+    origin = geometry.to_mm(start[None, :])[0]
+    x_mm, y_mm = bench[:, 0] - origin[0], bench[:, 1] - origin[1]
+    sigma_lk = geometry.axis_sigma_mm(np.stack([xs, ys], axis=1), np.stack([sx, sy], axis=1))
+    sigma_x = np.hypot(sigma_lk, _scatter_sigma(x_mm))
+    sigma_x[0] = 0.0
+    exposure = exposure_s if exposure_s is not None else 1.0 / frame_rate
+    sync_time = None
+    if leds is not None:
+        path = np.stack([xs, ys], axis=1)[~lost]
+        bw, bh = box[2], box[3]
+        boxes = [(float(p[0] - bw / 2), float(p[1] - bh / 2), float(bw), float(bh)) for p in path[:: max(1, len(path) // 200)]]
+        boxes.append(tuple(float(v) for v in box))
+        event = leds.first_pulse(times, exposure, boxes)
+        sync_time = None if event is None else event.t_s
+        if event is None:
+            warnings.append("no sync LED lit up: time zero is the first frame")
+    zero = sync_time if sync_time is not None else float(times[0])
+    t_rel = times - zero
+    good = ~lost
+    if window is None:
+        t0 = max(0.0, float(t_rel[good][0])) if sync_time is not None else float(t_rel[good][0])
+        window = (t0, float(t_rel[good][-1]))
+    avg = average_velocity(t_rel, x_mm, sigma_x, float(window[0]), float(window[1]), geometry.scale_rel_sigma)
+    vel = velocity(t_rel, x_mm, velocity_method, velocity_window_frames)
+    return TrackResult(
+        t_s=t_rel, frame_time_s=times, x_px=xs, y_px=ys, x_mm=x_mm, y_mm=y_mm, sigma_x_mm=sigma_x,
+        confidence=conf, lost=lost, velocity_mm_s=vel, v_avg_mm_s=avg.value, v_avg_sigma_mm_s=avg.sigma,
+        window_s=(avg.t0, avg.t1), mm_per_px=geometry.mm_per_px_at(start), scale_rel_sigma=geometry.scale_rel_sigma,
+        scale_source=geometry.source, fps=float(frame_rate), sync_time_s=sync_time, method=METHOD, warnings=warnings,
+    )
+
+
+def _scatter_sigma(x: np.ndarray) -> float:
+    """Frame-to-frame position noise from second differences (robust; smooth motion cancels)."""
+    d2 = x[2:] - 2 * x[1:-1] + x[:-2]
+    d2 = d2[np.isfinite(d2)]
+    if d2.size < 5:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))

@@ -1,0 +1,149 @@
+"""Sub-pixel registration of the capsule template in each frame.
+
+Method: inverse-compositional Lucas–Kanade for a translation with a gain and offset
+fitted at every iteration (insensitive to lighting flicker), run coarse-to-fine (a
+Gaussian-blurred level widens the capture range, the sharp level gives the precision)
+on the template pixels with the strongest gradients, image values by bicubic
+interpolation. A normalised cross-correlation search (``cv2.matchTemplate`` with a
+parabolic peak fit) re-acquires the capsule when the prediction is off or after it
+was lost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+_COARSE_SIGMA_PX = 2.0
+_STOP_PX = 1e-3
+
+
+@dataclass(frozen=True)
+class Fix:
+    """Where the template's reference point is in one frame [px], and how sure we are."""
+
+    x: float
+    y: float
+    sigma_x: float
+    sigma_y: float
+    confidence: float
+    converged: bool
+
+
+class _Level:
+    """Template pixels, gradients and the Gauss–Newton matrix at one blur level."""
+
+    def __init__(self, template: np.ndarray, weights: np.ndarray, ref: np.ndarray, n_points: int, sigma: float):
+        t = cv2.GaussianBlur(template, (0, 0), sigma) if sigma > 0 else template
+        gx = cv2.Sobel(t, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8)
+        gy = cv2.Sobel(t, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8)
+        strength = (gx * gx + gy * gy) * weights
+        strength[[0, -1], :] = 0
+        strength[:, [0, -1]] = 0
+        flat = strength.ravel()
+        k = min(n_points, int(np.count_nonzero(flat)))
+        if k < 16:
+            raise ValueError("the capsule template has too little contrast to track")
+        idx = np.argpartition(flat, -k)[-k:]
+        ys, xs = np.unravel_index(idx, t.shape)
+        self.dx = (xs - ref[0]).astype(np.float32)
+        self.dy = (ys - ref[1]).astype(np.float32)
+        self.values = t[ys, xs].astype(np.float64)
+        self.values_c = self.values - self.values.mean()
+        self.norm = float(np.sqrt(np.sum(self.values_c**2)))
+        span = max(float(np.ptp(self.dx)), float(np.ptp(self.dy)), 1.0)
+        u, v = self.dx / span, self.dy / span
+        self.photometric = np.stack([self.values, self.values * u, self.values * v, np.ones_like(self.values)], axis=1)
+        self.photometric_pinv = np.linalg.pinv(self.photometric)
+        self.u, self.v = u.astype(np.float64), v.astype(np.float64)
+        self.jac = np.stack([gx[ys, xs], gy[ys, xs]], axis=1).astype(np.float64)
+        self.hessian_inv = np.linalg.inv(self.jac.T @ self.jac)
+        self.sigma = sigma
+
+    def sample(self, image: np.ndarray, x: float, y: float) -> np.ndarray:
+        mx = (self.dx + np.float32(x)).reshape(1, -1)
+        my = (self.dy + np.float32(y)).reshape(1, -1)
+        return cv2.remap(image, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE).ravel().astype(np.float64)
+
+    def residual(self, sampled: np.ndarray) -> np.ndarray | None:
+        """Sampled values brought to the template's lighting minus the template.
+
+        Lighting model: sampled = (a + b u + c v) * template + d, with (u, v) the
+        position in the template, so a brightness gradient over the capsule that
+        changes as it moves does not pull the position.
+        """
+        a, b, c, d = self.photometric_pinv @ sampled
+        gain = a + b * self.u + c * self.v
+        if np.min(gain) <= 1e-3:
+            return None
+        return (sampled - d) / gain - self.values
+
+    def iterate(self, image: np.ndarray, x: float, y: float, max_iter: int) -> tuple[float, float, np.ndarray, bool]:
+        step = np.zeros(2)
+        for _ in range(max_iter):
+            sampled = self.sample(image, x, y)
+            residual = self.residual(sampled)
+            if residual is None:
+                return x, y, sampled, False
+            step = self.hessian_inv @ (self.jac.T @ residual)
+            x, y = x - step[0], y - step[1]
+            if abs(step[0]) < _STOP_PX and abs(step[1]) < _STOP_PX:
+                return x, y, self.sample(image, x, y), True
+        return x, y, self.sample(image, x, y), bool(np.hypot(*step) < 0.05)
+
+
+class TemplateTracker:
+    """Tracks one template (a grey patch and a weight mask) through grey frames.
+
+    ``ref`` is the reference point inside the patch whose frame position is reported.
+    """
+
+    def __init__(self, template: np.ndarray, weights: np.ndarray, ref: tuple[float, float], n_points: int = 3000):
+        self.template = template.astype(np.float32)
+        ref_arr = np.asarray(ref, dtype=np.float64)
+        self.ref = ref_arr
+        self.levels = [
+            _Level(self.template, weights, ref_arr, n_points // 2, _COARSE_SIGMA_PX),
+            _Level(self.template, weights, ref_arr, n_points, 0.0),
+        ]
+        self.box_size = template.shape[::-1]
+
+    def locate(self, image: np.ndarray, x: float, y: float, max_iter: int = 12) -> Fix:
+        """Refine a position guess ``(x, y)`` [px in ``image``] to sub-pixel precision."""
+        coarse, fine = self.levels
+        blurred = cv2.GaussianBlur(image, (0, 0), coarse.sigma)
+        x, y, _, ok = coarse.iterate(blurred, x, y, max_iter)
+        if not ok:
+            return Fix(x, y, np.inf, np.inf, 0.0, False)
+        x, y, sampled, ok = fine.iterate(image, x, y, max_iter)
+        sc = sampled - sampled.mean()
+        norm = float(np.sqrt(sc @ sc))
+        confidence = float(sc @ fine.values_c) / (norm * fine.norm) if norm > 0 else 0.0
+        residual = fine.residual(sampled)
+        if residual is not None:
+            dof = max(len(residual) - 6, 1)
+            cov = fine.hessian_inv * float(residual @ residual) / dof
+            sx, sy = float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
+        else:
+            sx = sy = np.inf
+        return Fix(float(x), float(y), sx, sy, max(confidence, 0.0), ok)
+
+    def search(self, image: np.ndarray) -> tuple[float, float, float]:
+        """Best match of the whole template anywhere in ``image``: (x, y, score) of the
+        reference point [px in ``image``], peak refined by a parabola, score NCC."""
+        th, tw = self.template.shape
+        if image.shape[0] < th or image.shape[1] < tw:
+            return np.nan, np.nan, 0.0
+        scores = cv2.matchTemplate(image, self.template, cv2.TM_CCOEFF_NORMED)
+        _, best, _, (bx, by) = cv2.minMaxLoc(scores)
+        ox = _parabola(scores[by, bx - 1:bx + 2]) if 0 < bx < scores.shape[1] - 1 else 0.0
+        oy = _parabola(scores[by - 1:by + 2, bx]) if 0 < by < scores.shape[0] - 1 else 0.0
+        return bx + ox + self.ref[0], by + oy + self.ref[1], float(best)
+
+
+def _parabola(v: np.ndarray) -> float:
+    """Vertex offset of the parabola through three equally spaced samples."""
+    den = v[0] - 2 * v[1] + v[2]
+    return float(0.5 * (v[0] - v[2]) / den) if den < 0 else 0.0
