@@ -50,7 +50,10 @@ def build_bench(config: RigConfig) -> Rig:
     config.require_bench()
     coil = coil_calibration(config)
     params = config.model_params()
-    pwm = open_pwm_source(config.pwm.kind, config.pwm.url, **({"watchdog_s": config.pwm.watchdog_s} if config.pwm.kind == "board" else {}))
+    if config.pwm.kind == "board":
+        pwm = PwmBoard(config.pwm.url, watchdog_s=config.pwm.watchdog_s)
+    else:
+        pwm = open_pwm_source(config.pwm.kind, config.pwm.url)
     try:
         supply = Ka3005pSupply(config.supply.url)
         try:

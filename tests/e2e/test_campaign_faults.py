@@ -48,7 +48,8 @@ def test_signal_mid_trial_stops_pwm_and_supply(bench, tmp_path, signum, code, wo
     plan = write_plan(tmp_path / "long.toml", "signal", [30.0], duration_s=8.0)
     process = capsule_rig("run", plan, "--rig", "bench", "--config", config, "--out", tmp_path / "data")
     try:
-        assert wait_for(lambda: running(board) and supply.state.output_on, timeout=60), process.stderr.read() if process.poll() is not None else ""
+        assert wait_for(lambda: process.poll() is not None or (running(board) and supply.state.output_on), timeout=60)
+        assert process.poll() is None, process.communicate()[1]
         time.sleep(0.3)
         process.send_signal(signum)
         stdout, stderr = process.communicate(timeout=20)

@@ -91,7 +91,10 @@ def test_emergency_stop_from_another_thread_deenergises_at_once(session):
 
 def test_pause_resume_and_abort_act_at_trial_boundaries(session):
     engine = session.engine
-    campaign_id = engine.submit(plan("pause", [30, 35, 40, 45]))
+    with engine.events.listen() as events:
+        campaign_id = engine.submit(plan("pause", [30, 35, 40, 45]))
+        while (event := events.get(10)).kind != "trial_started":
+            pass
     engine.pause()
     assert wait_for(lambda: engine.status().state == "paused")
     time.sleep(0.5)
