@@ -5,7 +5,6 @@ Shared by the command line and the REST API so both run campaigns the same way.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,14 +18,6 @@ from rig.runner import CampaignEngine
 from rig.safety import check_plan
 from rig.store import RunStore
 from rig.tracker import VideoTracker
-
-DATA_ENV = "CAPSULE_RIG_DATA"
-
-
-def default_data_dir() -> Path:
-    """``$CAPSULE_RIG_DATA`` or ``./runs``."""
-    return Path(os.environ.get(DATA_ENV, "runs"))
-
 
 def check_before_connecting(plan: Plan, config: RigConfig) -> None:
     """The safety check with the configured coil and limits, before any instrument is opened."""

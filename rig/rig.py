@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
 
+from rig.instruments.errors import GarbledReply, ReadbackMismatch, ReplyTimeout
 from rig.instruments.pwm_source import PwmSource
 from rig.safety import ForceToVoltage, SafetyLimits
 from sim_bench.params import ModelParams
@@ -53,8 +55,21 @@ class Camera(Protocol):
     def close(self) -> None: ...
 
 
-class DeenergiseFailed(RuntimeError):
-    """The coil could not be confirmed safe: the message says which step failed and why."""
+TRANSIENT = (ReplyTimeout, GarbledReply, ReadbackMismatch)
+RETRY_PAUSE_S = 0.1
+
+
+def retried(action: Callable, *args, attempts: int = 3):
+    """``action(*args)``, repeated after a transient instrument error (a lost or garbled
+    reply, a read-back that did not match); a dead port or any other error is raised at once."""
+    for attempt in range(attempts):
+        try:
+            return action(*args)
+        except TRANSIENT as error:
+            if attempt == attempts - 1:
+                raise
+            log.warning("%s; retrying (%d of %d)", error, attempt + 2, attempts)
+            time.sleep(RETRY_PAUSE_S)
 
 
 @dataclass
@@ -84,12 +99,13 @@ class Rig:
         self._safe_lock = threading.Lock()
 
     def deenergise(self) -> list[str]:
-        """Stop the PWM and switch the supply output off; returns the failures (empty when safe)."""
+        """Stop the PWM and switch the supply output off, each tried up to three times;
+        returns the failures (empty when safe)."""
         failures = []
         with self._safe_lock:
             for what, action in (("stop the PWM", self.pwm.stop), ("switch the supply output off", self.supply.output_off)):
                 try:
-                    action()
+                    retried(action, attempts=3)
                 except Exception as error:
                     failures.append(f"could not {what}: {error}")
                     log.error("could not %s: %s", what, error)

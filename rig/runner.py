@@ -38,7 +38,7 @@ from rig.analysis import Predictor, TrackedTrial, Tracker
 from rig.events import EventBus
 from rig.plan import Plan, TrialSpec, expand
 from rig.recording import CampaignRecorder
-from rig.rig import Frame, Rig
+from rig.rig import Frame, Rig, retried
 from rig.safety import check_plan, trial_drive
 from rig.store import RunStore, new_campaign_id
 
@@ -392,16 +392,16 @@ class CampaignEngine:
         host time of the first pulse."""
         rig = self.rig
         self._check_emergency()
-        rig.supply.output_off()
-        rig.supply.set_current_limit(drive.current_limit)
-        rig.supply.set_voltage(drive.voltage)
-        period, duty = rig.pwm.configure(trial.period, trial.duty, trial.cycles)
+        retried(rig.supply.output_off)
+        retried(rig.supply.set_current_limit, drive.current_limit)
+        retried(rig.supply.set_voltage, drive.voltage)
+        period, duty = retried(rig.pwm.configure, trial.period, trial.duty, trial.cycles)
         result.update(actual_period_ms=period * 1e3, actual_duty=duty)
         recorder.write("/pwm/event", self._pwm_message(trial, "configured", period_ms=period * 1e3, duty=duty, cycles=trial.cycles))
         self._check_emergency()
         if rig.before_trial is not None:
             rig.before_trial()
-        rig.supply.output_on()
+        retried(rig.supply.output_on)
         self._readback(recorder, trial, drive.voltage, check=True)
         with self._lock:
             self._pwm_events = []
@@ -455,8 +455,8 @@ class CampaignEngine:
 
     def _readback(self, recorder: CampaignRecorder, trial: TrialSpec, set_voltage: float, check: bool = False) -> None:
         supply = self.rig.supply
-        volts, amps = supply.measure()
-        on = bool(supply.status().output_on)
+        volts, amps = retried(supply.measure)
+        on = bool(retried(supply.status).output_on)
         message = {"trial": trial.index, "t_s": self._now(), "voltage_V": volts, "current_A": amps, "output_on": on,
                    "set_voltage_V": set_voltage}
         recorder.write("/supply/readback", message)

@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
-from rig.campaign import check_before_connecting, default_data_dir, open_session
 from rig.config import ConfigError, load_rig_config
 from rig.events import CampaignEvent
 from rig.plan import PlanError, load_plan
 from rig.safety import PlanRefused
 from rig.store import RunStore, UnknownCampaign
+
+DATA_ENV = "CAPSULE_RIG_DATA"
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DEMO_PLAN = "fig15a.toml"
@@ -80,8 +82,15 @@ def _terminate(signum, frame) -> None:
     raise SystemExit(128 + signum)
 
 
+def default_data_dir() -> Path:
+    """``$CAPSULE_RIG_DATA`` or ``./runs``."""
+    return Path(os.environ.get(DATA_ENV, "runs"))
+
+
 def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None) -> int:
     """Load, check, connect, run, report; returns the exit code."""
+    from rig.campaign import check_before_connecting, open_session
+
     try:
         plan = load_plan(plan_path)
         config = load_rig_config(config_path)

@@ -1,0 +1,38 @@
+"""``capsule-rig run`` refuses bad input with one line and exit code 2, before anything moves."""
+
+import subprocess
+import sys
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "rig.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def test_refused_plan_lists_every_violation_and_starts_nothing(tmp_path):
+    plan = tmp_path / "hot.toml"
+    plan.write_text('name = "hot"\n[defaults]\nduty = 0.8\ncycles = 50\n[grid]\nperiod_ms = [2.0, 30.0]\nforce_mN = [6.8, 900.0]\n')
+    result = run("run", plan, "--rig", "sim", "--out", tmp_path / "data")
+    assert result.returncode == 2
+    assert "plan refused, 4 limit violation(s)" in result.stderr
+    assert "period_ms=2" in result.stderr and "force_mN=900" in result.stderr
+    assert "nothing was started" in result.stderr
+    assert not (tmp_path / "data").exists()
+
+
+def test_bad_plan_and_bad_config_are_one_line_errors(tmp_path):
+    plan = tmp_path / "bad.toml"
+    plan.write_text('name = "bad"\n[defaults]\nduty = 1.4\nforce_mN = 6.8\ncycles = 5\n[grid]\nperiod_ms = [30.0]\n')
+    result = run("run", plan, "--rig", "sim")
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and "defaults.duty" in result.stderr and "1.4" in result.stderr
+    good = tmp_path / "good.toml"
+    good.write_text('name = "good"\n[defaults]\nduty = 0.8\nforce_mN = 6.8\ncycles = 5\n[grid]\nperiod_ms = [30.0]\n')
+    config = tmp_path / "rig.toml"
+    config.write_text('[limits]\nvoltage_max_V = -3\n')
+    result = run("run", good, "--rig", "sim", "--config", config)
+    assert result.returncode == 2 and "limits.voltage_max_V" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    result = run("run", good, "--rig", "bench")
+    assert result.returncode == 2 and "[pwm]" in result.stderr
+    result = run("run", tmp_path / "missing.toml", "--rig", "sim")
+    assert result.returncode == 2 and "cannot read" in result.stderr
