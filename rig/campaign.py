@@ -8,21 +8,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from rig.assemble import build_rig, coil_calibration
+from rig.assemble import build_rig
 from rig.compare import build_report
 from rig.config import RigConfig
-from rig.plan import Plan, expand
 from rig.prediction import ModelPredictor
 from rig.rig import Rig
 from rig.runner import CampaignEngine
-from rig.safety import check_plan
 from rig.store import RunStore
 from rig.tracker import VideoTracker
-
-def check_before_connecting(plan: Plan, config: RigConfig) -> None:
-    """The safety check with the configured coil and limits, before any instrument is opened."""
-    check_plan(expand(plan), coil_calibration(config), config.limits)
-
 
 @dataclass
 class Session:

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from rig.config import ConfigError, load_rig_config
 from rig.events import CampaignEvent
-from rig.plan import PlanError, load_plan
-from rig.safety import PlanRefused
+from rig.plan import PlanError, expand, load_plan
+from rig.safety import PlanRefused, check_plan
 from rig.store import RunStore, UnknownCampaign
 
 DATA_ENV = "CAPSULE_RIG_DATA"
@@ -89,20 +89,22 @@ def default_data_dir() -> Path:
 
 def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None) -> int:
     """Load, check, connect, run, report; returns the exit code."""
-    from rig.campaign import check_before_connecting, open_session
+    from rig.assemble import coil_calibration
 
     try:
         plan = load_plan(plan_path)
         config = load_rig_config(config_path)
         if rig_kind == "bench":
             config.require_bench()
-        check_before_connecting(plan, config)
+        check_plan(expand(plan), coil_calibration(config), config.limits)
     except PlanRefused as refused:
         print(f"capsule-rig: error: {refused}", file=sys.stderr)
         print("nothing was started.", file=sys.stderr)
         return 2
     except (PlanError, ConfigError) as error:
         return _error(str(error))
+    from rig.campaign import open_session
+
     data_dir = Path(out) if out else default_data_dir()
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
