@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import Iterator
 
 CAMPAIGN_ID = re.compile(r"^[0-9]{8}T[0-9]{6}Z-[a-z0-9][a-z0-9-]{0,40}-[0-9a-f]{6}$")
-STATES = ("queued", "running", "paused", "completed", "failed", "aborted", "stopped")
-FINAL_STATES = ("completed", "failed", "aborted", "stopped")
+STATES = ("queued", "running", "paused", "completed", "failed", "aborted")
+FINAL_STATES = ("completed", "failed", "aborted")
 
 RESULT_COLUMNS = (
     "trial", "setting", "repeat", "period_ms", "duty", "force_mN", "actual_period_ms", "actual_duty",
