@@ -18,7 +18,8 @@ class VideoTracker:
     Time zero is the first excitation pulse: the sync LED's first lighting when the
     tracker sees it, else the host time the PWM source reported the start. v_avg is
     eq. 14 over the trial's window with the tracker's uncertainty (positions at both
-    ends and the scale).
+    ends and the scale), between the first and the last tracked frame inside the window,
+    so that both ends are measured positions rather than interpolated between frames.
     """
 
     def __init__(self, marker_mm: float = 10.0):
@@ -31,8 +32,8 @@ class VideoTracker:
         t = frame_times - t0_host
         x = np.asarray(result.x_mm, dtype=float) * 1e-3
         sigma = np.asarray(result.sigma_x_mm, dtype=float) * 1e-3
-        end = min(window[1], float(t[np.isfinite(x)][-1])) if np.isfinite(x).any() else window[1]
-        v = average_velocity(t, x, sigma, window[0], end, result.scale_rel_sigma)
+        start, end = frame_window(t[np.isfinite(x)], window)
+        v = average_velocity(t, x, sigma, start, end, result.scale_rel_sigma)
         return TrackedTrial(
             t=t,
             x=x,
@@ -42,7 +43,16 @@ class VideoTracker:
             lost=np.asarray(result.lost, dtype=bool),
             velocity=v.value,
             velocity_uncertainty=v.sigma,
-            window=(window[0], end),
+            window=(start, end),
             t0_host=t0_host,
             mm_per_px=float(result.mm_per_px),
         )
+
+
+def frame_window(times: np.ndarray, window: tuple[float, float]) -> tuple[float, float]:
+    """The first and last of ``times`` [s] inside ``window`` [s]; the window itself when
+    fewer than two frames fall inside it."""
+    inside = times[(times >= window[0] - 1e-9) & (times <= window[1] + 1e-9)]
+    if inside.size < 2:
+        return window
+    return float(inside[0]), float(inside[-1])

@@ -16,6 +16,8 @@ from rig.recording import read_recording
 from rig.schemas import TOPICS
 from rig.store import RunStore
 
+FRAME_PRECISION_PX = 0.05
+
 
 def truth_velocity(truth, trial, window, exposure_s):
     """Twin ground truth v_avg over the window, positions averaged over the camera's exposure."""
@@ -59,12 +61,17 @@ def test_small_campaign_on_the_twin(tmp_path):
 
     results = recording.on("/trial/result")
     assert [r["trial"] for r in results] == [t["trial"] for t in trials]
-    exposure = recording.on("/rig/config")[0]["instruments"]["camera"]["exposure_s"]
+    camera = recording.on("/rig/config")[0]["instruments"]["camera"]
     truth = recording.on("/twin/truth")
     for result in results:
         assert abs(result["actual_period_ms"] - result["period_ms"]) < 1e-3
-        expected = truth_velocity(truth, result["trial"], result["window_s"], exposure)
-        assert abs(result["velocity_mm_s"] - expected) <= 3 * result["velocity_uncertainty_mm_s"], (result, expected)
+        expected = truth_velocity(truth, result["trial"], result["window_s"], camera["exposure_s"])
+        # the tracker's per-trial uncertainty, with its per-frame precision on rendered video
+        # (0.05 px, its clean-video acceptance) at the two frames that end the window
+        span = result["window_s"][1] - result["window_s"][0]
+        frame_term = np.sqrt(2) * FRAME_PRECISION_PX / camera["px_per_mm"] / span
+        sigma = np.hypot(result["velocity_uncertainty_mm_s"], frame_term)
+        assert abs(result["velocity_mm_s"] - expected) <= 3 * sigma, (result, expected)
         assert result["model_velocity_mm_s"] is not None and result["model_impacting"] is not None
 
     report = campaign.report_path
