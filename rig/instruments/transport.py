@@ -8,6 +8,7 @@ turns every pyserial or OS failure into ``PortError`` and every late reply into
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 
@@ -35,9 +36,17 @@ class SerialTransport:
         try:
             self._port = serial.serial_for_url(url, baudrate=baudrate, timeout=timeout_s, write_timeout=timeout_s)
             self._port.reset_input_buffer()
+            self._disable_nagle()
         except (serial.SerialException, OSError, ValueError) as error:
             raise PortError(f"{self.name}: cannot open port {url!r}: {error}") from error
         self.is_open = True
+
+    def _disable_nagle(self) -> None:
+        """On ``socket://`` send each command at once: Nagle's algorithm would hold a
+        command that follows an unanswered one until the peer's delayed ACK (~40 ms)."""
+        connection = getattr(self._port, "_socket", None)
+        if isinstance(connection, socket.socket):
+            connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
     def _set_timeout(self, timeout_s: float) -> None:
         if self._port.timeout != timeout_s:

@@ -50,16 +50,16 @@ class OutputRun:
 
 @dataclass
 class BoardFaults:
-    """Trouble injected between the firmware and the pty (each count applies to replies).
+    """Trouble injected between the firmware and the pty, per command name.
 
-    ``drop_replies``: that many next replies are not sent. ``garble_replies``: that many
-    next replies are replaced by bytes that are not JSON. ``reply_overrides``: per
-    command name, fields merged into every reply to that command (e.g. a wrong
+    ``drop_replies[cmd] = n``: the next n replies to ``cmd`` are not sent.
+    ``garble_replies[cmd] = n``: the next n replies to ``cmd`` are bytes that are not JSON.
+    ``reply_overrides[cmd]``: fields merged into every reply to ``cmd`` (e.g. a wrong
     ``protocol`` in ``hello``).
     """
 
-    drop_replies: int = 0
-    garble_replies: int = 0
+    drop_replies: dict[str, int] = field(default_factory=dict)
+    garble_replies: dict[str, int] = field(default_factory=dict)
     reply_overrides: dict[str, dict] = field(default_factory=dict)
 
 
@@ -101,11 +101,11 @@ class _FirmwareOutput:
                 if command in faults.reply_overrides:
                     message = {**message, **faults.reply_overrides[command]}
                     data = (json.dumps(message) + "\n").encode()
-                if faults.drop_replies:
-                    faults.drop_replies -= 1
+                if faults.drop_replies.get(command, 0) > 0:
+                    faults.drop_replies[command] -= 1
                     return len(data)
-                if faults.garble_replies:
-                    faults.garble_replies -= 1
+                if faults.garble_replies.get(command, 0) > 0:
+                    faults.garble_replies[command] -= 1
                     data = b"\x8f{id: garbled\xfe\n"
         board.port.write(data)
         return len(data)

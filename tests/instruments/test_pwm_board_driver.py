@@ -69,7 +69,7 @@ def test_garbled_reply_raises_and_stops_the_output(board):
     with PwmBoard(board.path) as pwm:
         pwm.configure(20e-3, 0.5, 0)
         pwm.start()
-        board.faults.garble_replies = 1
+        board.faults.garble_replies["status"] = 1
         with pytest.raises(GarbledReply, match="garbled"):
             pwm.status()
         assert board.output_runs()[-1].reason == "host"
@@ -80,7 +80,7 @@ def test_missing_reply_times_out_and_stops_the_output(board):
     with PwmBoard(board.path, timeout_s=0.3) as pwm:
         pwm.configure(20e-3, 0.5, 0)
         pwm.start()
-        board.faults.drop_replies = 1
+        board.faults.drop_replies["status"] = 1
         with pytest.raises(ReplyTimeout, match="'status'"):
             pwm.status()
         assert board.output_runs()[-1].reason == "host"
