@@ -139,13 +139,13 @@ class Controller:
         self._start_us = self.clock.ticks_us()
         self.output.start(self.plan)
         self.state = "running"
-        return [protocol.reply(request["id"], t_us=self._start_us),
-                protocol.event("started", t_us=self._start_us)]
+        return [protocol.event("started", t_us=self._start_us),
+                protocol.reply(request["id"], t_us=self._start_us)]
 
     def _cmd_stop(self, request):
         if self.state == "running":
             stopped = self._stop("host")
-            return [protocol.reply(request["id"], cycles=self.pulses), stopped]
+            return [stopped, protocol.reply(request["id"], cycles=self.pulses)]
         self.output.stop()
         self.state = "idle"
         return [protocol.reply(request["id"], cycles=self.pulses)]

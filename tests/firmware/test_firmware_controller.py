@@ -146,7 +146,7 @@ def test_fuzzed_lines_never_crash_and_never_start_the_output(chip, clock, stream
             replies = controller.handle(line)
             for message in replies:
                 protocol.encode(message)
-            valid_starts += is_start and replies[0]["ok"]
+            valid_starts += is_start and any(m.get("ok") for m in replies if "id" in m)
         controller.poll()
     assert controller.state in ("idle", "fault", "running")
     started = any(level for _, level in chip.trace(SYNC_PIN))
