@@ -17,7 +17,7 @@ class ProtocolError(Exception):
     """A request that is refused: ``code`` is the error code sent to the host."""
 
     def __init__(self, code, msg, request_id=None):
-        Exception.__init__(self, msg)
+        super().__init__(msg)
         self.code = code
         self.msg = msg
         self.request_id = request_id
