@@ -1,6 +1,6 @@
 """Board entry point: USB-serial JSON lines in, replies and events out, watchdogs fed.
 
-On the Pico the root ``main.py`` calls ``run()``; the simulated board calls ``run``
+On the Pico the root ``main.py`` calls ``boot()``; the simulated board calls ``run``
 with the two ends of its pseudo-terminal and a ``keep_running`` callable.
 """
 
@@ -17,6 +17,7 @@ from firmware.pulse_pio import PulseOutput
 
 HARDWARE_WATCHDOG_MS = 2000
 POLL_MS = 2
+MAINTENANCE_PIN = 15
 
 
 class TickClock:
@@ -56,3 +57,14 @@ def run(stdin=None, stdout=None, keep_running=None, clock=None):
                 stdout.write(protocol.encode(message))
     finally:
         output.stop()
+
+
+def boot():
+    """Serve the protocol unless the maintenance jumper (GP15 to GND) is fitted.
+
+    With the jumper the board stays at the REPL so ``mpremote`` can reach it (the
+    protocol disables Ctrl-C on stdin); the outputs are left as inputs and the
+    amplifier input's pull-down holds the drive low.
+    """
+    if machine.Pin(MAINTENANCE_PIN, machine.Pin.IN, machine.Pin.PULL_UP).value():
+        run()

@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from rig.instruments.errors import GarbledReply, InstrumentError, ReplyTimeout
+from rig.instruments.errors import GarbledReply, InstrumentError
 from rig.instruments.properties import Instrument, control, measurement
 from rig.instruments.transport import SerialTransport
 
@@ -105,9 +105,7 @@ class Ka3005pSupply(Instrument):
     def identify(self) -> str:
         """The ``*IDN?`` string (variable length, ended by silence)."""
         self.write("*IDN?")
-        reply = self.transport.read_available(0.1)
-        if not reply:
-            raise ReplyTimeout(f"{self.name}: no reply to '*IDN?' on {self.transport.url!r}")
+        reply = self.transport.read_exact(1, what="reply to '*IDN?'") + self.transport.read_available(0.05)
         text = reply.decode("ascii", "replace")
         if not text.isprintable():
             raise GarbledReply(f"{self.name}: garbled identity {reply!r}")
