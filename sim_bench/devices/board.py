@@ -18,6 +18,9 @@ What the output actually did is read back on the host's ``time.monotonic()`` clo
 - ``messages()`` / ``requests()`` → what the board sent / received, as
   ``(t_s, dict)`` (received lines that are not JSON objects appear as ``{"raw": ...}``).
 
+A firmware exception ends its loop as on the board (listed in ``crashes``); the
+hardware watchdog then resets the chip and the firmware boots again.
+
 ``faults`` injects transport trouble in front of the firmware (dropped, garbled or
 altered replies), for testing how drivers cope.
 """
@@ -128,6 +131,7 @@ class SimulatedBoard:
         self._messages: list[tuple[float, dict]] = []
         self._requests: list[tuple[float, dict]] = []
         self._commands: dict[int, str] = {}
+        self.crashes: list[tuple[float, str]] = []
         self._closing = threading.Event()
         self._hung = threading.Event()
         self._firmware = threading.Thread(target=self._firmware_main, name="sim-board-firmware", daemon=True)
@@ -171,7 +175,12 @@ class SimulatedBoard:
                         time.sleep(0.002)
                     return not self._closing.is_set() and len(self.chip.resets) == boot
 
-                run(_FirmwareInput(self), _FirmwareOutput(self), keep_running, self.chip.clock)
+                try:
+                    run(_FirmwareInput(self), _FirmwareOutput(self), keep_running, self.chip.clock)
+                except Exception as error:
+                    self.crashes.append((time.monotonic(), repr(error)))
+                    while len(self.chip.resets) == boot and not self._closing.wait(WATCHDOG_CHECK_S):
+                        pass
                 self._hung.clear()
 
     def _supervise(self) -> None:

@@ -78,7 +78,8 @@ class Chip:
                 self.pins[pin_id] = PinState(trace=[(self.boot_s, 0)])
             return self.pins[pin_id]
 
-    def set_function(self, pin_id: int, function: str, t_s: float) -> None:
+    def set_function(self, pin_id: int, function: str) -> None:
+        """Hand GPIO ``pin_id`` to ``"sio"`` (software) or ``"pio"``."""
         with self.lock:
             self.pin(pin_id).function = function
 

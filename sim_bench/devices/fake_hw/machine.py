@@ -24,7 +24,7 @@ class Pin:
             now = time.monotonic()
             with self._chip.lock:
                 self._chip.sync(now)
-                self._chip.set_function(pin_id, "sio", now)
+                self._chip.set_function(pin_id, "sio")
                 level = self._chip.pin(pin_id).level if value is None else int(bool(value))
                 self._chip.drive(pin_id, level, now, "sio")
 

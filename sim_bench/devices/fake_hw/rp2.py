@@ -41,7 +41,7 @@ class StateMachine:
             if base is not None:
                 for bit, initial in enumerate(program.sideset_init):
                     chip.sync(now)
-                    chip.set_function(base + bit, "pio", now)
+                    chip.set_function(base + bit, "pio")
                     chip.drive(base + bit, initial, now, "pio")
 
     @property
