@@ -131,7 +131,8 @@ class Controller:
         if self.state == "running":
             raise protocol.ProtocolError("busy", "already running", request["id"])
         if self.state == "fault":
-            raise protocol.ProtocolError("fault", "board is in fault; send stop or configure to clear it", request["id"])
+            raise protocol.ProtocolError("fault", "board is in fault; send stop or configure to clear it",
+                                         request["id"])
         if self.plan is None:
             raise protocol.ProtocolError("not_configured", "configure before start", request["id"])
         self.pulses = 0

@@ -7,6 +7,7 @@ side-set on the same clock edge: the sync rises with the first rising edge and f
 at the end of the last period, when the drive returns low for good. Period and duty are
 whole system-clock cycles; nothing in software touches the pins while a train runs.
 """
+# ruff: noqa: F821 - the PIO instruction names are provided by rp2.asm_pio while it assembles
 
 import machine
 import rp2

@@ -90,7 +90,8 @@ class SerialTransport:
             data += chunk
         return bytes(data)
 
-    def read_line(self, timeout_s: float | None = None, max_bytes: int = 4096, terminator: bytes = b"\n") -> bytes | None:
+    def read_line(self, timeout_s: float | None = None, max_bytes: int = 4096,
+                  terminator: bytes = b"\n") -> bytes | None:
         """One line without its terminator, None if none completes within ``timeout_s``.
 
         A partial line is kept for the next call; a line reaching ``max_bytes`` without

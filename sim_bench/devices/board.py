@@ -170,7 +170,7 @@ class SimulatedBoard:
             while not self._closing.is_set():
                 boot = len(self.chip.resets)
 
-                def keep_running() -> bool:
+                def keep_running(boot: int = boot) -> bool:
                     while self._hung.is_set() and len(self.chip.resets) == boot and not self._closing.is_set():
                         time.sleep(0.002)
                     return not self._closing.is_set() and len(self.chip.resets) == boot

@@ -7,6 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from firmware import protocol
+from sim_bench.devices import fake_hw
 from firmware.controller import Controller
 from firmware.pulse_pio import DRIVE_PIN, SYNC_PIN, PulseOutput
 
@@ -126,13 +127,23 @@ requests = st.fixed_dictionaries({}, optional={
     "id": st.integers() | json_values, "cmd": st.sampled_from(protocol.COMMANDS + ("launch", "")) | json_values,
     "period_us": st.floats(allow_nan=False) | json_values, "duty": st.floats() | json_values,
     "cycles": st.integers() | json_values, "watchdog_ms": st.integers() | json_values})
+valid_lines = st.sampled_from([b'{"id": 1, "cmd": "configure", "period_us": 5000, "duty": 0.5, "cycles": 0}',
+                               b'{"id": 2, "cmd": "start"}', b'{"id": 3, "cmd": "stop"}'])
 lines = st.one_of(st.binary(max_size=300), json_values.map(lambda v: json.dumps(v).encode()),
-                  requests.map(lambda r: json.dumps(r).encode()))
+                  requests.map(lambda r: json.dumps(r).encode()), valid_lines)
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(stream=st.lists(lines, max_size=8), split=st.integers(1, 64))
-def test_fuzzed_lines_never_crash_and_never_start_the_output(chip, clock, stream, split):
+@given(configured_first=st.booleans(), stream=st.lists(lines, max_size=8), split=st.integers(1, 64))
+def test_fuzzed_lines_never_crash_and_only_a_valid_start_starts_the_output(clock, configured_first, stream, split):
+    if configured_first:
+        stream = [b'{"id": 1, "cmd": "configure", "period_us": 5000, "duty": 0.5, "cycles": 0}', *stream]
+    chip = fake_hw.Chip()
+    with chip.activated():
+        check_stream(chip, clock, stream, split)
+
+
+def check_stream(chip, clock, stream, split):
     controller = Controller(PulseOutput(), clock)
     reader = protocol.LineReader()
     data = b"\n".join(stream) + b"\n"
