@@ -64,32 +64,6 @@ def _affine(a, w0, dw0, t, alpha, omega0_sq):
 
 
 @njit(cache=True)
-def _refine_affine(a, w0, dw0, lo, hi, alpha, omega0_sq):
-    """Shrink [lo, hi] (g(lo) >= 0 > g(hi), g monotone) around the root of g = a + w."""
-    tol = 1e-15 + 4e-15 * hi
-    t = 0.5 * (lo + hi)
-    for _ in range(200):
-        if hi - lo <= tol:
-            break
-        g, dg = _affine(a, w0, dw0, t, alpha, omega0_sq)
-        if g < 0.0:
-            hi = t
-        else:
-            lo = t
-        step_ok = False
-        if dg != 0.0:
-            tn = t - g / dg
-            if lo < tn < hi:
-                t = tn
-                step_ok = True
-        if not step_ok:
-            t = 0.5 * (lo + hi)
-        elif abs(g) == 0.0:
-            break
-    return lo, hi
-
-
-@njit(cache=True)
 def first_violation_affine(a, w0, dw0, t_max, alpha, omega0_sq):
     """Earliest bracket ``(lo, hi)`` in [0, t_max] where ``a + w(t)`` becomes negative.
 
@@ -105,7 +79,7 @@ def first_violation_affine(a, w0, dw0, t_max, alpha, omega0_sq):
         t_end = t_ext if t_ext < t_max else t_max
         g, _ = _affine(a, w0, dw0, t_end, alpha, omega0_sq)
         if g < 0.0:
-            return _refine_affine(a, w0, dw0, t_prev, t_end, alpha, omega0_sq)
+            return refine(a, 0.0, w0, dw0, t_prev, t_end, alpha, omega0_sq)
         if t_ext >= t_max:
             return NO_EVENT, NO_EVENT
         t_prev = t_ext
@@ -118,28 +92,31 @@ def _linear(l0, l1, w0, dw0, t, alpha, omega0_sq):
 
 
 @njit(cache=True)
-def _refine_linear(l0, l1, w0, dw0, lo, hi, alpha, omega0_sq):
-    """As ``_refine_affine`` for g = l0 + l1 t + w."""
+def refine(l0, l1, w0, dw0, lo, hi, alpha, omega0_sq):
+    """Shrink [lo, hi] around the root of g = l0 + l1 t + w(t), given g(lo) >= 0 > g(hi) and g monotone.
+
+    Safeguarded Newton: a step leaving the bracket becomes a bisection, and a
+    converged step is pushed one tolerance across the root so that both ends of
+    the bracket close in.
+    """
     tol = 1e-15 + 4e-15 * hi
     t = 0.5 * (lo + hi)
     for _ in range(200):
-        if hi - lo <= tol:
-            break
         g, dg = _linear(l0, l1, w0, dw0, t, alpha, omega0_sq)
         if g < 0.0:
             hi = t
         else:
             lo = t
-        step_ok = False
-        if dg != 0.0:
-            tn = t - g / dg
-            if lo < tn < hi:
-                t = tn
-                step_ok = True
-        if not step_ok:
-            t = 0.5 * (lo + hi)
-        elif g == 0.0:
+        if hi - lo <= 4.0 * tol:
             break
+        tn = 0.5 * (lo + hi)
+        if dg != 0.0:
+            step = -g / dg
+            if abs(step) < tol:
+                step = tol if g >= 0.0 else -tol
+            if lo < t + step < hi:
+                tn = t + step
+        t = tn
     return lo, hi
 
 
@@ -151,7 +128,7 @@ def _sign_change_root(l1, dw0, ddw0, lo, hi, alpha, omega0_sq):
         a, b, c = -l1, -dw0, -ddw0
     else:
         a, b, c = l1, dw0, ddw0
-    lo2, hi2 = _refine_affine(a, b, c, lo, hi, alpha, omega0_sq)
+    lo2, hi2 = refine(a, 0.0, b, c, lo, hi, alpha, omega0_sq)
     return 0.5 * (lo2 + hi2)
 
 
@@ -177,7 +154,7 @@ def first_violation_linear(l0, l1, w0, dw0, t_max, alpha, omega0_sq):
             r = _sign_change_root(l1, dw0, ddw0, u_prev, u_end, alpha, omega0_sq)
             g, _ = _linear(l0, l1, w0, dw0, r, alpha, omega0_sq)
             if g < 0.0:
-                return _refine_linear(l0, l1, w0, dw0, t_piece, r, alpha, omega0_sq)
+                return refine(l0, l1, w0, dw0, t_piece, r, alpha, omega0_sq)
             t_piece = r
         if u_ext >= t_max:
             break
@@ -185,5 +162,5 @@ def first_violation_linear(l0, l1, w0, dw0, t_max, alpha, omega0_sq):
         d_prev = d_end
     g, _ = _linear(l0, l1, w0, dw0, t_max, alpha, omega0_sq)
     if g < 0.0:
-        return _refine_linear(l0, l1, w0, dw0, t_piece, t_max, alpha, omega0_sq)
+        return refine(l0, l1, w0, dw0, t_piece, t_max, alpha, omega0_sq)
     return NO_EVENT, NO_EVENT

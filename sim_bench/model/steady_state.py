@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -102,11 +102,31 @@ def steady_state(
     x0 = (Xm, Vm, Xc, Vc) [m, m/s, m, m/s] at phase 0 of the forcing.  The orbit
     closes when the scaled max-norm of z_k - z_{k-n} is below ``tol`` for the
     smallest n <= ``max_multiplicity``; ``accelerate`` enables Newton's method on
-    P^n with a stability and approach check.
+    P^n with a stability and approach check.  When D * P_d exceeds the friction
+    threshold no bounded orbit exists; the result then covers one period and says so.
+    Measures of a result that did not converge describe the last orbit tried.
     """
     if max_periods < 1 or max_multiplicity < 1 or not tol > 0:
         raise ValueError("max_periods and max_multiplicity must be >= 1 and tol > 0")
     p, period, duty, force = orbit_kernel_inputs(params, excitation)
     out = np.zeros(sb.N_OUT)
-    sb.find_orbit(p, period, duty, force, kernel_state(x0), int(max_periods), float(tol), int(max_multiplicity), bool(accelerate), out)
-    return result_from_kernel(params, excitation, out)
+    runaway = runs_away(params, excitation)
+    periods = 1 if runaway else int(max_periods)
+    sb.find_orbit(p, period, duty, force, kernel_state(x0), periods, float(tol), int(max_multiplicity), bool(accelerate), out)
+    result = result_from_kernel(params, excitation, out)
+    if runaway:
+        mean = excitation.duty * excitation.force
+        result = replace(
+            result,
+            converged=False,
+            message=(
+                f"mean force D*P_d = {mean * 1e3:.4g} mN exceeds the friction threshold "
+                f"Pf = {params.friction_force * 1e3:.4g} mN: the capsule accelerates without bound"
+            ),
+        )
+    return result
+
+
+def runs_away(params: ModelParams, excitation: Excitation) -> bool:
+    """True when no bounded orbit exists: the momentum gains at least (D P_d - Pf) T per period."""
+    return excitation.duty * excitation.force > params.friction_force
