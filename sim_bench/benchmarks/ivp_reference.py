@@ -161,13 +161,16 @@ class IvpReference:
             hist.append(y.copy())
             fmax.append(stats["fmax"])
             z = np.array([y[0] - y[2], y[1] - y[3], y[3]])
+            shorter = np.inf
             for n in range(1, min(max_mult, k + 1) + 1):
                 w = hist[-1 - n]
                 zw = np.array([w[0] - w[2], w[1] - w[3], w[3]])
                 d = max(abs(z[0] - zw[0]) / self.x_scale, abs(z[1] - zw[1]) / self.v_scale, abs(z[2] - zw[2]) / self.v_scale)
-                if d < tol:
+                # a period-n closure counts only when all shorter ones are far from closing
+                if d < tol and shorter > 1e3 * d:
                     v = (y[2] - w[2]) / (n * self.ex.period)
                     return ReferenceOrbit(v, max(fmax[-n:]), n, k + 1, True)
+                shorter = min(shorter, d)
         w = hist[-2]
         return ReferenceOrbit((y[2] - w[2]) / self.ex.period, fmax[-1], 1, max_periods, False)
 

@@ -86,7 +86,9 @@ def _record_run(p, excitation: Excitation, u: np.ndarray, t_end: float):
     rows = INITIAL_ROWS
     for k in range(n_periods):
         t0 = k * period
-        stop = min(period, t_end - t0)
+        stop = t_end - t0
+        if stop >= period * (1.0 - 1e-12):
+            stop = period
         while True:
             u_try, mode_try = u.copy(), mode.copy()
             segments = np.empty((rows, SEGMENT_COLUMNS))
