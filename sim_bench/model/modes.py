@@ -166,8 +166,7 @@ def propagate(p, contact, slip, fe, u0, dt, out):
     else:
         mm, mtot = p[P_MM], p[P_MTOT]
         momentum = mtot * u0[3] + mm * u0[1]
-        xcm = u0[2] + mm * u0[0] / mtot
-        out[2] = xcm + (momentum * dt + 0.5 * rate * dt * dt) / mtot - mm * xr / mtot
+        out[2] = u0[2] + ((momentum + 0.5 * rate * dt) * dt - mm * (xr - u0[0])) / mtot
         out[3] = (momentum + rate * dt - mm * dz) / mtot
 
 

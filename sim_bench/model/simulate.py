@@ -129,10 +129,15 @@ def simulate(
     segments, events, u_end = _record_run(p, excitation, kernel_state(x0), float(t_end))
     if sample_rate is None:
         times = np.append(segments[:, 0], t_end)
+        samples = np.empty((times.size, 6))
+        sample_segments(p, excitation.force, segments, times[-1:], samples[-1:])
+        samples[:-1, :4] = segments[:, 1:5]
+        samples[:-1, 4] = 6 * segments[:, 5] + 2 * segments[:, 6] + segments[:, 7]
+        samples[:-1, 5] = [interaction_force(p, int(c), xr, vr) for c, xr, vr in segments[:, [5, 1, 2]]]
     else:
         times = np.arange(0, math.floor(t_end * sample_rate + 1e-9) + 1) / sample_rate
-    samples = np.empty((times.size, 6))
-    sample_segments(p, excitation.force, segments, times, samples)
+        samples = np.empty((times.size, 6))
+        sample_segments(p, excitation.force, segments, times, samples)
     xr, vr, xc, vc = samples[:, 0], samples[:, 1], samples[:, 2], samples[:, 3]
     event_list = [Event(float(e[0]), EVENT_NAMES[int(e[1])], int(e[2]), int(e[3])) for e in events]
     return SimulationResult(
