@@ -6,7 +6,10 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMAND_MODULES: tuple[str, ...] = ("rig.cli.model",)
+SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "rig.cli.model",
+    "rig.cli.sim",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
