@@ -9,6 +9,7 @@ import sys
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "rig.cli.model",
     "rig.cli.sim",
+    "rig.cli.track",
 )
 
 
