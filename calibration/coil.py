@@ -141,22 +141,26 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
         r_fit = float(v_on @ i_on / (i_on @ i_on))
         scatter = v_on - r_fit * i_on
         u_r = float(math.sqrt((scatter @ scatter) / (i_on.size - 1) / (i_on @ i_on)))
-        estimates.append(Estimate("coil_resistance", r_fit, u_r, "ohm", i_on.size - 1))
-        resistance_method = "fitted from the logged coil voltage"
+        resistance_method = "fitted from the logged coil voltage (V = R I through the origin)"
+        estimates.append(Estimate("coil_resistance", r_fit, u_r, "ohm", i_on.size - 1, resistance_method))
     elif resistance is not None:
-        estimates.append(Estimate("coil_resistance", resistance, 0.0, "ohm"))
-        resistance_method = "given"
+        resistance_method = "given (measured)"
+        estimates.append(Estimate("coil_resistance", resistance, 0.0, "ohm", method=resistance_method))
     else:
-        estimates.append(Estimate("coil_resistance", geometry.resistance, 0.1 * geometry.resistance, "ohm"))
         resistance_method = "estimated from the wire length (26 AWG copper at 20 degC), 10 %"
+        estimates.append(Estimate("coil_resistance", geometry.resistance, 0.1 * geometry.resistance, "ohm",
+                                  method=resistance_method))
     wheeler = inductance is None
+    inductance_method = "Wheeler's multilayer formula, 10 %" if wheeler else "given (measured)"
     estimates.append(Estimate("coil_inductance", geometry.inductance if wheeler else inductance,
-                              0.1 * geometry.inductance if wheeler else 0.0, "H"))
+                              0.1 * geometry.inductance if wheeler else 0.0, "H", method=inductance_method))
     for name, (attribute, unit_name) in GEOMETRY_NAMES.items():
-        estimates.append(Estimate(name, float(getattr(geometry, attribute)), 0.0, unit_name))
-    estimates.append(Estimate("magnet_length", magnet_length, 0.0, "m"))
+        estimates.append(Estimate(name, float(getattr(geometry, attribute)), 0.0, unit_name,
+                                  method="given (winding geometry)"))
+    estimates.append(Estimate("magnet_length", magnet_length, 0.0, "m", method="given (magnet geometry)"))
     if magnet_position is not None:
-        estimates.append(Estimate("coil_magnet_position", magnet_position, 0.0, "m"))
+        estimates.append(Estimate("coil_magnet_position", magnet_position, 0.0, "m",
+                                  method="given (magnet position on the bench, balance datum)"))
 
     drive = drive_from_values({e.name: e.value for e in estimates})
     details: dict = {
@@ -165,8 +169,6 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
         "zero_readings": int((~on).sum()),
         "balance_noise_sd_N": math.sqrt(s2),
         "r_squared": r2,
-        "resistance_method": resistance_method,
-        "inductance_method": "Wheeler's multilayer formula, 10 %" if wheeler else "given",
         "time_constant_s": drive.time_constant,
         "correlation_moment_offset": float(covariance[0, 1] / (u_moment * u_offset)),
     }

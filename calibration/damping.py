@@ -201,7 +201,7 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     delta, u_delta = float(-2.0 * coef[1]), float(2.0 * math.sqrt(cov[1, 1]))
     if delta <= 0:
         raise CalibrationError(f"{where}the oscillation does not decay (logarithmic decrement {delta:g})")
-    omega_d = math.pi / period_coef[1]
+    omega_d = math.pi / float(period_coef[1])
     u_omega_d = omega_d * math.sqrt(period_cov[1, 1]) / period_coef[1]
     zeta = delta / math.sqrt(4 * math.pi**2 + delta**2)
     u_zeta = u_delta * 4 * math.pi**2 / (4 * math.pi**2 + delta**2) ** 1.5
@@ -214,18 +214,17 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     c_ls = 2.0 * mass * sigma_ls
     u_c_ls = c_ls * math.sqrt((u_sigma_ls / sigma_ls) ** 2 + (mass_uncertainty / mass) ** 2)
 
-    estimates = [
-        Estimate(name, c, u_c, "N s/m", dof),
-        Estimate("zeta", zeta, u_zeta, "1", dof),
-        Estimate("omega_n", omega_n, u_omega_d, "rad/s", dof),
-    ]
+    estimates = [Estimate(name, c, u_c, "N s/m", dof)]
     details = {
         "logarithmic_decrement": delta,
         "logarithmic_decrement_uncertainty": u_delta,
         "logarithmic_decrement_over_n_cycles": {"n": whole, "delta": delta_n},
+        "zeta": zeta,
+        "zeta_uncertainty": u_zeta,
         "zeta_small_damping": delta / (2 * math.pi),
         "omega_d_rad_s": omega_d,
         "omega_n_rad_s": omega_n,
+        "omega_n_uncertainty_rad_s": u_omega_d,
         "mass_kg": mass,
         "extrema_used": int(values.size),
         "release_time_s": float(t[release]),

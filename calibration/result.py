@@ -17,7 +17,8 @@ class Estimate:
     """A value with its standard (1-sigma) uncertainty in SI ``unit``.
 
     ``dof`` is the effective degrees of freedom of the uncertainty (None: large), which
-    sets the coverage factor of the 95 % interval (Student t).
+    sets the coverage factor of the 95 % interval (Student t). ``method`` says how the
+    value was obtained when it differs from the fit's method (a given coil dimension).
     """
 
     name: str
@@ -25,6 +26,7 @@ class Estimate:
     uncertainty: float
     unit: str
     dof: float | None = None
+    method: str | None = None
 
     @property
     def coverage_factor(self) -> float:
@@ -38,11 +40,9 @@ class Estimate:
         return self.value - half, self.value + half
 
     def text(self, scale: float = 1.0, unit: str | None = None) -> str:
-        """'name = value +- uncertainty unit' with digits matched to the uncertainty."""
-        value, u = self.value * scale, self.uncertainty * scale
-        digits = 2 - int(math.floor(math.log10(u))) if u > 0 and math.isfinite(u) else 4
-        digits = max(digits, 0)
-        return f"{self.name} = {value:.{digits}f} ± {u:.{digits}f} {unit or self.unit}"
+        """'name = value ± uncertainty unit' (times ``scale`` when shown in ``unit``)."""
+        shown = unit or ("" if self.unit == "1" else self.unit)
+        return f"{self.name} = {format_value(self.value * scale, self.uncertainty * scale)} {shown}".rstrip()
 
 
 @dataclass
@@ -116,3 +116,13 @@ def data_and_residual_axes(figure: Figure, title: str, source: str | None):
     top.grid(alpha=0.3)
     bottom.grid(alpha=0.3)
     return top, bottom
+
+
+def format_value(value: float, uncertainty: float | None) -> str:
+    """'value ± uncertainty' with digits matched to the uncertainty."""
+    if not uncertainty or not math.isfinite(uncertainty):
+        return f"{value:.6g}"
+    digits = max(2 - int(math.floor(math.log10(uncertainty))), 0)
+    if abs(value) >= 1e5 or 0 < abs(value) < 1e-4:
+        return f"{value:.{max(2 - int(math.floor(math.log10(uncertainty / abs(value)))), 1)}e} ± {uncertainty:.2e}"
+    return f"{value:.{digits}f} ± {uncertainty:.{digits}f}"
