@@ -6,7 +6,10 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMAND_MODULES: tuple[str, ...] = ()
+SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "rig.cli.calibrate",
+    "rig.cli.sim_data",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,210 @@
+"""``capsule-rig calibrate ...``: bench fits, the calibration file, the coil voltage for a force."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from calibration import CalibrationError, CalibrationFile, fit_file
+from calibration.result import FitResult, format_value
+from sim_bench.coil import NOMINAL_MAGNET_POSITION, AxialMagnet, SolenoidGeometry
+
+DEFAULT_FILE = Path("calibration.json")
+
+
+def _fail(args: argparse.Namespace, message: str) -> int:
+    print(f"capsule-rig calibrate {args.calibrate_command}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _number(text: str, low: float, high: float, low_open: bool, allowed: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > low if low_open else value >= low) or not value < high:
+        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range {allowed}")
+    return value
+
+
+def _positive(text: str) -> float:
+    return _number(text, 0.0, float("inf"), True, "> 0")
+
+
+def _non_negative(text: str) -> float:
+    return _number(text, 0.0, float("inf"), False, ">= 0")
+
+
+def _duty(text: str) -> float:
+    return _number(text, 0.0, 1.0, True, "0 < duty < 1")
+
+
+def _fit_options(args: argparse.Namespace) -> dict:
+    """The fit's keyword options in SI from the command's user-unit options."""
+    if args.kind == "spring":
+        return {"name": args.name}
+    if args.kind == "damping":
+        return {"mass": args.mass_g * 1e-3, "mass_uncertainty": args.mass_uncertainty_g * 1e-3}
+    if args.kind == "friction":
+        return {}
+    nominal = SolenoidGeometry()
+    try:
+        geometry = SolenoidGeometry(
+            inner_radius=args.inner_radius_mm * 1e-3 if args.inner_radius_mm is not None else nominal.inner_radius,
+            outer_radius=args.outer_radius_mm * 1e-3 if args.outer_radius_mm is not None else nominal.outer_radius,
+            length=args.length_mm * 1e-3 if args.length_mm is not None else nominal.length,
+            turns=args.turns if args.turns is not None else nominal.turns,
+        )
+    except ValueError as exc:
+        raise CalibrationError(str(exc)) from None
+    return {
+        "geometry": geometry,
+        "magnet_length": args.magnet_length_mm * 1e-3,
+        "resistance": args.resistance_ohm,
+        "inductance": args.inductance_mH * 1e-3 if args.inductance_mH is not None else None,
+        "magnet_position": args.magnet_position_mm * 1e-3 if args.magnet_position_mm is not None else None,
+    }
+
+
+def _print_result(result: FitResult) -> None:
+    head = result.headline
+    low, high = head.interval95
+    unit = "" if head.unit == "1" else f" {head.unit}"
+    print(f"{head.text()}   (95 %: {low:.6g} … {high:.6g}{unit})")
+    for estimate in result.estimates[1:]:
+        print(f"  {estimate.text()}   [{estimate.method or 'fitted'}]")
+    for key, value in result.details.items():
+        if isinstance(value, float):
+            print(f"  {key}: {value:.6g}")
+        elif isinstance(value, (int, str, bool)):
+            print(f"  {key}: {value}")
+
+
+def _run_fit(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    try:
+        result = fit_file(args.kind, args.file, **_fit_options(args))
+        if args.out is not None:
+            existing = CalibrationFile.load(args.out) if args.out.exists() else CalibrationFile.nominal()
+            existing.with_result(result).save(args.out)
+        if args.plot is not None:
+            result.plot(args.plot)
+    except (CalibrationError, OSError) as exc:
+        return _fail(args, str(exc))
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        _print_result(result)
+        if args.out is not None:
+            print(f"saved to {args.out}")
+        if args.plot is not None:
+            print(f"plot written to {args.plot}")
+    return 0
+
+
+def _run_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    path = args.file
+    try:
+        if path is None and not DEFAULT_FILE.exists():
+            calibration = CalibrationFile.nominal()
+        else:
+            calibration = CalibrationFile.load(path or DEFAULT_FILE)
+    except CalibrationError as exc:
+        return _fail(args, str(exc))
+    if args.json:
+        print(calibration.model_dump_json(exclude_none=True))
+        return 0
+    if calibration.is_nominal:
+        print("no calibration file: nominal values (paper Table 2, nominal bench coil)")
+        for name, value in calibration.model_params().model_dump().items():
+            print(f"  {name:<12} {value:g}")
+        return 0
+    print(f"{path or DEFAULT_FILE}  (format {calibration.format} v{calibration.version}, "
+          f"updated {calibration.updated.isoformat(timespec='seconds') if calibration.updated else '-'})")
+    for row in calibration.rows():
+        source = f"{Path(row['source_file']).name} sha256:{row['source_sha256'][:12]}" if row["source_file"] else "-"
+        print(f"  {row['name']:<22} {format_value(row['value'], row['uncertainty']):>28} {row['unit']:<6} "
+              f"{row['date'][:10]}  {source}  {row['method']}")
+    return 0
+
+
+def _run_voltage(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    try:
+        calibration = CalibrationFile.load_or_nominal(args.file)
+        drive = calibration.coil()
+        position = (args.magnet_position_mm * 1e-3 if args.magnet_position_mm is not None
+                    else calibration.magnet_position(NOMINAL_MAGNET_POSITION))
+        on_time = args.period_ms * 1e-3 * args.duty
+        voltage = drive.voltage_for_force(args.force_mN * 1e-3, position, on_time_s=on_time,
+                                          period_s=args.period_ms * 1e-3, basis=args.basis)
+    except (CalibrationError, ValueError) as exc:
+        return _fail(args, str(exc))
+    current = voltage / drive.coil_resistance
+    if args.json:
+        print(json.dumps({"voltage_V": voltage, "final_current_A": current, "position_m": position,
+                          "force_mN": args.force_mN, "basis": args.basis, "nominal": calibration.is_nominal}))
+    else:
+        print(f"{voltage:.3f} V for {args.force_mN:g} mN at {position * 1e3:g} mm "
+              f"({args.basis} over the on-phase {on_time * 1e3:g} ms; final current {current * 1e3:.1f} mA, "
+              f"L/R = {drive.time_constant * 1e3:.2f} ms){'  [nominal coil]' if calibration.is_nominal else ''}")
+    return 0
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add ``calibrate spring|damping|friction|coil|show|voltage``."""
+    group = commands.add_parser(
+        "calibrate", help="fit bench calibration data; show the calibration file",
+        description="Fit bench calibration data (CSV with unit-suffixed headers) and manage the calibration file.",
+    ).add_subparsers(dest="calibrate_command", required=True, metavar="COMMAND")
+    helps = {
+        "spring": "stiffness k, k1 or k2 from a force-deflection test (displacement, force[, time])",
+        "damping": "damping c from a free-vibration test (time, displacement) by the logarithmic decrement",
+        "friction": "friction mu from tilt trials (angle, or height and base, or height and slope)",
+        "coil": "coil force model from balance readings (position, current, mass[, voltage])",
+    }
+    for kind, text in helps.items():
+        parser = group.add_parser(kind, help=text, description=text)
+        parser.add_argument("file", type=Path, metavar="FILE.csv", help="bench data")
+        parser.add_argument("--out", type=Path, help="merge the result into this calibration file (JSON)")
+        parser.add_argument("--plot", type=Path, help="write the lab-notebook plot here (PNG, PDF, SVG)")
+        parser.add_argument("--json", action="store_true", help="print one JSON object")
+        if kind == "spring":
+            parser.add_argument("--name", choices=("k", "k1", "k2"), default="k",
+                                help="which stiffness this test measures (default k, the helical spring)")
+        if kind == "damping":
+            parser.add_argument("--mass-g", type=_positive, required=True, help="vibrating mass [g]")
+            parser.add_argument("--mass-uncertainty-g", type=_non_negative, default=0.0,
+                                help="standard uncertainty of the mass [g] (default 0)")
+        if kind == "coil":
+            parser.add_argument("--inner-radius-mm", type=_positive, help="winding inner radius [mm]")
+            parser.add_argument("--outer-radius-mm", type=_positive, help="winding outer radius [mm]")
+            parser.add_argument("--length-mm", type=_positive, help="winding length [mm]")
+            parser.add_argument("--turns", type=int, help="number of turns (default 912)")
+            parser.add_argument("--magnet-length-mm", type=_non_negative, default=AxialMagnet().length * 1e3,
+                                help="length of the magnetised body [mm] (0: point dipole)")
+            parser.add_argument("--resistance-ohm", type=_positive,
+                                help="measured coil resistance [ohm] (used when the file has no voltage column)")
+            parser.add_argument("--inductance-mH", type=_positive, help="measured coil inductance [mH]")
+            parser.add_argument("--magnet-position-mm", type=float,
+                                help="magnet position in the capsule on the bench [mm], balance datum")
+        parser.set_defaults(handler=_run_fit, kind=kind)
+
+    show = group.add_parser("show", help="print the calibration file", description="Print the calibration file.")
+    show.add_argument("file", type=Path, nargs="?", help=f"calibration file (default ./{DEFAULT_FILE})")
+    show.add_argument("--json", action="store_true", help="print the file as JSON")
+    show.set_defaults(handler=_run_show)
+
+    voltage = group.add_parser(
+        "voltage", help="supply voltage for a wanted force P_d",
+        description="Supply voltage for a wanted force P_d at the magnet's position, RL rise included.",
+    )
+    voltage.add_argument("file", type=Path, nargs="?", help="calibration file (default: nominal coil)")
+    voltage.add_argument("--force-mN", type=_positive, required=True, help="wanted force P_d [mN]")
+    voltage.add_argument("--period-ms", type=_positive, required=True, help="excitation period T [ms]")
+    voltage.add_argument("--duty", type=_duty, required=True, help="duty cycle D (0 < D < 1)")
+    voltage.add_argument("--magnet-position-mm", type=float, help="magnet position [mm] (default: calibrated)")
+    voltage.add_argument("--basis", choices=("mean", "final"), default="mean",
+                         help="mean: force averaged over the on-phase (default); final: settled force")
+    voltage.add_argument("--json", action="store_true", help="print one JSON object")
+    voltage.set_defaults(handler=_run_voltage)

@@ -1,0 +1,51 @@
+"""``capsule-rig sim calibration-data KIND``: synthetic bench calibration data with known truth."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from rig.cli.groups import subgroup
+from sim_bench.calibration_data import FRICTION_FORMS, KINDS, generate
+from sim_bench.params import ModelParams
+
+SIM_HELP = "the digital twin: simulated devices and synthetic bench data"
+
+
+def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    options: dict = {}
+    if args.kind == "spring" and args.constraint:
+        options["stiffness"] = getattr(ModelParams(), args.constraint)
+    if args.kind == "friction":
+        options["form"] = args.form
+    data = generate(args.kind, seed=args.seed, **options)
+    try:
+        data.write_csv(args.out)
+    except OSError as exc:
+        print(f"capsule-rig sim calibration-data: error: cannot write {args.out} ({exc.strerror or exc})",
+              file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps({"kind": args.kind, "file": str(args.out), "seed": args.seed, "truth": data.truth}))
+    else:
+        truth = ", ".join(f"{name} = {value:.6g}" for name, value in data.truth.items())
+        print(f"wrote {len(data.rows)} rows of {args.kind} data to {args.out} (truth, SI: {truth})")
+    return 0
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add ``sim calibration-data``."""
+    sim = subgroup(commands, "sim", SIM_HELP)
+    text = "write synthetic bench calibration data (known truth, noise, offsets, drift, outliers) as CSV"
+    parser = sim.add_parser("calibration-data", help=text, description=text)
+    parser.add_argument("kind", choices=KINDS, help="which bench test")
+    parser.add_argument("--out", type=Path, required=True, metavar="FILE.csv", help="CSV file to write")
+    parser.add_argument("--seed", type=int, help="random seed (default: fresh randomness)")
+    parser.add_argument("--constraint", choices=("k1", "k2"),
+                        help="spring: test a constraint (Table 2 stiffness) instead of the helical spring")
+    parser.add_argument("--form", choices=FRICTION_FORMS, default="angle",
+                        help="friction: angle_deg, height_mm+base_mm, or height_mm+slope_mm columns")
+    parser.add_argument("--json", action="store_true", help="print the truth as one JSON object")
+    parser.set_defaults(handler=_run)
