@@ -9,7 +9,9 @@ import sys
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "rig.cli.model",
     "rig.cli.sim",
+    "rig.cli.sim_data",
     "rig.cli.track",
+    "rig.cli.calibrate",
 )
 
 
