@@ -5,6 +5,9 @@ import signal
 import subprocess
 import sys
 
+import pytest
+
+from rig.cli import main
 from rig.instruments.function_generator import Keysight33500B
 from rig.instruments.ka3005p import Ka3005pSupply
 from rig.instruments.pwm_board import PwmBoard
@@ -31,7 +34,8 @@ def test_sim_devices_prints_paths_first_and_serves_them_until_ctrl_c():
         process.stderr.close()
 
 
-def test_unknown_dialect_is_a_one_line_usage_error():
-    result = subprocess.run([sys.executable, "-m", "rig.cli", "sim", "devices", "--generator-dialect", "tek"],
-                            capture_output=True, text=True)
-    assert result.returncode == 2 and "invalid choice: 'tek'" in result.stderr
+def test_unknown_dialect_is_a_one_line_usage_error(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sim", "devices", "--generator-dialect", "tek"])
+    assert exit_info.value.code == 2
+    assert "invalid choice: 'tek'" in capsys.readouterr().err.splitlines()[-1]
