@@ -1,0 +1,109 @@
+"""``capsule-rig model point|sweep|map`` run as real subprocesses."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+POINT_KEYS = {
+    "velocity_mm_s",
+    "max_force_mN",
+    "period_multiplicity",
+    "touches_k1",
+    "touches_k2",
+    "capsule_sticks",
+    "converged",
+}
+SWEEP_COLUMNS = {
+    "branch",
+    "period_ms",
+    "duty",
+    "force_mN",
+    "velocity_mm_s",
+    "max_force_mN",
+    "period_multiplicity",
+    "touches_k1",
+    "touches_k2",
+    "converged",
+}
+
+
+def cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "rig.cli", "model", *args], capture_output=True, text=True, timeout=120, cwd=cwd
+    )
+
+
+def test_point_json():
+    r = cli("point", "--period-ms", "26.839", "--duty", "0.8", "--force-mN", "6.8", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert POINT_KEYS <= set(out)
+    assert out["velocity_mm_s"] == pytest.approx(5.00, rel=1e-3)
+    assert out["max_force_mN"] == pytest.approx(64.66, rel=1e-3)
+    assert out["touches_k2"] is True and out["converged"] is True and out["period_multiplicity"] == 1
+
+
+def test_point_with_calibration_file_and_text_output(tmp_path):
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"version": 1, "values": {"mu": {"value": 50.0, "uncertainty": 0.1}}}))
+    r = cli("point", "--period-ms", "30", "--duty", "0.8", "--force-mN", "6.8", "--params", str(cal))
+    assert r.returncode == 0, r.stderr
+    assert "V_avg = 0 mm/s" in r.stdout and "capsule sticks: true" in r.stdout
+
+
+def test_sweep_csv_and_plot(tmp_path):
+    out, png = tmp_path / "sweep.csv", tmp_path / "sweep.png"
+    r = cli("sweep", "--period-ms", "25:27:0.5", "--duty", "0.8", "--force-mN", "6.8", "--out", str(out), "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert SWEEP_COLUMNS <= set(rows[0])
+    assert len(rows) == 15
+    assert {row["branch"] for row in rows} == {"rest", "forward", "backward"}
+    assert sorted({float(row["period_ms"]) for row in rows}) == [25.0, 25.5, 26.0, 26.5, 27.0]
+    assert all(row["converged"] == "true" for row in rows)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_map_50_by_50_csv_and_plot(tmp_path):
+    out, png = tmp_path / "map.csv", tmp_path / "map.png"
+    r = cli(
+        "map", "--period-ms", "20:78.8:1.2", "--duty", "0.1:0.884:0.016", "--force-mN", "6.8",
+        "--out", str(out), "--plot", str(png), "--workers", "2", "--no-progress",
+    )
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 2500
+    assert len({row["period_ms"] for row in rows}) == 50 and len({row["duty"] for row in rows}) == 50
+    impacting = {row["impacting"] for row in rows}
+    assert impacting == {"true", "false"}
+    assert png.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "args, names",
+    [
+        (["point", "--period-ms", "30", "--duty", "1.2", "--force-mN", "6.8"], "--duty"),
+        (["point", "--period-ms", "0", "--duty", "0.5", "--force-mN", "6.8"], "--period-ms"),
+        (["point", "--period-ms", "abc", "--duty", "0.5", "--force-mN", "6.8"], "--period-ms"),
+        (["sweep", "--period-ms", "50:20:0.5", "--duty", "0.8", "--force-mN", "6.8"], "--period-ms"),
+        (["sweep", "--period-ms", "20:50:1", "--duty", "0.1:0.5:0.1", "--force-mN", "6.8"], "--period-ms/--duty"),
+        (["map", "--period-ms", "20:50:1", "--duty", "0:0.5:0.1", "--force-mN", "6.8"], "--duty"),
+        (["map", "--period-ms", "20:50:1", "--duty", "0.5", "--force-mN", "6.8", "--workers", "0"], "--workers"),
+    ],
+)
+def test_bad_arguments_get_one_line_and_exit_2(args, names):
+    r = cli(*args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and names in lines[0]
+
+
+def test_params_file_with_a_wrong_field(tmp_path):
+    bad = tmp_path / "p.json"
+    bad.write_text(json.dumps({"stiffnes": 62.0}))
+    r = cli("point", "--period-ms", "30", "--duty", "0.5", "--force-mN", "6.8", "--params", str(bad))
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "--params" in r.stderr and "stiffnes" in r.stderr
