@@ -5,22 +5,26 @@ forcing; the kernels work on u = (Xr, Vr, Xc, Vc) and the stroboscopic map on
 z = (Xr, Vr, Vc) (see ``sim_bench.model.modes``).  Per-mode closed-form
 propagation, flow Jacobians and saltation matrices are in ``modes``; event
 location on the closed form in ``events``; the period kernel in ``stepper``;
-the stroboscopic map and its Newton acceleration in ``stroboscopic``.
+the stroboscopic map and its Newton acceleration in ``stroboscopic``, and
+``period_map`` gives P^n(z) with its exact Jacobian for continuation methods.
 """
 
 from sim_bench.model.maps import MapResult, map
+from sim_bench.model.poincare import MapImage, period_map
 from sim_bench.model.simulate import Event, SimulationResult, simulate
 from sim_bench.model.steady_state import SteadyState, steady_state
 from sim_bench.model.sweep import SolutionTable, SweepResult, sweep
 
 __all__ = [
     "Event",
+    "MapImage",
     "MapResult",
     "SimulationResult",
     "SolutionTable",
     "SteadyState",
     "SweepResult",
     "map",
+    "period_map",
     "simulate",
     "steady_state",
     "sweep",

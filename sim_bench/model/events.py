@@ -10,7 +10,8 @@ Every event function of a mode is either
 The extrema of w are known in closed form (zeros of another homogeneous
 solution), so the time axis splits into pieces on which g is monotone; the first
 piece whose end is on the wrong side brackets the event, and a safeguarded
-Newton iteration refines it.  A mode allows ``g >= -tol``; an event fires when g
+Newton iteration refines it.  An event whose function cannot reach zero within
+the oscillation's amplitude is skipped without a search.  A mode allows ``g >= -tol``; an event fires when g
 crosses ``-tol``, so the state after the event lies strictly on the new side and
 an event cannot fire twice.
 """
@@ -58,6 +59,16 @@ def next_zero(z0, dz0, t_from, alpha, omega0_sq):
 
 
 @njit(cache=True)
+def amplitude_bound(w0, dw0, alpha, omega0_sq):
+    """Upper bound of |w(t)| for t >= 0 (inf when not under-damped)."""
+    wd2 = omega0_sq - alpha * alpha
+    if wd2 <= 1e-14 * omega0_sq:
+        return math.inf
+    q = (dw0 + alpha * w0) / math.sqrt(wd2)
+    return math.sqrt(w0 * w0 + q * q)
+
+
+@njit(cache=True)
 def _affine(a, w0, dw0, t, alpha, omega0_sq):
     w, dw = homogeneous(w0, dw0, t, alpha, omega0_sq)
     return a + w, dw
@@ -72,6 +83,8 @@ def first_violation_affine(a, w0, dw0, t_max, alpha, omega0_sq):
     """
     if a + w0 < 0.0:
         return 0.0, 0.0
+    if a > amplitude_bound(w0, dw0, alpha, omega0_sq):
+        return NO_EVENT, NO_EVENT
     ddw0 = -2.0 * alpha * dw0 - omega0_sq * w0
     t_prev = 0.0
     while True:
@@ -141,6 +154,8 @@ def first_violation_linear(l0, l1, w0, dw0, t_max, alpha, omega0_sq):
     """
     if l0 + w0 < 0.0:
         return 0.0, 0.0
+    if l0 + min(0.0, l1 * t_max) > amplitude_bound(w0, dw0, alpha, omega0_sq):
+        return NO_EVENT, NO_EVENT
     ddw0 = -2.0 * alpha * dw0 - omega0_sq * w0
     dddw0 = -2.0 * alpha * ddw0 - omega0_sq * dw0
     t_piece = 0.0  # start of the current monotone piece of g

@@ -3,9 +3,7 @@
 import numpy as np
 import pytest
 
-from sim_bench.model import steady_state
-from sim_bench.model import stroboscopic as sb
-from sim_bench.model.modes import pack
+from sim_bench.model import period_map, steady_state
 from sim_bench.params import Excitation, ModelParams
 
 P = ModelParams()
@@ -49,25 +47,22 @@ def test_monodromy_matches_finite_differences():
     """The exact Jacobian (flow matrices and saltation at stick events) for continuation methods."""
     ex = Excitation(period=32.4958e-3, duty=0.8, force=6.8e-3)
     s = steady_state(P, ex)
-    pk = pack(P, ex.force)
     z = np.array([s.state[0] - s.state[2], s.state[1] - s.state[3], s.state[3]])
+    image = period_map(P, ex, z)
+    assert np.allclose(image.z, z, atol=1e-12)
+    assert image.displacement / ex.period == pytest.approx(s.velocity, rel=1e-8)
+    assert image.max_force == pytest.approx(s.max_force, rel=1e-12)
     z = z + np.array([1e-7, 1e-4, 2e-4])  # a sliding start, off the orbit
-    jac = np.zeros((3, 3))
-    stats = np.zeros(6)
-    inter = np.zeros((1, 3))
-    end = np.zeros(3)
-    sb.run_periods(pk, ex.period, ex.duty, ex.force, z, 1, end, stats, jac, inter)
+    jac = period_map(P, ex, z).jacobian
     fd = np.zeros((3, 3))
     steps = np.array([1e-10, 1e-8, 1e-8])
     for i in range(3):
         plus, minus = z.copy(), z.copy()
         plus[i] += steps[i]
         minus[i] -= steps[i]
-        ep, em = np.zeros(3), np.zeros(3)
-        sb.run_periods(pk, ex.period, ex.duty, ex.force, plus, 1, ep, stats, np.zeros((3, 3)), inter)
-        sb.run_periods(pk, ex.period, ex.duty, ex.force, minus, 1, em, stats, np.zeros((3, 3)), inter)
-        fd[:, i] = (ep - em) / (2 * steps[i])
+        fd[:, i] = (period_map(P, ex, plus).z - period_map(P, ex, minus).z) / (2 * steps[i])
     assert np.allclose(jac, fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+    assert max(abs(np.linalg.eigvals(period_map(P, ex, image.z, 2).jacobian))) < 1
 
 
 def test_bad_settings():
