@@ -128,7 +128,7 @@ def _spectral_radius(jac):
 def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermediate):
     """Newton on P^n(z) = z from z_start; returns (found, residual, displacement).
 
-    Gives up as soon as an iteration fails to halve the residual: the map is only
+    Gives up as soon as an iteration fails to reduce the residual: the map is only
     piecewise smooth, and a stalled Newton iteration is cheaper to abandon than to
     continue.
     """
@@ -144,7 +144,7 @@ def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermed
         if res < tol:
             z_fix[:] = z
             return True, res, dxc
-        if res > 0.5 * previous:
+        if res >= previous:
             return False, res, 0.0
         previous = res
         for i in range(3):
