@@ -107,3 +107,19 @@ def test_params_file_with_a_wrong_field(tmp_path):
     r = cli("point", "--period-ms", "30", "--duty", "0.5", "--force-mN", "6.8", "--params", str(bad))
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "--params" in r.stderr and "stiffnes" in r.stderr
+
+
+def test_map_on_a_dask_scheduler(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    out = tmp_path / "map.csv"
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        r = cli(
+            "map", "--period-ms", "26.839:32.4958:5.6568", "--duty", "0.8", "--force-mN", "6.8",
+            "--dask", cluster.scheduler_address, "--out", str(out), "--no-progress",
+        )
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert [round(float(row["velocity_mm_s"]), 2) for row in rows] == [5.00, 5.00]
+    assert [round(float(row["max_force_mN"]), 1) for row in rows] == [64.7, 11.5]
