@@ -7,6 +7,8 @@ import sys
 
 import pytest
 
+from rig.cli import main
+
 POINT_KEYS = {
     "velocity_mm_s",
     "max_force_mN",
@@ -94,11 +96,12 @@ def test_map_50_by_50_csv_and_plot(tmp_path):
         (["map", "--period-ms", "20:50:1", "--duty", "0.5", "--force-mN", "6.8", "--workers", "0"], "--workers"),
     ],
 )
-def test_bad_arguments_get_one_line_and_exit_2(args, names):
-    r = cli(*args)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and names in lines[0]
+def test_bad_arguments_get_one_line_and_exit_2(args, names, capsys):
+    """In process (the same parser and handlers), so the many cases stay cheap."""
+    assert main(["model", *args]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and names in lines[0] and not captured.out
 
 
 def test_params_file_with_a_wrong_field(tmp_path):
