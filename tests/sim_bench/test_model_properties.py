@@ -49,3 +49,23 @@ def test_stuck_capsule_does_not_move_and_friction_holds(ex):
     never_slides = ex.force < PF and not any(e.kind.startswith("slip") for e in r.events)
     if never_slides:
         assert np.all(r.xc == 0.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    excitations,
+    st.floats(-0.3e-3, 2.0e-3),
+    st.floats(-0.3, 0.3),
+    st.floats(-0.05, 0.05),
+)
+def test_any_start_state_gives_a_consistent_event_chain(ex, xr, vr, vc):
+    """From arbitrary states (into either constraint, sliding either way) nothing is lost or doubled."""
+    r = simulate(PARAMS, ex, 2 * ex.period, x0=[xr, vr + vc, 0.0, vc])
+    assert np.all(np.isfinite(r.xc)) and r.t[-1] == 2 * ex.period
+    for a, b in zip(r.events, r.events[1:]):
+        assert a.time <= b.time and a.mode_after == b.mode_before
+    assert sum(e.kind == "forcing_off" for e in r.events) == 2
+    assert sum(e.kind == "forcing_on" for e in r.events) == 2
+    begins = sum(e.kind == "k1_contact_begin" for e in r.events)
+    ends = sum(e.kind == "k1_contact_end" for e in r.events)
+    assert abs(begins - ends) <= 1
