@@ -18,9 +18,8 @@ from .sync import LedRecorder
 from .video import frame_source
 
 METHOD = "inverse-compositional Lucas-Kanade (translation, affine lighting), coarse-to-fine, NCC re-acquisition"
-_HAMPEL_HALF = 3
-_HAMPEL_K = 6.0
-_HAMPEL_FLOOR_PX = 0.5
+_SPIKE_K = 8.0
+_SPIKE_FLOOR_PX = 2.0
 
 
 def _marker_axis_deg(markers: dict[int, np.ndarray]) -> float:
@@ -90,21 +89,21 @@ def _crop_gray(frame: np.ndarray, cx: float, cy: float, half_w: int, half_h: int
     return cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY), x0, y0
 
 
-def _hampel(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Isolated position spikes: off the running median by more than K robust sigmas."""
-    n = len(x)
-    flags = np.zeros(n, bool)
+def _spikes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Isolated jumps: a frame off both neighbours the same way by more than
+    ``_SPIKE_K`` robust frame-to-frame sigmas (and ``_SPIKE_FLOOR_PX``) while the
+    neighbours agree with each other: a false match, not motion."""
+    flags = np.zeros(len(x), bool)
     for series in (x, y):
-        for k in np.flatnonzero(np.isfinite(series)):
-            lo, hi = max(0, k - _HAMPEL_HALF), min(n, k + _HAMPEL_HALF + 1)
-            win = series[lo:hi]
-            win = win[np.isfinite(win)]
-            if win.size < 4:
-                continue
-            med = np.median(win)
-            mad = 1.4826 * np.median(np.abs(win - med))
-            if abs(series[k] - med) > max(_HAMPEL_K * mad, _HAMPEL_FLOOR_PX) and abs(series[k] - med) > 2 * np.max(np.abs(np.diff(win))) / 2:
-                flags[k] = True
+        d2 = series[2:] - 2 * series[1:-1] + series[:-2]
+        finite = d2[np.isfinite(d2)]
+        sigma = 1.4826 * np.median(np.abs(finite - np.median(finite))) / np.sqrt(6.0) if finite.size >= 5 else 0.0
+        limit = max(_SPIKE_K * sigma, _SPIKE_FLOOR_PX)
+        left, right = series[1:-1] - series[:-2], series[1:-1] - series[2:]
+        with np.errstate(invalid="ignore"):
+            spike = (np.sign(left) == np.sign(right)) & (np.minimum(np.abs(left), np.abs(right)) > limit)
+            spike &= np.abs(series[2:] - series[:-2]) < 0.5 * np.minimum(np.abs(left), np.abs(right))
+        flags[1:-1] |= spike
     return flags
 
 
@@ -224,7 +223,7 @@ def _finish(times, xs, ys, sx, sy, conf, geometry: PlaneGeometry, start, leds, b
     if frame_rate is None:
         steps = np.diff(times)
         frame_rate = 1.0 / float(np.median(steps)) if steps.size else 1.0
-    spikes = _hampel(xs, ys)
+    spikes = _spikes(xs, ys)
     lost = ~np.isfinite(xs) | spikes
     xs, ys = np.where(lost, np.nan, xs), np.where(lost, np.nan, ys)
     bench = geometry.to_mm(np.stack([xs, ys], axis=1))

@@ -136,7 +136,7 @@ class TemplateTracker:
         th, tw = self.template.shape
         if image.shape[0] < th or image.shape[1] < tw:
             return np.nan, np.nan, 0.0
-        scores = cv2.matchTemplate(image, self.template, cv2.TM_CCOEFF_NORMED)
+        scores = cv2.matchTemplate(image.astype(np.float32), self.template, cv2.TM_CCOEFF_NORMED)
         _, best, _, (bx, by) = cv2.minMaxLoc(scores)
         ox = _parabola(scores[by, bx - 1:bx + 2]) if 0 < bx < scores.shape[1] - 1 else 0.0
         oy = _parabola(scores[by - 1:by + 2, bx]) if 0 < by < scores.shape[0] - 1 else 0.0

@@ -56,7 +56,8 @@ class SyntheticCamera:
         for _ in range(_NOISE_BANK):
             field = np.empty((h, w, 3), np.int16)
             cv2.setRNGSeed(int(self._rng.integers(2**31)))
-            cv2.randn(field, 0.0, float(self.config.noise_sigma))
+            sigma = float(self.config.noise_sigma)
+            cv2.randn(field, (0.0, 0.0, 0.0), (sigma, sigma, sigma))
             bank.append(field)
         return bank
 

@@ -60,7 +60,8 @@ class StaticScene:
         albedo = self._albedo(rng)
         self.marker_corners = {}
         self._draw_markers(albedo)
-        self.led_center = self.origin + self.normal * (-(h / ppm / 2.0 - config.led_radius_mm - 3.0) * ppm)
+        led_reach = np.ceil(config.led_radius_mm * ppm * 2.0) + 2
+        self.led_center = self.origin + self.normal * -(h / 2.0 - led_reach - 2.0)
         self.lit = np.clip(albedo * self.illumination[..., None], 0.0, 1.0).astype(np.float32)
         self.lit_u8 = np.round(self.lit * 255.0).astype(np.uint8)
         self._led_window, self._led_mask = self._led_geometry()
@@ -170,6 +171,8 @@ class StaticScene:
         reach = int(np.ceil(radius * 2.0)) + 2
         cx, cy = self.led_center
         x0, y0 = int(cx) - reach, int(cy) - reach
+        if x0 < 0 or y0 < 0 or x0 + 2 * reach + 1 > self.config.width or y0 + 2 * reach + 1 > self.config.height:
+            raise ValueError(f"led_radius_mm={self.config.led_radius_mm}: the sync LED does not fit in the frame")
         ys, xs = np.mgrid[y0:y0 + 2 * reach + 1, x0:x0 + 2 * reach + 1].astype(np.float32)
         d = np.hypot(xs - cx, ys - cy)
         core = np.clip(radius - d + 0.5, 0.0, 1.0)

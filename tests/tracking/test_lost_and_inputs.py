@@ -1,0 +1,87 @@
+"""Occlusion is reported as lost frames; frame iterators, CSV export and bad input."""
+
+from __future__ import annotations
+
+import csv
+
+import cv2
+import numpy as np
+import pytest
+
+from sim_bench.camera import CameraConfig, SyntheticCamera, Trajectory
+from tracking import TrackingError, track_video
+from tracking_films import film, ramp
+
+SMALL = dict(width=640, height=360, px_per_mm=5.0, marker_mm=8.0)
+
+
+def test_occlusion_reported_as_lost_frames_and_track_resumes(films_dir):
+    t, x = ramp(5e-3, 0.0)
+    f = film(films_dir, "occluded", CameraConfig(**SMALL), t, x, 0.0, 1.5, occlusions=[(0.5, 0.8)])
+    r = track_video(f.path, marker_mm=8.0)
+    assert np.array_equal(r.lost, f.occluded)
+    assert r.frames_lost == int(f.occluded.sum()) > 10
+    (start, end), = r.lost_intervals()
+    assert start == pytest.approx(0.5, abs=1 / 60) and end == pytest.approx(0.8, abs=1 / 60)
+    assert np.all(np.isnan(r.x_mm[r.lost]))
+    after = ~r.lost & (f.truth_t > 0.8)
+    truth = f.truth_mm - f.truth_mm[0]
+    assert np.max(np.abs(r.x_mm[after] - truth[after])) < 0.03
+    assert r.summary()["frames_lost"] == r.frames_lost
+
+
+def test_frame_iterator_with_given_scale_and_csv(tmp_path):
+    cam = SyntheticCamera(CameraConfig(**SMALL))
+    t, x = ramp(4e-3, 0.0)
+    frames = cam.frames(Trajectory(t, x), duration_s=0.5)
+    r = track_video(frames, mm_per_px=0.2, axis_deg=0.0, sync=False)
+    assert r.scale_source == "given" and r.mm_per_px == pytest.approx(0.2)
+    assert r.fps == pytest.approx(60.0)
+    assert r.v_avg_mm_s == pytest.approx(4.0, rel=0.02)
+    path = r.to_csv(tmp_path / "track.csv")
+    rows = list(csv.DictReader(path.open()))
+    assert list(rows[0]) == ["t", "x", "y", "confidence", "sigma_x", "lost"]
+    assert len(rows) == r.frames
+    assert float(rows[-1]["x"]) == pytest.approx(r.x_mm[-1], abs=1e-4)
+
+
+def test_given_roi_and_known_length(films_dir):
+    t, x = ramp(5e-3, 0.0)
+    f = film(films_dir, "roi", CameraConfig(**SMALL), t, x, 0.0, 0.6)
+    cx, cy = f.truth_px[0]
+    roi = (int(cx - 70), int(cy - 32), 140, 64)
+    corners = f.camera.marker_corners_px()[0]
+    r = track_video(f.path, roi=roi, known_length=(corners[0], corners[1], 8.0), axis_deg=0.0)
+    assert r.mm_per_px == pytest.approx(0.2, rel=0.005)
+    assert r.v_avg_mm_s == pytest.approx(5.0, rel=0.02)
+
+
+def test_unopenable_and_markerless_videos_raise(tmp_path):
+    bad = tmp_path / "bad.avi"
+    bad.write_bytes(b"not a video at all")
+    with pytest.raises(TrackingError, match="cannot be opened|no decodable"):
+        track_video(bad)
+    with pytest.raises(TrackingError, match="does not exist"):
+        track_video(tmp_path / "missing.avi")
+    plain = tmp_path / "plain.avi"
+    writer = cv2.VideoWriter(str(plain), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (320, 240))
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        writer.write(cv2.GaussianBlur((rng.random((240, 320, 3)) * 255).astype(np.uint8), (0, 0), 3))
+    writer.release()
+    with pytest.raises(TrackingError, match="no DICT_4X4_50 markers"):
+        track_video(plain)
+    with pytest.raises(TrackingError, match="dictionary='DICT_NOPE'"):
+        track_video(plain, dictionary="DICT_NOPE")
+
+
+def test_isolated_false_position_is_rejected_as_outlier():
+    cam = SyntheticCamera(CameraConfig(**SMALL))
+    t, x = ramp(3e-3, 0.0)
+    trajectory = Trajectory(t, x)
+    frames = list(cam.frames(trajectory, duration_s=0.5))
+    jumped, _ = cam.render(frames[12][1], Trajectory(t, x + 3e-3))
+    frames[12] = (jumped, frames[12][1])
+    r = track_video(iter(frames), mm_per_px=0.2, axis_deg=0.0, sync=False)
+    assert np.flatnonzero(r.lost).tolist() == [12]
+    assert r.v_avg_mm_s == pytest.approx(3.0, rel=0.03)

@@ -1,0 +1,59 @@
+"""``capsule-rig track`` as a user runs it, on a real video file."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sim_bench.camera import CameraConfig
+from tracking_films import film, ramp
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "rig.cli", "track", *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def small_film(films_dir):
+    t, x = ramp(5e-3, 0.2)
+    return film(films_dir, "cli", CameraConfig(width=640, height=360, px_per_mm=5.0, marker_mm=8.0), t, x, 0.2, 1.4)
+
+
+def test_track_json_csv_and_plot(small_film, tmp_path):
+    out, plot = tmp_path / "track.csv", tmp_path / "track.png"
+    proc = _run(small_film.path, "--marker-mm", 8, "--window", "0.1:1.1", "--out", out, "--plot", plot, "--json")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    for key in ("velocity_mm_s", "velocity_uncertainty_mm_s", "mm_per_px", "frames", "frames_lost"):
+        assert key in data
+    assert data["velocity_mm_s"] == pytest.approx(5.0, rel=0.02)
+    assert data["mm_per_px"] == pytest.approx(0.2, rel=0.002)
+    assert data["frames"] == len(small_film.truth_px) and data["frames_lost"] == 0
+    assert data["window_s"] == [0.1, 1.1]
+    assert out.read_text().splitlines()[0].startswith("t,x,y,")
+    assert plot.stat().st_size > 1000
+
+
+def test_track_text_output(small_film, tmp_path):
+    proc = _run(small_film.path, "--marker-mm", 8, "--out", tmp_path / "t.csv")
+    assert proc.returncode == 0, proc.stderr
+    assert "v_avg = " in proc.stdout and "mm/s" in proc.stdout and "mm/px" in proc.stdout
+
+
+@pytest.mark.parametrize("extra, message", [
+    ((), "cannot be opened"),
+    (("--roi", "1,2,3"), "--roi"),
+    (("--window", "2:1"), "--window"),
+])
+def test_track_bad_input_is_one_line_exit_2(tmp_path, extra, message):
+    bad = tmp_path / "bad.avi"
+    bad.write_bytes(b"garbage")
+    proc = _run(bad, "--out", tmp_path / "o.csv", *extra)
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.strip().splitlines() if line]
+    assert message in lines[-1]
+    if not extra:
+        assert len(lines) == 1
