@@ -6,7 +6,13 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMAND_MODULES: tuple[str, ...] = ("rig.cli.track",)
+SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "rig.cli.model",
+    "rig.cli.sim",
+    "rig.cli.sim_data",
+    "rig.cli.track",
+    "rig.cli.calibrate",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
