@@ -17,7 +17,9 @@ import cv2
 import numpy as np
 
 _COARSE_SIGMA_PX = 2.0
-_STOP_PX = 1e-3
+_STOP_PX = 2e-3
+_QUICK_ITER = 5
+_QUICK_REACH_PX = 1.0
 
 
 @dataclass(frozen=True)
@@ -100,7 +102,7 @@ class TemplateTracker:
     ``ref`` is the reference point inside the patch whose frame position is reported.
     """
 
-    def __init__(self, template: np.ndarray, weights: np.ndarray, ref: tuple[float, float], n_points: int = 3000):
+    def __init__(self, template: np.ndarray, weights: np.ndarray, ref: tuple[float, float], n_points: int = 1500):
         self.template = template.astype(np.float32)
         ref_arr = np.asarray(ref, dtype=np.float64)
         self.ref = ref_arr
@@ -111,13 +113,24 @@ class TemplateTracker:
         self.box_size = template.shape[::-1]
 
     def locate(self, image: np.ndarray, x: float, y: float, max_iter: int = 12) -> Fix:
-        """Refine a position guess ``(x, y)`` [px in ``image``] to sub-pixel precision."""
+        """Refine a position guess ``(x, y)`` [px in ``image``] to sub-pixel precision.
+
+        The sharp level alone first: from a good prediction it converges in a few
+        steps. When it does not, or wanders off, the blurred level brings the guess
+        into its capture range and the sharp level finishes.
+        """
         coarse, fine = self.levels
-        blurred = cv2.GaussianBlur(image, (0, 0), coarse.sigma)
-        x, y, _, ok = coarse.iterate(blurred, x, y, max_iter)
-        if not ok:
-            return Fix(x, y, np.inf, np.inf, 0.0, False)
-        x, y, sampled, ok = fine.iterate(image, x, y, max_iter)
+        fx, fy, sampled, ok = fine.iterate(image, x, y, _QUICK_ITER)
+        if not ok or np.hypot(fx - x, fy - y) > _QUICK_REACH_PX:
+            blurred = cv2.GaussianBlur(image, (0, 0), coarse.sigma)
+            cx, cy, _, ok = coarse.iterate(blurred, x, y, max_iter)
+            if not ok:
+                return Fix(cx, cy, np.inf, np.inf, 0.0, False)
+            fx, fy, sampled, ok = fine.iterate(image, cx, cy, max_iter)
+        return self._fix(fine, fx, fy, sampled, ok)
+
+    @staticmethod
+    def _fix(fine: "_Level", x: float, y: float, sampled: np.ndarray, ok: bool) -> Fix:
         sc = sampled - sampled.mean()
         norm = float(np.sqrt(sc @ sc))
         confidence = float(sc @ fine.values_c) / (norm * fine.norm) if norm > 0 else 0.0

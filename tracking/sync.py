@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
-_STRIDE = 8
+_STRIDE = 16
 _MIN_STEP = 60.0
 _SEARCH_FRAMES = 36000
 
@@ -22,7 +21,7 @@ class SyncEvent:
 
 
 class LedRecorder:
-    """Keeps a coarse grey sample grid of each frame (or the mean of a given LED box).
+    """Keeps a coarse grid of green samples of each frame (or the mean of a given LED box).
 
     Without a box the LED is found afterwards as the compact patch that steps up the
     most, away from where the capsule went. Only the first ``_SEARCH_FRAMES`` frames
@@ -41,8 +40,7 @@ class LedRecorder:
             x, y, w, h = self.roi
             self.samples.append(np.array([frame[y:y + h, x:x + w].mean()], np.float32))
         else:
-            grid = frame[_STRIDE // 2::_STRIDE, _STRIDE // 2::_STRIDE]
-            self.samples.append(cv2.cvtColor(np.ascontiguousarray(grid), cv2.COLOR_BGR2GRAY))
+            self.samples.append(frame[_STRIDE // 2::_STRIDE, _STRIDE // 2::_STRIDE, 1].copy())
 
     def first_pulse(self, times_s: np.ndarray, exposure_s: float, capsule_boxes_px: list[tuple[float, float, float, float]]) -> SyncEvent | None:
         """Time the LED first lit, or None when no LED lights up in the recording.

@@ -3,8 +3,9 @@
 Renders a clip with the synthetic camera (noise, blur, flicker; capsule moving at
 5 mm/s), writes it with each codec, then in the same run times OpenCV decoding alone
 and ``tracking.track_video`` (decoding + markers + detection + tracking + kinematics)
-on the same file. Prints frames per second, the tracking overhead over decoding
-(goal < 25 %) and the speed against real time (goal >= 5x).
+on the same file. Prints frames per second (wall clock, best run), the tracking overhead over decoding
+in CPU time (steadier on a shared machine) and wall time (goal < 25 %), and the speed
+against real time (goal >= 5x).
 """
 
 from __future__ import annotations
@@ -21,20 +22,20 @@ from sim_bench.camera import CameraConfig, SyntheticCamera, Trajectory, write_vi
 from tracking import track_video
 
 
-def _decode_only(path: Path) -> tuple[int, float]:
-    start = time.perf_counter()
+def _decode_only(path: Path) -> tuple[int, float, float]:
+    wall, cpu = time.perf_counter(), time.process_time()
     cap = cv2.VideoCapture(str(path))
     n = 0
     while cap.read()[0]:
         n += 1
     cap.release()
-    return n, time.perf_counter() - start
+    return n, time.perf_counter() - wall, time.process_time() - cpu
 
 
-def _track(path: Path) -> tuple[int, float]:
-    start = time.perf_counter()
+def _track(path: Path) -> tuple[int, float, float]:
+    wall, cpu = time.perf_counter(), time.process_time()
     result = track_video(path)
-    return result.frames, time.perf_counter() - start
+    return result.frames, time.perf_counter() - wall, time.process_time() - cpu
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,16 +50,17 @@ def main(argv: list[str] | None = None) -> int:
     camera = SyntheticCamera(config)
     t = np.linspace(0.0, args.seconds + 1.0, 2001)
     trajectory = Trajectory(t, np.where(t > 0.5, 5e-3 * (t - 0.5), 0.0), sync=t >= 0.5)
-    print(f"1280x720 @ {fps:.0f} fps, {args.seconds:.1f} s clip, OpenCV {cv2.__version__}, 1 OpenCV thread, best of {args.repeats}")
+    print(f"1280x720 @ {fps:.0f} fps, {args.seconds:.1f} s clip, OpenCV {cv2.__version__}, 1 OpenCV thread, best of {args.repeats} interleaved runs")
     with tempfile.TemporaryDirectory() as tmp:
         for codec in args.codecs.split(","):
             path = Path(tmp) / f"clip_{codec}.avi"
             write_video(camera, trajectory, path, duration_s=args.seconds, codec=codec)
-            decode = min((_decode_only(path) for _ in range(args.repeats)), key=lambda r: r[1])
-            tracked = min((_track(path) for _ in range(args.repeats)), key=lambda r: r[1])
-            fps_decode, fps_track = decode[0] / decode[1], tracked[0] / tracked[1]
-            overhead = fps_decode / fps_track - 1.0
-            print(f"{codec:5s} decode only {fps_decode:7.1f} fps | decode+track {fps_track:7.1f} fps | "
-                  f"tracking overhead {100 * overhead:5.1f} % (goal < 25 %) | "
-                  f"{fps_track / fps:5.1f}x real time (goal >= 5x)")
+            runs = [(_decode_only(path), _track(path)) for _ in range(args.repeats)]
+            n = runs[0][0][0]
+            wall_decode, wall_track = (min(r[i][1] for r in runs) for i in (0, 1))
+            cpu_decode, cpu_track = (min(r[i][2] for r in runs) for i in (0, 1))
+            print(f"{codec:5s} decode only {n / wall_decode:7.1f} fps | decode+track {n / wall_track:7.1f} fps | "
+                  f"tracking overhead {100 * (cpu_track / cpu_decode - 1):5.1f} % CPU, "
+                  f"{100 * (wall_track / wall_decode - 1):5.1f} % wall (goal < 25 %) | "
+                  f"{n / wall_track / fps:5.1f}x real time (goal >= 5x)")
     return 0
