@@ -7,8 +7,19 @@ OpenCV.
 
 from .errors import TrackingError
 from .kinematics import average_velocity, velocity
+from .geometry import PlaneGeometry, load_camera_model
 from .markers import detect_markers
 from .pipeline import build_geometry, track_video
 from .result import TrackResult
 
-__all__ = ["TrackResult", "TrackingError", "average_velocity", "build_geometry", "detect_markers", "track_video", "velocity"]
+__all__ = [
+    "PlaneGeometry",
+    "TrackResult",
+    "TrackingError",
+    "average_velocity",
+    "build_geometry",
+    "detect_markers",
+    "load_camera_model",
+    "track_video",
+    "velocity",
+]

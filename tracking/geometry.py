@@ -2,10 +2,31 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import cv2
 import numpy as np
 
 from .errors import TrackingError
+
+
+def load_camera_model(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Camera matrix (3x3) and distortion coefficients (OpenCV model) from a JSON file
+    ``{"camera_matrix": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "dist_coeffs": [k1, k2, p1, p2, k3]}``,
+    as ``cv2.calibrateCamera`` gives them."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        k = np.asarray(data["camera_matrix"], dtype=np.float64)
+        d = np.asarray(data["dist_coeffs"], dtype=np.float64).ravel()
+    except FileNotFoundError:
+        raise TrackingError(f"camera model {str(path)!r} does not exist") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise TrackingError(f"camera model {str(path)!r} needs camera_matrix (3x3) and dist_coeffs (4, 5, 8, 12 or 14 numbers): {exc}") from None
+    if k.shape != (3, 3) or d.size not in (4, 5, 8, 12, 14):
+        raise TrackingError(f"camera model {str(path)!r}: camera_matrix shape {k.shape} must be (3, 3), dist_coeffs has {d.size} numbers (4, 5, 8, 12 or 14)")
+    return k, d
 
 
 class PlaneGeometry:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable, Iterable
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -157,25 +157,15 @@ def track_video(
         raise TrackingError("the video has no frames") from None
     if first is None or first.ndim != 3 or first.shape[2] != 3:
         raise TrackingError("frames must be BGR images of shape (h, w, 3)")
-    first_gray = cv2.cvtColor(first, cv2.COLOR_BGR2GRAY)
-    markers = detect_markers(first_gray, dictionary) if (mm_per_px is None and known_length is None) or axis_deg is None else {}
+    markers = detect_markers(cv2.cvtColor(first, cv2.COLOR_BGR2GRAY), dictionary)
     geometry = build_geometry(markers, marker_mm, mm_per_px, known_length, axis_deg, perspective,
                               camera_matrix, dist_coeffs, dictionary)
-    outline = find_capsule(first, list(markers.values()), roi) if roi is None else _outline_in(first, markers, roi)
+    outline = find_capsule(first, list(markers.values())) if roi is None else _outline_in(first, markers, roi)
     tracker, box = _template(first, outline, roi)
-    start = np.array([box[0] + tracker.ref[0], box[1] + tracker.ref[1]])
-    bw, bh = tracker.box_size
-    base_margin = 12 if max_step_px is None else int(np.ceil(max_step_px)) + 6
+    follower = _Follower(tracker, np.array([box[0] + tracker.ref[0], box[1] + tracker.ref[1]]), min_confidence,
+                         12 if max_step_px is None else int(np.ceil(max_step_px)) + 6)
     leds = LedRecorder(sync_roi) if sync else None
-
-    times, xs, ys, sx, sy, conf = [], [], [], [], [], []
-    last, prev, lost_run = start.copy(), None, 0
-
-    def record(t, fix_xy, sig, c):
-        times.append(t)
-        xs.append(fix_xy[0]); ys.append(fix_xy[1]); sx.append(sig[0]); sy.append(sig[1]); conf.append(c)
-
-    record(t_first, start, (0.0, 0.0), 1.0)
+    times, rows = [t_first], [(follower.start[0], follower.start[1], 0.0, 0.0, 1.0)]
     if leds is not None:
         leds.add(first)
     if progress is not None:
@@ -183,30 +173,48 @@ def track_video(
     for frame, t in iterator:
         if leds is not None:
             leds.add(frame)
-        velocity_px = (last - prev) if (prev is not None and lost_run == 0) else np.zeros(2)
-        guess = last + velocity_px
-        margin = base_margin + int(np.ceil(np.abs(velocity_px).max()))
-        crop, ox, oy = _crop_gray(frame, guess[0], guess[1], bw // 2 + margin, bh // 2 + margin)
-        fix = tracker.locate(crop, guess[0] - ox, guess[1] - oy) if lost_run == 0 else None
-        if fix is None or not fix.converged or fix.confidence < min_confidence or np.hypot(fix.x + ox - guess[0], fix.y + oy - guess[1]) > margin:
-            reach = 2 * max(bw, bh) if lost_run else max(bw, bh) // 2
-            wide, wx, wy = _crop_gray(frame, last[0], last[1], bw // 2 + reach, bh // 2 + reach)
-            mx, my, score = tracker.search(wide)
-            fix = tracker.locate(wide, mx, my) if score >= min_confidence else None
-            ox, oy = wx, wy
-        if fix is not None and fix.converged and fix.confidence >= min_confidence:
-            pos = np.array([fix.x + ox, fix.y + oy])
-            prev, last = (last if lost_run == 0 else None), pos
-            lost_run = 0
-            record(t, pos, (fix.sigma_x, fix.sigma_y), fix.confidence)
-        else:
-            lost_run += 1
-            record(t, (np.nan, np.nan), (np.nan, np.nan), 0.0 if fix is None else fix.confidence)
+        times.append(t)
+        rows.append(follower.follow(frame))
         if progress is not None:
             progress(len(times), total)
+    xs, ys, sx, sy, conf = (np.array(col, dtype=np.float64) for col in zip(*rows))
+    return _finish(np.array(times, dtype=np.float64), xs, ys, sx, sy, conf, geometry, follower.start, leds, box,
+                   info, fps, exposure_s, window, velocity_method, velocity_window_frames)
 
-    return _finish(np.array(times), np.array(xs), np.array(ys), np.array(sx), np.array(sy), np.array(conf),
-                   geometry, start, leds, box, info, fps, exposure_s, window, velocity_method, velocity_window_frames)
+
+class _Follower:
+    """Frame-to-frame search: predict from the last velocity, refine; when the match is
+    poor or off, search a wider area; after a loss, search around the last position."""
+
+    def __init__(self, tracker: TemplateTracker, start: np.ndarray, min_confidence: float, margin_px: int):
+        self.tracker, self.start, self.min_confidence, self.margin_px = tracker, start, min_confidence, margin_px
+        self.last, self.prev, self.lost_run = start.copy(), None, 0
+
+    def _good(self, fix) -> bool:
+        return fix is not None and fix.converged and fix.confidence >= self.min_confidence
+
+    def follow(self, frame: np.ndarray) -> tuple[float, float, float, float, float]:
+        """(x, y, sigma_x, sigma_y) [px] and confidence in this frame; NaN position when lost."""
+        bw, bh = self.tracker.box_size
+        step = (self.last - self.prev) if (self.prev is not None and self.lost_run == 0) else np.zeros(2)
+        guess = self.last + step
+        margin = self.margin_px + int(np.ceil(np.abs(step).max()))
+        fix = None
+        if self.lost_run == 0:
+            crop, ox, oy = _crop_gray(frame, guess[0], guess[1], bw // 2 + margin, bh // 2 + margin)
+            fix = self.tracker.locate(crop, guess[0] - ox, guess[1] - oy)
+        if not self._good(fix) or np.hypot(fix.x + ox - guess[0], fix.y + oy - guess[1]) > margin:
+            reach = 2 * max(bw, bh) if self.lost_run else max(bw, bh) // 2
+            crop, ox, oy = _crop_gray(frame, self.last[0], self.last[1], bw // 2 + reach, bh // 2 + reach)
+            mx, my, score = self.tracker.search(crop)
+            fix = self.tracker.locate(crop, mx, my) if score >= self.min_confidence else None
+        if self._good(fix):
+            pos = np.array([fix.x + ox, fix.y + oy])
+            self.prev, self.last = (self.last if self.lost_run == 0 else None), pos
+            self.lost_run = 0
+            return pos[0], pos[1], fix.sigma_x, fix.sigma_y, fix.confidence
+        self.lost_run += 1
+        return np.nan, np.nan, np.nan, np.nan, 0.0 if fix is None else fix.confidence
 
 
 def _outline_in(first: np.ndarray, markers, roi) -> CapsuleOutline | None:

@@ -1,12 +1,14 @@
 """Sub-pixel registration of the capsule template in each frame.
 
-Method: inverse-compositional Lucas–Kanade for a translation with a gain and offset
-fitted at every iteration (insensitive to lighting flicker), run coarse-to-fine (a
-Gaussian-blurred level widens the capture range, the sharp level gives the precision)
-on the template pixels with the strongest gradients, image values by bicubic
-interpolation. A normalised cross-correlation search (``cv2.matchTemplate`` with a
-parabolic peak fit) re-acquires the capsule when the prediction is off or after it
-was lost.
+Method: inverse-compositional Lucas–Kanade for a translation, with a lighting model
+(gain varying linearly over the template, plus offset) fitted at every iteration so
+flicker and the capsule moving through uneven light do not pull the position. It
+runs on the template pixels with the strongest gradients inside the capsule outline
+(edge pixels mix in the background, which does not move with the capsule), image
+values by bicubic interpolation. The sharp level starts from the predicted position;
+a Gaussian-blurred level widens the capture range when that fails. A normalised
+cross-correlation search (``cv2.matchTemplate`` with a parabolic peak fit)
+re-acquires the capsule when the prediction is off or after it was lost.
 """
 
 from __future__ import annotations

@@ -56,6 +56,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--mm-per-px", type=_positive("--mm-per-px"), help="known scale [mm/px] instead of markers")
     p.add_argument("--axis-deg", type=float, help="coil axis direction, counter-clockwise from image +x [deg] (default: from the markers)")
     p.add_argument("--no-perspective", action="store_true", help="uniform scale even with four markers (no homography)")
+    p.add_argument("--camera-model", help="JSON with camera_matrix and dist_coeffs (OpenCV calibration) to undo lens distortion")
     p.add_argument("--roi", type=_box, help="capsule box in the first frame x,y,w,h [px] (default: found automatically)")
     p.add_argument("--window", type=_window, help="v_avg window t0:t1 [s from the first sync pulse]")
     p.add_argument("--velocity", choices=("savgol", "central"), default="savgol", help="per-frame velocity estimator")
@@ -70,7 +71,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     """Track, write the CSV (and plot), print the figures; 2 on bad input."""
     from tqdm import tqdm
 
-    from tracking import TrackingError, track_video
+    from tracking import TrackingError, load_camera_model, track_video
 
     bar = tqdm(unit="frame", file=sys.stderr, disable=args.json or not sys.stderr.isatty(), leave=False)
 
@@ -82,8 +83,9 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     try:
         if not 0.0 < args.min_confidence < 1.0:
             raise TrackingError(f"--min-confidence {args.min_confidence} must be in (0, 1)")
+        camera_matrix, dist_coeffs = load_camera_model(args.camera_model) if args.camera_model else (None, None)
         result = track_video(
-            args.video, marker_mm=args.marker_mm, dictionary=args.dictionary, mm_per_px=args.mm_per_px,
+            args.video, camera_matrix=camera_matrix, dist_coeffs=dist_coeffs, marker_mm=args.marker_mm, dictionary=args.dictionary, mm_per_px=args.mm_per_px,
             axis_deg=args.axis_deg, perspective=not args.no_perspective, roi=args.roi, window=args.window,
             velocity_method=args.velocity, min_confidence=args.min_confidence, progress=progress,
         )

@@ -85,3 +85,18 @@ def test_isolated_false_position_is_rejected_as_outlier():
     r = track_video(iter(frames), mm_per_px=0.2, axis_deg=0.0, sync=False)
     assert np.flatnonzero(r.lost).tolist() == [12]
     assert r.v_avg_mm_s == pytest.approx(3.0, rel=0.03)
+
+
+def test_camera_model_file_is_checked(tmp_path):
+    from tracking import load_camera_model
+
+    good = tmp_path / "cam.json"
+    good.write_text('{"camera_matrix": [[900, 0, 320], [0, 900, 180], [0, 0, 1]], "dist_coeffs": [-0.05, 0, 0, 0, 0]}')
+    k, d = load_camera_model(good)
+    assert k.shape == (3, 3) and d.tolist() == [-0.05, 0, 0, 0, 0]
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"camera_matrix": [[1, 0], [0, 1]], "dist_coeffs": [0, 0, 0, 0]}')
+    with pytest.raises(TrackingError, match="camera_matrix shape"):
+        load_camera_model(bad)
+    with pytest.raises(TrackingError, match="does not exist"):
+        load_camera_model(tmp_path / "none.json")
