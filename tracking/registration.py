@@ -1,12 +1,14 @@
 """Sub-pixel registration of the capsule template in each frame.
 
-Method: inverse-compositional Lucas–Kanade for a translation with a gain and offset
-fitted at every iteration (insensitive to lighting flicker), run coarse-to-fine (a
-Gaussian-blurred level widens the capture range, the sharp level gives the precision)
-on the template pixels with the strongest gradients, image values by bicubic
-interpolation. A normalised cross-correlation search (``cv2.matchTemplate`` with a
-parabolic peak fit) re-acquires the capsule when the prediction is off or after it
-was lost.
+Method: inverse-compositional Lucas–Kanade for a translation, with a lighting model
+(gain varying linearly over the template, plus offset) fitted at every iteration so
+flicker and the capsule moving through uneven light do not pull the position. It
+runs on the template pixels with the strongest gradients inside the capsule outline
+(edge pixels mix in the background, which does not move with the capsule), image
+values by bicubic interpolation. The sharp level starts from the predicted position;
+a Gaussian-blurred level widens the capture range when that fails. A normalised
+cross-correlation search (``cv2.matchTemplate`` with a parabolic peak fit)
+re-acquires the capsule when the prediction is off or after it was lost.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ import cv2
 import numpy as np
 
 _COARSE_SIGMA_PX = 2.0
-_STOP_PX = 1e-3
+_STOP_PX = 2e-3
+_QUICK_ITER = 5
+_QUICK_REACH_PX = 1.0
 
 
 @dataclass(frozen=True)
@@ -100,7 +104,7 @@ class TemplateTracker:
     ``ref`` is the reference point inside the patch whose frame position is reported.
     """
 
-    def __init__(self, template: np.ndarray, weights: np.ndarray, ref: tuple[float, float], n_points: int = 3000):
+    def __init__(self, template: np.ndarray, weights: np.ndarray, ref: tuple[float, float], n_points: int = 1500):
         self.template = template.astype(np.float32)
         ref_arr = np.asarray(ref, dtype=np.float64)
         self.ref = ref_arr
@@ -111,13 +115,24 @@ class TemplateTracker:
         self.box_size = template.shape[::-1]
 
     def locate(self, image: np.ndarray, x: float, y: float, max_iter: int = 12) -> Fix:
-        """Refine a position guess ``(x, y)`` [px in ``image``] to sub-pixel precision."""
+        """Refine a position guess ``(x, y)`` [px in ``image``] to sub-pixel precision.
+
+        The sharp level alone first: from a good prediction it converges in a few
+        steps. When it does not, or wanders off, the blurred level brings the guess
+        into its capture range and the sharp level finishes.
+        """
         coarse, fine = self.levels
-        blurred = cv2.GaussianBlur(image, (0, 0), coarse.sigma)
-        x, y, _, ok = coarse.iterate(blurred, x, y, max_iter)
-        if not ok:
-            return Fix(x, y, np.inf, np.inf, 0.0, False)
-        x, y, sampled, ok = fine.iterate(image, x, y, max_iter)
+        fx, fy, sampled, ok = fine.iterate(image, x, y, _QUICK_ITER)
+        if not ok or np.hypot(fx - x, fy - y) > _QUICK_REACH_PX:
+            blurred = cv2.GaussianBlur(image, (0, 0), coarse.sigma)
+            cx, cy, _, ok = coarse.iterate(blurred, x, y, max_iter)
+            if not ok:
+                return Fix(cx, cy, np.inf, np.inf, 0.0, False)
+            fx, fy, sampled, ok = fine.iterate(image, cx, cy, max_iter)
+        return self._fix(fine, fx, fy, sampled, ok)
+
+    @staticmethod
+    def _fix(fine: "_Level", x: float, y: float, sampled: np.ndarray, ok: bool) -> Fix:
         sc = sampled - sampled.mean()
         norm = float(np.sqrt(sc @ sc))
         confidence = float(sc @ fine.values_c) / (norm * fine.norm) if norm > 0 else 0.0
@@ -136,7 +151,7 @@ class TemplateTracker:
         th, tw = self.template.shape
         if image.shape[0] < th or image.shape[1] < tw:
             return np.nan, np.nan, 0.0
-        scores = cv2.matchTemplate(image, self.template, cv2.TM_CCOEFF_NORMED)
+        scores = cv2.matchTemplate(image.astype(np.float32), self.template, cv2.TM_CCOEFF_NORMED)
         _, best, _, (bx, by) = cv2.minMaxLoc(scores)
         ox = _parabola(scores[by, bx - 1:bx + 2]) if 0 < bx < scores.shape[1] - 1 else 0.0
         oy = _parabola(scores[by - 1:by + 2, bx]) if 0 < by < scores.shape[0] - 1 else 0.0
