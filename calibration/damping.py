@@ -2,13 +2,15 @@
 
 A block of known mass on the spring is displaced, held and released; a laser sensor
 records its displacement. The record is cleaned (sensor dropouts removed), the release
-found (the largest excursion), and a damped sinusoid with a linear baseline
-x = A exp(-sigma t) cos(omega_d t + phi) + b0 + b1 t is fitted by least squares: its
+found (the end of the held, largest excursion), and a damped sinusoid with a linear
+baseline x = A exp(-sigma t) cos(omega_d t + phi) + b0 + b1 t is fitted by least squares
+(Levenberg-Marquardt, refitted without the samples beyond 5 robust sigmas): its
 baseline removes the sensor's stand-off and drift, and it is the cross-check. On the
 baseline-free record every extremum is located between samples (vertex of a parabola
-through the samples around it). The logarithmic decrement delta is the slope of
-ln|X_j| against the half-cycle index j (times -2), by weighted least squares over all
-extrema above the noise floor; delta over n whole cycles, (1/n) ln(X_0/X_n), is given
+through the samples around it); its amplitude is that parabola refitted around, and
+evaluated at, the extremum's time on the evenly spaced grid of extremum times. The
+logarithmic decrement delta is the slope of ln|X_j| against the half-cycle index j
+(times -2), by weighted least squares over all extrema above the noise floor; delta over n whole cycles, (1/n) ln(X_0/X_n), is given
 beside it as the paper does. Then zeta = delta / sqrt(4 pi^2 + delta^2) (exact; the
 small-damping form delta / 2 pi beside it), omega_d from the spacing of the extrema,
 omega_n = omega_d / sqrt(1 - zeta^2) and c = 2 m omega_n zeta = m delta omega_d / pi.
@@ -153,12 +155,12 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     later = np.abs(y[crossings[2]:crossings[3]] - baseline).max() if crossings.size > 3 else abs(first) / 2
     start[1] = max(math.log(abs(first) / max(later, 1e-30)) / (2 * half_period), 1e-6)
     scale = np.array([abs(first), start[1], omega0, 1.0, abs(first), abs(first) / tau[-1]])
-    robust = least_squares(lambda p: _model(p, tau) - y, start, lambda p: _jacobian(p, tau),
-                           loss="soft_l1", f_scale=3 * noise, x_scale=scale)
-    residual = y - _model(robust.x, tau)
+    first = least_squares(lambda p: _model(p, tau) - y, start, lambda p: _jacobian(p, tau),
+                          method="lm", x_scale=scale)
+    residual = y - _model(first.x, tau)
     inliers = np.abs(residual) <= 5.0 * robust_sigma(residual)
-    fit = least_squares(lambda p: _model(p, tau[inliers]) - y[inliers], robust.x,
-                        lambda p: _jacobian(p, tau[inliers]), x_scale=scale)
+    fit = least_squares(lambda p: _model(p, tau[inliers]) - y[inliers], first.x,
+                        lambda p: _jacobian(p, tau[inliers]), method="lm", x_scale=scale)
     if not fit.success or fit.x[1] <= 0 or fit.x[2] <= 0:
         raise CalibrationError(f"{where}the damped-sinusoid fit did not converge ({fit.message})")
     dof_ls = int(inliers.sum()) - fit.x.size
