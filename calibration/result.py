@@ -7,9 +7,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from scipy import stats
 
 
 @dataclass(frozen=True)
@@ -31,7 +28,11 @@ class Estimate:
     @property
     def coverage_factor(self) -> float:
         """k such that value +- k * uncertainty is the 95 % interval."""
-        return float(stats.t.ppf(0.975, self.dof)) if self.dof else 1.959963984540054
+        if not self.dof:
+            return 1.959963984540054
+        from scipy import stats  # a heavy import, needed only here
+
+        return float(stats.t.ppf(0.975, self.dof))
 
     @property
     def interval95(self) -> tuple[float, float]:
@@ -60,7 +61,7 @@ class FitResult:
     details: dict[str, Any] = field(default_factory=dict)
     source_file: str | None = None
     source_sha256: str | None = None
-    draw: Callable[[Figure], None] | None = None
+    draw: Callable[[Any], None] | None = None
 
     @property
     def headline(self) -> Estimate:
@@ -99,6 +100,9 @@ class FitResult:
         """Write the lab-notebook figure (data, fit, residuals, value in the title) to ``path``."""
         if self.draw is None:
             raise ValueError(f"the {self.kind} fit has no plot")
+        from matplotlib.backends.backend_agg import FigureCanvasAgg  # heavy; only for plots
+        from matplotlib.figure import Figure
+
         figure = Figure(figsize=(8.0, 6.5), layout="constrained")
         FigureCanvasAgg(figure)
         self.draw(figure)
@@ -107,7 +111,7 @@ class FitResult:
         return path
 
 
-def data_and_residual_axes(figure: Figure, title: str, source: str | None):
+def data_and_residual_axes(figure, title: str, source: str | None):
     """The two stacked axes of a notebook plot (data on top, residuals below) and the title."""
     top, bottom = figure.subplots(2, 1, sharex=True, height_ratios=(3, 1))
     figure.suptitle(title + (f"\n{Path(source).name}" if source else ""), fontsize=11)

@@ -1,4 +1,8 @@
-"""``capsule-rig calibrate ...``: bench fits, the calibration file, the coil voltage for a force."""
+"""``capsule-rig calibrate ...``: bench fits, the calibration file, the coil voltage for a force.
+
+The calibration package (scipy, matplotlib) is imported by the handlers, so that other
+commands do not pay for it.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +11,6 @@ import json
 import sys
 from pathlib import Path
 
-from calibration import CalibrationError, CalibrationFile, fit_file
-from calibration.result import FitResult, format_value
 from sim_bench.coil import NOMINAL_MAGNET_POSITION, AxialMagnet, SolenoidGeometry
 
 DEFAULT_FILE = Path("calibration.json")
@@ -43,6 +45,8 @@ def _duty(text: str) -> float:
 
 def _fit_options(args: argparse.Namespace) -> dict:
     """The fit's keyword options in SI from the command's user-unit options."""
+    from calibration import CalibrationError
+
     if args.kind == "spring":
         return {"name": args.name}
     if args.kind == "damping":
@@ -68,7 +72,7 @@ def _fit_options(args: argparse.Namespace) -> dict:
     }
 
 
-def _print_result(result: FitResult) -> None:
+def _print_result(result) -> None:
     head = result.headline
     low, high = head.interval95
     unit = "" if head.unit == "1" else f" {head.unit}"
@@ -83,6 +87,8 @@ def _print_result(result: FitResult) -> None:
 
 
 def _run_fit(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from calibration import CalibrationError, CalibrationFile, fit_file
+
     try:
         result = fit_file(args.kind, args.file, **_fit_options(args))
         if args.out is not None:
@@ -104,6 +110,9 @@ def _run_fit(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _run_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from calibration import CalibrationError, CalibrationFile
+    from calibration.result import format_value
+
     path = args.file
     try:
         if path is None and not DEFAULT_FILE.exists():
@@ -130,6 +139,8 @@ def _run_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _run_voltage(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from calibration import CalibrationError, CalibrationFile
+
     try:
         calibration = CalibrationFile.load_or_nominal(args.file)
         drive = calibration.coil()
