@@ -77,14 +77,15 @@ def drive_from_values(values: dict[str, float]) -> CoilDrive:
 def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geometry: SolenoidGeometry = SolenoidGeometry(),
              magnet_length: float = AxialMagnet().length, voltage: np.ndarray | None = None,
              resistance: float | None = None, inductance: float | None = None,
-             magnet_position: float | None = None, g: float = ModelParams().g,
+             magnet_position: float | None = None, amplifier_drop: float | None = None, g: float = ModelParams().g,
              source: BenchTable | None = None) -> FitResult:
     """Moment [A m^2] and axial offset [m] from positions [m], currents [A], balance readings [kg].
 
     ``voltage`` [V] per reading gives the measured coil resistance; else ``resistance``
     [ohm] as given, else the winding's estimate. ``inductance`` [H] defaults to Wheeler's
     formula. ``magnet_position`` [m] (same datum as ``position``) is where the magnet sits
-    in the capsule on the bench; it is stored for the rig.
+    in the capsule on the bench, ``amplifier_drop`` [V] what the power amplifier loses
+    between supply and coil; both are stored for the rig.
     """
     where = f"{source.path}: " if source else ""
     p, i, m = (np.asarray(a, dtype=float) for a in (position, current, mass))
@@ -100,9 +101,10 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
     def residual(q: np.ndarray, sel=slice(None)) -> np.ndarray:
         return q[0] * unit.force(p_on[sel] + q[1], i_on[sel]) - f_on[sel]
 
-    offsets = np.linspace(-0.5 * p_on.min() + 1e-4, 0.05, 101)
-    if offsets[0] >= offsets[-1]:
-        offsets = np.linspace(-0.05, 0.05, 101)
+    # start from the best offset on a grid that puts the nearest reading 1 to 150 mm
+    # from the mid-plane, on either side, whatever the datum of the positions
+    distances = np.linspace(1e-3, 0.15, 150)
+    offsets = np.concatenate([distances - p_on.min(), -distances - p_on.max()])
     starts = []
     for offset in offsets:
         h = unit.force(p_on + offset, i_on)
@@ -127,8 +129,16 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
         raise CalibrationError(f"{where}the moment and the axial offset cannot both be fitted from these readings") from exc
     moment, offset = (float(v) for v in fit.x)
     u_moment, u_offset = (float(math.sqrt(v)) for v in np.diag(covariance))
-    if not (math.isfinite(u_moment) and math.isfinite(u_offset)) or u_offset > 0.05:
-        raise CalibrationError(f"{where}the coil-force fit did not converge (axial offset undetermined)")
+    if not (math.isfinite(u_moment) and math.isfinite(u_offset)):
+        raise CalibrationError(f"{where}the coil-force fit did not converge (the covariance is singular)")
+    if abs(moment) < 5.0 * u_moment:
+        raise CalibrationError(
+            f"{where}the readings show no coil force (moment {moment:.3g} ± {u_moment:.2g} A m^2): "
+            f"is the coil connected, are the currents in A?"
+        )
+    if u_offset > 0.05:
+        raise CalibrationError(f"{where}the coil-force fit did not converge (axial offset undetermined, "
+                               f"{offset * 1e3:.3g} ± {u_offset * 1e3:.3g} mm)")
     f_fit = fit.x[0] * unit.force(p_on + fit.x[1], i_on)
     r2 = 1.0 - float(((f_on - f_fit)[inliers] ** 2).sum() / ((f_on[inliers] - f_on[inliers].mean()) ** 2).sum())
 
@@ -161,6 +171,9 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
     if magnet_position is not None:
         estimates.append(Estimate("coil_magnet_position", magnet_position, 0.0, "m",
                                   method="given (magnet position on the bench, balance datum)"))
+    if amplifier_drop is not None:
+        estimates.append(Estimate("amplifier_drop", amplifier_drop, 0.0, "V",
+                                  method="given (supply minus coil voltage at the drive current)"))
 
     drive = drive_from_values({e.name: e.value for e in estimates})
     details: dict = {

@@ -224,6 +224,7 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
         "zeta": zeta,
         "zeta_uncertainty": u_zeta,
         "zeta_small_damping": delta / (2 * math.pi),
+        "c_small_damping_form": 2.0 * mass * omega_n * delta / (2 * math.pi),
         "omega_d_rad_s": omega_d,
         "omega_n_rad_s": omega_n,
         "omega_n_uncertainty_rad_s": u_omega_d,

@@ -1,7 +1,8 @@
 """Stiffness from a static force-deflection test (helical spring k, constraints k1, k2).
 
-The test machine loads the part and unloads it again; rows are in acquisition order.
-The loading branch runs up to the largest displacement, the unloading branch after it.
+The test machine loads the part and unloads it again, once or in several cycles; rows
+are in acquisition order. Rows where the displacement rises form the loading branch,
+rows where it falls the unloading branch.
 The linear range is found from the data: the window of displacement, on both branches,
 over which a straight line fits as well as a cubic (F-test, p > 0.001) and which spans
 the largest change of force, less 5 % at each end. Inside it both branches share one stiffness with their own
@@ -19,6 +20,7 @@ from scipy import stats
 from calibration.errors import CalibrationError
 from calibration.result import Estimate, FitResult, data_and_residual_axes
 from calibration.robust import spikes
+from scipy.ndimage import median_filter
 from calibration.table import BenchTable
 
 MIN_POINTS = 12
@@ -29,11 +31,28 @@ STIFFNESS_NAMES = ("k", "k1", "k2")
 
 
 def _branches(displacement: np.ndarray) -> np.ndarray:
-    """True for rows on the loading branch (up to and including the largest displacement)."""
-    turn = int(np.argmax(displacement))
-    loading = np.zeros(displacement.size, dtype=bool)
-    loading[: turn + 1] = True
-    return loading
+    """True for rows where the displacement rises (loading), False where it falls.
+
+    The direction is that of the running-median-smoothed displacement from each row to
+    the next, so several load-unload cycles and a noisy displacement channel both work.
+    """
+    smooth = median_filter(displacement, size=5, mode="nearest")
+    direction = np.sign(np.diff(smooth))
+    moving = np.flatnonzero(direction)
+    if moving.size == 0:
+        return np.ones(displacement.size, dtype=bool)
+    # rows where the smoothed displacement stands still take the direction before them
+    filled = direction[moving[np.clip(np.searchsorted(moving, np.arange(direction.size), side="right") - 1, 0, None)]]
+    return np.append(filled > 0, filled[-1] > 0)
+
+
+def _spikes_per_branch(force: np.ndarray, loading: np.ndarray) -> np.ndarray:
+    """Force spikes, looked for along each monotonic run (a turning point is not a spike)."""
+    out = np.zeros(force.size, dtype=bool)
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(loading.astype(int))) + 1, [force.size]])
+    for a, b in zip(starts[:-1], starts[1:]):
+        out[a:b] = spikes(force[a:b])
+    return out
 
 
 def _lstsq(design: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
@@ -95,7 +114,7 @@ def fit_spring(displacement: np.ndarray, force: np.ndarray, time: np.ndarray | N
     if np.ptp(x) <= 0:
         raise CalibrationError(f"{where}the displacement does not change (all rows {x[0]:g} m)")
     loading = _branches(x)
-    clean = ~spikes(f)
+    clean = ~_spikes_per_branch(f, loading)
     has_unloading = int((~loading & clean).sum()) >= MIN_WINDOW_POINTS
     if not has_unloading:
         loading[:] = True

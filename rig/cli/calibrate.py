@@ -69,6 +69,7 @@ def _fit_options(args: argparse.Namespace) -> dict:
         "resistance": args.resistance_ohm,
         "inductance": args.inductance_mH * 1e-3 if args.inductance_mH is not None else None,
         "magnet_position": args.magnet_position_mm * 1e-3 if args.magnet_position_mm is not None else None,
+        "amplifier_drop": args.amplifier_drop_V,
     }
 
 
@@ -199,6 +200,8 @@ def register(commands: argparse._SubParsersAction) -> None:
             parser.add_argument("--inductance-mH", type=_positive, help="measured coil inductance [mH]")
             parser.add_argument("--magnet-position-mm", type=float,
                                 help="magnet position in the capsule on the bench [mm], balance datum")
+            parser.add_argument("--amplifier-drop-V", type=_non_negative,
+                                help="supply voltage the power amplifier loses at the drive current [V]")
         parser.set_defaults(handler=_run_fit, kind=kind)
 
     show = group.add_parser("show", help="print the calibration file", description="Print the calibration file.")

@@ -84,5 +84,5 @@ def test_refuses_bad_data(tmp_path):
         fit_file("coil", tmp_path / "miss.csv")
     flat = np.where(i > 0, m_g + 0.0, m_g)
     flat[i > 0] = np.repeat(m_g[i == 0], (i > 0).sum() // (i == 0).sum())  # no pull at all
-    with pytest.raises(CalibrationError, match="did not converge|cannot both be fitted"):
+    with pytest.raises(CalibrationError, match="the readings show no coil force"):
         fit_coil(p_mm * 1e-3, i, flat * 1e-3)
