@@ -7,8 +7,11 @@ import importlib
 import sys
 
 SUBCOMMAND_MODULES: tuple[str, ...] = (
-    "rig.cli.calibrate",
+    "rig.cli.model",
+    "rig.cli.sim",
     "rig.cli.sim_data",
+    "rig.cli.track",
+    "rig.cli.calibrate",
 )
 
 
