@@ -62,12 +62,13 @@ def _local_parabolas(t: np.ndarray, y: np.ndarray, centres: np.ndarray, half_wid
     return out
 
 
-def _extremum_times(parabolas: list) -> np.ndarray:
-    """Sub-sample time of each extremum: the vertex of its parabola (the sample if none)."""
+def _extremum_times(parabolas: list, reach: float) -> np.ndarray:
+    """Sub-sample time of each extremum: the vertex of its parabola, or the centre sample
+    when the vertex lies farther than ``reach`` [s] from it (a flat or noisy top)."""
     times = []
     for centre, (a, b, _), _ in parabolas:
         vertex = -b / (2 * a) if a != 0 else 0.0
-        times.append(centre + (vertex if abs(vertex) < 1.0 else 0.0))
+        times.append(centre + (vertex if abs(vertex) <= reach else 0.0))
     return np.asarray(times)
 
 
@@ -121,8 +122,31 @@ def _jacobian(p: np.ndarray, tau: np.ndarray) -> np.ndarray:
     ])
 
 
+def _fit_damped_sinusoid(tau: np.ndarray, y: np.ndarray, baseline: float, crossings: np.ndarray,
+                         half_period: float, where: str):
+    """Least-squares damped sinusoid with linear baseline: (result, inlier mask, noise variance,
+    covariance of A, sigma, omega_d, phi, b0, b1). Samples beyond 5 robust sigmas of a first
+    fit are left out of the second."""
+    amplitude = y[0] - baseline
+    omega = math.pi / half_period
+    later = np.abs(y[crossings[2]:crossings[3]] - baseline).max() if crossings.size > 3 else abs(amplitude) / 2
+    decay = max(math.log(abs(amplitude) / max(later, 1e-30)) / (2 * half_period), 1e-6)
+    start = np.array([amplitude, decay, omega, 0.0, baseline, 0.0])
+    scale = np.array([abs(amplitude), decay, omega, 1.0, abs(amplitude), abs(amplitude) / tau[-1]])
+    preliminary = least_squares(lambda p: _model(p, tau) - y, start, lambda p: _jacobian(p, tau),
+                                method="lm", x_scale=scale)
+    residual = y - _model(preliminary.x, tau)
+    inliers = np.abs(residual) <= 5.0 * robust_sigma(residual)
+    fit = least_squares(lambda p: _model(p, tau[inliers]) - y[inliers], preliminary.x,
+                        lambda p: _jacobian(p, tau[inliers]), method="lm", x_scale=scale)
+    if not fit.success or fit.x[1] <= 0 or fit.x[2] <= 0:
+        raise CalibrationError(f"{where}the damped-sinusoid fit did not converge ({fit.message})")
+    s2 = 2.0 * fit.cost / (int(inliers.sum()) - fit.x.size)
+    return fit, inliers, s2, np.linalg.inv(fit.jac.T @ fit.jac) * s2
+
+
 def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_uncertainty: float = 0.0,
-                name: str = "c", source: BenchTable | None = None) -> FitResult:
+                source: BenchTable | None = None) -> FitResult:
     """Damping coefficient [N s/m] from time [s] and displacement [m] of a block of ``mass`` [kg]."""
     where = f"{source.path}: " if source else ""
     t = np.asarray(time, dtype=float)
@@ -149,23 +173,7 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
             f"release at {t[release]:g} s, at least {MIN_CYCLES} are needed"
         )
     half_period = float(np.median(np.diff(tau[crossings])))
-    omega0 = math.pi / half_period
-    first = y[0] - baseline
-    start = np.array([first, 0.1 / half_period, omega0, 0.0, baseline, 0.0])
-    later = np.abs(y[crossings[2]:crossings[3]] - baseline).max() if crossings.size > 3 else abs(first) / 2
-    start[1] = max(math.log(abs(first) / max(later, 1e-30)) / (2 * half_period), 1e-6)
-    scale = np.array([abs(first), start[1], omega0, 1.0, abs(first), abs(first) / tau[-1]])
-    first = least_squares(lambda p: _model(p, tau) - y, start, lambda p: _jacobian(p, tau),
-                          method="lm", x_scale=scale)
-    residual = y - _model(first.x, tau)
-    inliers = np.abs(residual) <= 5.0 * robust_sigma(residual)
-    fit = least_squares(lambda p: _model(p, tau[inliers]) - y[inliers], first.x,
-                        lambda p: _jacobian(p, tau[inliers]), method="lm", x_scale=scale)
-    if not fit.success or fit.x[1] <= 0 or fit.x[2] <= 0:
-        raise CalibrationError(f"{where}the damped-sinusoid fit did not converge ({fit.message})")
-    dof_ls = int(inliers.sum()) - fit.x.size
-    s2 = 2.0 * fit.cost / dof_ls
-    cov_ls = np.linalg.inv(fit.jac.T @ fit.jac) * s2
+    fit, inliers, s2, cov_ls = _fit_damped_sinusoid(tau, y, baseline, crossings, half_period, where)
     sigma_ls, u_sigma_ls = float(fit.x[1]), float(math.sqrt(cov_ls[1, 1]))
 
     free = y - (fit.x[4] + fit.x[5] * tau)
@@ -173,7 +181,7 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     samples_per_cycle = 2 * half_period / float(np.median(np.diff(tau)))
     half_width = max(2, int(round(samples_per_cycle / 16)))
     parabolas = _local_parabolas(tau, free, _largest_in_half_cycles(free, crossings), half_width)
-    rough_times = _extremum_times(parabolas)
+    rough_times = _extremum_times(parabolas, half_width * float(np.median(np.diff(tau))))
     rough_values, _ = _values_at(parabolas, rough_times, s2)
     usable = np.abs(rough_values) > NOISE_FLOOR * math.sqrt(s2)
     if usable.size:
@@ -216,7 +224,7 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     c_ls = 2.0 * mass * sigma_ls
     u_c_ls = c_ls * math.sqrt((u_sigma_ls / sigma_ls) ** 2 + (mass_uncertainty / mass) ** 2)
 
-    estimates = [Estimate(name, c, u_c, "N s/m", dof)]
+    estimates = [Estimate("c", c, u_c, "N s/m", dof)]
     details = {
         "logarithmic_decrement": delta,
         "logarithmic_decrement_uncertainty": u_delta,
@@ -248,7 +256,7 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
         top.plot(tau, free * 1e3, ".", ms=1.5, color="tab:blue", label="data, baseline removed")
         top.plot(tau_fine, (_model(fit.x, tau_fine) - fit.x[4] - fit.x[5] * tau_fine) * 1e3, "-", lw=0.7,
                  color="k", label=f"damped sinusoid, c = {c_ls:.5g} ± {u_c_ls:.1e} N s/m")
-        envelope = np.exp(coef[0] + coef[1] * (tau_fine - times[0]) / half_period) * 1e3
+        envelope = np.exp(coef[0] + coef[1] * (tau_fine - period_coef[0]) / period_coef[1]) * 1e3
         top.plot(tau_fine, envelope, "--", color="tab:red", lw=1, label=f"decrement δ = {delta:.5f} ± {u_delta:.1e}")
         top.plot(tau_fine, -envelope, "--", color="tab:red", lw=1)
         top.plot(times, values * 1e3, "o", ms=3, mfc="none", color="tab:red", label="extrema (sub-sample)")
@@ -269,8 +277,8 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     )
 
 
-def damping_from_table(table: BenchTable, mass: float, mass_uncertainty: float = 0.0, name: str = "c") -> FitResult:
-    """Fit a free-vibration file: columns time and displacement."""
+def damping_from_table(table: BenchTable, mass: float, mass_uncertainty: float = 0.0) -> FitResult:
+    """Fit a free-vibration file (columns time, displacement) for a vibrating ``mass`` [kg]."""
     t = table.require_increasing("time", "s")
     x = table.get("displacement", "m")
-    return fit_damping(t, x, mass, mass_uncertainty, name=name, source=table)
+    return fit_damping(t, x, mass, mass_uncertainty, source=table)

@@ -45,8 +45,7 @@ def grubbs_outliers(values: np.ndarray, alpha: float = OUTLIER_ALPHA) -> np.ndar
     return outlier
 
 
-def fit_friction(mu_trials: np.ndarray, name: str = "mu", source: BenchTable | None = None,
-                 measured: str = "angle") -> FitResult:
+def fit_friction(mu_trials: np.ndarray, source: BenchTable | None = None, measured: str = "angle") -> FitResult:
     """Friction coefficient from the per-trial values tan(theta) [-]."""
     where = f"{source.path}: " if source else ""
     mu = np.asarray(mu_trials, dtype=float)
@@ -59,7 +58,7 @@ def fit_friction(mu_trials: np.ndarray, name: str = "mu", source: BenchTable | N
     mean = float(kept.mean())
     sd = float(kept.std(ddof=1))
     dof = kept.size - 1
-    estimate = Estimate(name, mean, sd / math.sqrt(kept.size), "1", dof)
+    estimate = Estimate("mu", mean, sd / math.sqrt(kept.size), "1", dof)
     low, high = estimate.interval95
     details = {
         "trials": int(mu.size),
@@ -98,12 +97,12 @@ def fit_friction(mu_trials: np.ndarray, name: str = "mu", source: BenchTable | N
     )
 
 
-def friction_from_table(table: BenchTable, name: str = "mu") -> FitResult:
+def friction_from_table(table: BenchTable) -> FitResult:
     """Fit a tilt-trial file: columns angle, or height and base, or height and slope."""
     if table.has("angle"):
         theta = table.require("angle", "rad", lambda a: (a > 0) & (a < math.pi / 2),
                               "is not an incline angle (0 to 90 deg, exclusive)")
-        return fit_friction(np.tan(theta), name, table, "angle")
+        return fit_friction(np.tan(theta), table, "angle")
     if not table.has("height"):
         raise CalibrationError(
             f"{table.path}: a tilt-trial file needs column angle_<unit>, or height_<unit> with base_<unit> "
@@ -112,7 +111,7 @@ def friction_from_table(table: BenchTable, name: str = "mu") -> FitResult:
     height = table.require("height", "m", lambda h: h > 0, "is not a positive height")
     if table.has("base"):
         base = table.require("base", "m", lambda b: b > 0, "is not a positive length")
-        return fit_friction(height / base, name, table, "height and base")
+        return fit_friction(height / base, table, "height and base")
     if table.has("slope"):
         slope = table.require("slope", "m", lambda s: s > 0, "is not a positive length")
         too_high = np.flatnonzero(height >= slope)
@@ -122,5 +121,5 @@ def friction_from_table(table: BenchTable, name: str = "mu") -> FitResult:
                 f"{table.path}: row {table.row_of(row)}: height {height[row] * 1e3:g} mm is not below the "
                 f"slope length {slope[row] * 1e3:g} mm"
             )
-        return fit_friction(height / np.sqrt(slope**2 - height**2), name, table, "height and slope length")
+        return fit_friction(height / np.sqrt(slope**2 - height**2), table, "height and slope length")
     raise CalibrationError(f"{table.path}: column height needs base_<unit> or slope_<unit> beside it")
