@@ -85,7 +85,7 @@ def linear_range(x: np.ndarray, y: np.ndarray, grid: int = 16) -> tuple[float, f
     order = np.argsort(x)
     xs, ys = x[order], y[order]
     edges = np.unique(np.round(np.linspace(0, xs.size, grid + 1)).astype(int))
-    minimum = max(MIN_WINDOW_POINTS, xs.size // 5)
+    minimum = max(MIN_WINDOW_POINTS, xs.size // 10)
     windows = [(a, b) for a in edges for b in edges if b - a >= minimum]
     if not windows:
         raise CalibrationError(f"only {xs.size} points on a branch, too few to find a linear range")
