@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import stats
+from scipy.ndimage import median_filter
 
 from calibration.errors import CalibrationError
 from calibration.result import Estimate, FitResult, data_and_residual_axes
 from calibration.robust import spikes
-from scipy.ndimage import median_filter
 from calibration.table import BenchTable
 
 MIN_POINTS = 12

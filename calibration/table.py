@@ -129,6 +129,17 @@ def parse_header(name: str, path: Path, index: int) -> tuple[str, str, float]:
     return quantity.lower(), unit[0], unit[1]
 
 
+def _column_specs(header: list[str], path: Path) -> list[tuple[str, str, float]]:
+    """(quantity, SI unit, factor) per header name; refuses two columns of one quantity."""
+    specs = [parse_header(name, path, i) for i, name in enumerate(header)]
+    seen: dict[str, str] = {}
+    for (quantity, _, _), name in zip(specs, header):
+        if quantity in seen:
+            raise CalibrationError(f"{path}: columns '{seen[quantity]}' and '{name.strip()}' are the same quantity")
+        seen[quantity] = name.strip()
+    return specs
+
+
 def read_bench_csv(path: str | Path) -> BenchTable:
     """Read a bench CSV with unit-suffixed headers into SI columns.
 
@@ -148,14 +159,8 @@ def read_bench_csv(path: str | Path) -> BenchTable:
              if line.strip() and not line.lstrip().startswith("#")]
     if not lines:
         raise CalibrationError(f"{path}: the file has no header row")
-    header_line, header_text = lines[0]
-    header = next(csv.reader([header_text]))
-    specs = [parse_header(name, path, i) for i, name in enumerate(header)]
-    seen: dict[str, str] = {}
-    for (quantity, _, _), name in zip(specs, header):
-        if quantity in seen:
-            raise CalibrationError(f"{path}: columns '{seen[quantity]}' and '{name.strip()}' are the same quantity")
-        seen[quantity] = name.strip()
+    header = next(csv.reader([lines[0][1]]))
+    _column_specs(header, path)
     data = np.empty((len(lines) - 1, len(header)))
     for r, (line_number, line) in enumerate(lines[1:]):
         cells = next(csv.reader([line]))
@@ -173,8 +178,20 @@ def read_bench_csv(path: str | Path) -> BenchTable:
                     f"{path}: column '{header[c].strip()}' row {line_number}: value '{cell.strip()}' is not a finite number"
                 )
             data[r, c] = value
-    table = BenchTable(path=path, sha256=hashlib.sha256(raw).hexdigest(),
-                       line_numbers=np.array([n for n, _ in lines[1:]], dtype=int))
+    return bench_table(header, data, path, hashlib.sha256(raw).hexdigest(), [n for n, _ in lines[1:]])
+
+
+def bench_table(header: list[str], rows: np.ndarray, path: str | Path, sha256: str,
+                line_numbers: list[int] | None = None) -> BenchTable:
+    """A table from unit-suffixed ``header`` names and ``rows`` in those units (converted to SI).
+
+    ``line_numbers`` are the rows' lines in the file (default: header on line 1).
+    """
+    path = Path(path)
+    rows = np.asarray(rows, dtype=float).reshape(-1, len(header))
+    specs = _column_specs(header, path)
+    numbers = np.arange(2, rows.shape[0] + 2) if line_numbers is None else np.asarray(line_numbers, dtype=int)
+    table = BenchTable(path=path, sha256=sha256, line_numbers=numbers)
     for c, ((quantity, unit, factor), name) in enumerate(zip(specs, header)):
-        table.columns[quantity] = Column(quantity, unit, name.strip(), data[:, c] * factor)
+        table.columns[quantity] = Column(quantity, unit, name.strip(), rows[:, c] * factor)
     return table

@@ -3,6 +3,7 @@ import pytest
 
 from calibration import CalibrationError, CalibrationFile
 from calibration.coil import drive_from_values, fit_coil, zero_corrected_lift
+from calibration.coverage import coverage
 from calibration.fits import fit_file
 from sim_bench.calibration_data import coil_data
 from sim_bench.coil import rl_current
@@ -23,12 +24,10 @@ def test_recovers_moment_offset_and_resistance():
     assert result.details["r_squared"] > 0.9999
 
 
-def test_95_percent_interval_covers_the_moment_90_to_99_percent_of_100_seeds():
-    hits = 0
-    for seed in range(100):
-        low, high = fit(coil_data(np.random.default_rng(seed))).headline.interval95
-        hits += low <= 0.24 <= high
-    assert 90 <= hits <= 99
+def test_95_percent_interval_covers_the_truth_90_to_99_percent_of_100_seeds():
+    result = coverage("coil_moment", range(100))
+    assert 90 <= result.hits <= 99
+    assert abs(result.z_mean) < 0.3 and 0.85 < result.z_sd < 1.2
 
 
 def test_zero_readings_are_interpolated_over_balance_drift():

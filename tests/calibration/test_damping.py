@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from calibration import CalibrationError
+from calibration.coverage import coverage
 from calibration.damping import fit_damping
 from sim_bench.calibration_data import damping_data
 
@@ -49,11 +50,9 @@ def test_table2_damping_within_2_percent():
 
 
 def test_95_percent_interval_covers_the_truth_90_to_99_percent_of_100_seeds():
-    hits = 0
-    for seed in range(100):
-        low, high = fit(damping_data(np.random.default_rng(seed))).headline.interval95
-        hits += low <= 0.0156 <= high
-    assert 90 <= hits <= 99
+    result = coverage("c", range(100))
+    assert 90 <= result.hits <= 99
+    assert abs(result.z_mean) < 0.3 and 0.85 < result.z_sd < 1.2
 
 
 def test_mass_uncertainty_propagates():

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from calibration import CalibrationError
+from calibration.coverage import coverage
 from calibration.fits import fit_file
 from calibration.friction import fit_friction, grubbs_outliers
 from sim_bench.calibration_data import friction_data
@@ -40,12 +41,9 @@ def test_interval_is_student_t():
 
 
 def test_95_percent_interval_covers_the_truth_90_to_99_percent_of_100_seeds():
-    hits = 0
-    for seed in range(100):
-        data = friction_data(np.random.default_rng(seed))
-        low, high = fit_friction(np.tan(np.radians(data.rows[:, 0]))).headline.interval95
-        hits += low <= 0.2293 <= high
-    assert 90 <= hits <= 99
+    result = coverage("mu", range(100))
+    assert 90 <= result.hits <= 99
+    assert abs(result.z_mean) < 0.3 and 0.85 < result.z_sd < 1.2
 
 
 def test_refuses_bad_data(tmp_path):

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from calibration import CalibrationError
+from calibration.coverage import coverage
 from calibration.spring import fit_spring
 from sim_bench.calibration_data import spring_data
 
@@ -42,11 +43,9 @@ def test_constraints_and_their_contact_offset(name, stiffness):
 
 
 def test_95_percent_interval_covers_the_truth_90_to_99_percent_of_100_seeds():
-    hits = 0
-    for seed in range(100):
-        low, high = fit(spring_data(np.random.default_rng(seed))).headline.interval95
-        hits += low <= 62.0 <= high
-    assert 90 <= hits <= 99
+    result = coverage("k", range(100))
+    assert 90 <= result.hits <= 99
+    assert abs(result.z_mean) < 0.3 and 0.85 < result.z_sd < 1.2
 
 
 def test_loading_only_export_is_fitted():
@@ -70,3 +69,11 @@ def test_refuses_bad_data():
         fit_spring(np.full(20, 1e-3), np.linspace(0, 1, 20))
     with pytest.raises(CalibrationError, match="must be one of k, k1, k2"):
         fit_spring(x, 62 * x, name="c")
+
+
+def test_constraint_coverage_and_the_coverage_report(capsys):
+    from calibration.coverage import main
+
+    assert 90 <= coverage("k1", range(100)).hits <= 99
+    assert main(["mu", "--seeds", "5"]) == 0
+    assert "mu" in capsys.readouterr().out
