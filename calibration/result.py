@@ -128,5 +128,6 @@ def format_value(value: float, uncertainty: float | None) -> str:
         return f"{value:.6g}"
     digits = max(2 - int(math.floor(math.log10(uncertainty))), 0)
     if abs(value) >= 1e5 or 0 < abs(value) < 1e-4:
-        return f"{value:.{max(2 - int(math.floor(math.log10(uncertainty / abs(value)))), 1)}e} ± {uncertainty:.2e}"
+        mantissa = int(math.floor(math.log10(abs(value)))) - int(math.floor(math.log10(uncertainty))) + 1
+        return f"{value:.{max(mantissa, 1)}e} ± {uncertainty:.1e}"
     return f"{value:.{digits}f} ± {uncertainty:.{digits}f}"

@@ -134,7 +134,7 @@ def _run_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
           f"updated {calibration.updated.isoformat(timespec='seconds') if calibration.updated else '-'})")
     for row in calibration.rows():
         source = f"{Path(row['source_file']).name} sha256:{row['source_sha256'][:12]}" if row["source_file"] else "-"
-        print(f"  {row['name']:<22} {format_value(row['value'], row['uncertainty']):>28} {row['unit']:<6} "
+        print(f"  {row['name']:<22} {format_value(row['value'], row['uncertainty']):>28} {'' if row['unit'] == '1' else row['unit']:<6} "
               f"{row['date'][:10]}  {source}  {row['method']}")
     return 0
 
