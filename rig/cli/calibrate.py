@@ -1,4 +1,8 @@
-"""``capsule-rig calibrate ...``: bench fits, the calibration file, the coil voltage for a force."""
+"""``capsule-rig calibrate ...``: bench fits, the calibration file, the coil voltage for a force.
+
+The calibration package (scipy, matplotlib) is imported by the handlers, so that other
+commands do not pay for it.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +11,6 @@ import json
 import sys
 from pathlib import Path
 
-from calibration import CalibrationError, CalibrationFile, fit_file
-from calibration.result import FitResult, format_value
 from sim_bench.coil import NOMINAL_MAGNET_POSITION, AxialMagnet, SolenoidGeometry
 
 DEFAULT_FILE = Path("calibration.json")
@@ -43,6 +45,8 @@ def _duty(text: str) -> float:
 
 def _fit_options(args: argparse.Namespace) -> dict:
     """The fit's keyword options in SI from the command's user-unit options."""
+    from calibration import CalibrationError
+
     if args.kind == "spring":
         return {"name": args.name}
     if args.kind == "damping":
@@ -65,10 +69,11 @@ def _fit_options(args: argparse.Namespace) -> dict:
         "resistance": args.resistance_ohm,
         "inductance": args.inductance_mH * 1e-3 if args.inductance_mH is not None else None,
         "magnet_position": args.magnet_position_mm * 1e-3 if args.magnet_position_mm is not None else None,
+        "amplifier_drop": args.amplifier_drop_V,
     }
 
 
-def _print_result(result: FitResult) -> None:
+def _print_result(result) -> None:
     head = result.headline
     low, high = head.interval95
     unit = "" if head.unit == "1" else f" {head.unit}"
@@ -83,6 +88,8 @@ def _print_result(result: FitResult) -> None:
 
 
 def _run_fit(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from calibration import CalibrationError, CalibrationFile, fit_file
+
     try:
         result = fit_file(args.kind, args.file, **_fit_options(args))
         if args.out is not None:
@@ -104,6 +111,9 @@ def _run_fit(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _run_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from calibration import CalibrationError, CalibrationFile
+    from calibration.result import format_value
+
     path = args.file
     try:
         if path is None and not DEFAULT_FILE.exists():
@@ -124,12 +134,14 @@ def _run_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
           f"updated {calibration.updated.isoformat(timespec='seconds') if calibration.updated else '-'})")
     for row in calibration.rows():
         source = f"{Path(row['source_file']).name} sha256:{row['source_sha256'][:12]}" if row["source_file"] else "-"
-        print(f"  {row['name']:<22} {format_value(row['value'], row['uncertainty']):>28} {row['unit']:<6} "
+        print(f"  {row['name']:<22} {format_value(row['value'], row['uncertainty']):>28} {'' if row['unit'] == '1' else row['unit']:<6} "
               f"{row['date'][:10]}  {source}  {row['method']}")
     return 0
 
 
 def _run_voltage(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from calibration import CalibrationError, CalibrationFile
+
     try:
         calibration = CalibrationFile.load_or_nominal(args.file)
         drive = calibration.coil()
@@ -188,6 +200,8 @@ def register(commands: argparse._SubParsersAction) -> None:
             parser.add_argument("--inductance-mH", type=_positive, help="measured coil inductance [mH]")
             parser.add_argument("--magnet-position-mm", type=float,
                                 help="magnet position in the capsule on the bench [mm], balance datum")
+            parser.add_argument("--amplifier-drop-V", type=_non_negative,
+                                help="supply voltage the power amplifier loses at the drive current [V]")
         parser.set_defaults(handler=_run_fit, kind=kind)
 
     show = group.add_parser("show", help="print the calibration file", description="Print the calibration file.")
