@@ -7,7 +7,9 @@ drivers; the world integrates what they output; the twin camera films the world.
 
 from __future__ import annotations
 
+import json
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -17,21 +19,41 @@ from rig.instruments.ka3005p import Ka3005pSupply
 from rig.instruments.pwm_board import PwmBoard
 from rig.instruments.pwm_source import open_pwm_source
 from rig.rig import Rig
-from sim_bench.coil import AxialMagnet, CoilDrive
+from sim_bench.coil import CoilDrive
 
 TRUTH_INTERVAL_S = 2e-3
 
 
 def coil_calibration(config: RigConfig) -> CoilCalibration:
-    """The coil model with the configured electrical values and magnet moment."""
+    """The coil as calibrated (the calibration file, else the nominal bench coil), with the
+    values the ``[coil]`` section gives explicitly taking precedence."""
     settings = config.coil
-    drive = CoilDrive(
-        magnet=AxialMagnet(moment=settings.magnet_moment_A_m2) if settings.magnet_moment_A_m2 else AxialMagnet(),
-        axial_offset=settings.axial_offset_mm * 1e-3,
-        resistance=settings.resistance_ohm,
-        inductance=settings.inductance_H,
-    )
-    return CoilCalibration(drive, settings.position_mm * 1e-3, settings.force_min_mN * 1e-3, settings.force_max_mN * 1e-3)
+    given = settings.model_fields_set
+    calibration = config.calibration_file()
+    drive = calibration.coil() if calibration is not None else CoilDrive()
+    changes = {}
+    if "resistance_ohm" in given:
+        changes["resistance"] = settings.resistance_ohm
+    if "inductance_H" in given:
+        changes["inductance"] = settings.inductance_H
+    if "axial_offset_mm" in given:
+        changes["axial_offset"] = settings.axial_offset_mm * 1e-3
+    if "magnet_moment_A_m2" in given:
+        changes["magnet"] = replace(drive.magnet, moment=settings.magnet_moment_A_m2)
+    drive = replace(drive, **changes)
+    position = settings.position_mm * 1e-3
+    if calibration is not None and "position_mm" not in given:
+        position = calibration.magnet_position(position)
+    return CoilCalibration(drive, position, settings.force_min_mN * 1e-3, settings.force_max_mN * 1e-3)
+
+
+def calibration_record(config: RigConfig, coil: CoilCalibration) -> dict:
+    """The calibration in force, for the recording: the coil as used and the file's values."""
+    calibration = config.calibration_file()
+    record = {"coil": coil.to_json(), "file": None, "values": []}
+    if calibration is not None:
+        record.update(file=str(config.calibration), values=calibration.rows())
+    return json.loads(json.dumps(record, default=str))
 
 
 def build_rig(kind: str, config: RigConfig) -> Rig:
@@ -66,7 +88,7 @@ def build_bench(config: RigConfig) -> Rig:
         raise
     return Rig(
         kind="bench", pwm=pwm, supply=supply, camera=camera, coil=coil, limits=config.limits, model_params=params,
-        description={"calibration": coil.to_json(), "pwm_url": config.pwm.url, "supply_url": config.supply.url,
+        description={"calibration": calibration_record(config, coil), "pwm_url": config.pwm.url, "supply_url": config.supply.url,
                      "camera_source": str(config.camera.source), "marker_mm": config.camera.marker_mm},
     )
 
@@ -122,7 +144,7 @@ def build_twin(config: RigConfig) -> Rig:
     return Rig(
         kind="sim", pwm=pwm, supply=supply, camera=camera, coil=coil, limits=config.limits, model_params=params,
         description={
-            "calibration": coil.to_json(),
+            "calibration": calibration_record(config, coil),
             "pwm_port": board.path,
             "supply_port": supply_device.path,
             "marker_mm": camera_config.marker_mm,

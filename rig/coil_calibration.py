@@ -44,6 +44,7 @@ class CoilCalibration:
             "resistance_ohm": drive.coil_resistance,
             "inductance_H": drive.coil_inductance,
             "magnet_moment_A_m2": drive.magnet.moment,
+            "amplifier_drop_V": drive.amplifier_drop,
             "axial_offset_mm": drive.axial_offset * 1e3,
             "coil": {"inner_radius_mm": drive.geometry.inner_radius * 1e3, "outer_radius_mm": drive.geometry.outer_radius * 1e3,
                      "length_mm": drive.geometry.length * 1e3, "turns": drive.geometry.turns},

@@ -1,7 +1,8 @@
 """The rig configuration file (TOML, validated): instruments, camera, coil, limits, calibration.
 
-Example for ``--rig bench``::
+Example for ``--rig bench`` (``calibration`` is a top-level key, so it comes first)::
 
+    calibration = "calibration.json"   # calibrated model values and coil (capsule-rig calibrate)
     [pwm]
     kind = "board"                 # or keysight-33500b, rigol-dg1000z, siglent-sdg1000x
     url = "/dev/ttyACM0"           # or socket://192.168.1.20:5025
@@ -21,20 +22,18 @@ Example for ``--rig bench``::
     [limits]
     voltage_max_V = 25.0
     current_max_A = 2.0
-    [model]
-    calibration = "calibration.json"   # replaces Table 2 values with calibrated ones
 
 ``--rig sim`` needs no file; one may still give ``[twin]``, ``[coil]``, ``[limits]``.
 """
 
 from __future__ import annotations
 
-import json
 import tomllib
 from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from calibration.file import CalibrationFile
 from rig.safety import SafetyLimits
 from sim_bench.params import ModelParams
 
@@ -75,11 +74,6 @@ class CoilSettings(BaseModel):
     axial_offset_mm: float = 0.0
 
 
-class ModelSettings(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    calibration: str | None = Field(None, description="calibration or parameter file (JSON)")
-
-
 class TwinSettings(BaseModel):
     """Options of the digital twin (``--rig sim``)."""
 
@@ -95,20 +89,25 @@ class RigConfig(BaseModel):
     camera: CameraSettings = Field(default_factory=CameraSettings)
     coil: CoilSettings = Field(default_factory=CoilSettings)
     limits: SafetyLimits = Field(default_factory=SafetyLimits)
-    model: ModelSettings = Field(default_factory=ModelSettings)
+    calibration: str | None = Field(None, description="calibration file (JSON) relative to this file")
     twin: TwinSettings = Field(default_factory=TwinSettings)
     base_dir: Path = Field(Path("."), exclude=True)
 
-    def model_params(self) -> ModelParams:
-        """Table 2, or the calibrated values of ``[model] calibration`` (relative to the file)."""
-        if self.model.calibration is None:
-            return ModelParams()
-        path = Path(self.model.calibration)
+    def calibration_file(self) -> CalibrationFile | None:
+        """The calibration file in force (``calibration``, relative to the configuration file)."""
+        if self.calibration is None:
+            return None
+        path = Path(self.calibration)
         path = path if path.is_absolute() else self.base_dir / path
         try:
-            return ModelParams.load(path)
-        except (OSError, json.JSONDecodeError, ValueError) as error:
-            raise ConfigError(f"model.calibration: cannot load {path}: {error}") from None
+            return CalibrationFile.load(path)
+        except (OSError, ValueError) as error:
+            raise ConfigError(f"calibration: cannot load {path}: {error}") from None
+
+    def model_params(self) -> ModelParams:
+        """Table 2 with every calibrated value of the calibration file replaced."""
+        calibration = self.calibration_file()
+        return ModelParams() if calibration is None else calibration.model_params()
 
     def require_bench(self) -> None:
         """The sections ``--rig bench`` cannot do without."""
