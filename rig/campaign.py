@@ -14,7 +14,7 @@ from rig.config import RigConfig
 from rig.prediction import ModelPredictor
 from rig.rig import Rig
 from rig.runner import CampaignEngine
-from rig.store import RunStore
+from rig.store import RunStore, default_data_dir
 from rig.tracker import VideoTracker
 
 @dataclass
@@ -36,9 +36,10 @@ class Session:
         self.close()
 
 
-def open_session(kind: str, config: RigConfig, data_dir: str | Path) -> Session:
-    """Connect the rig (``sim`` or ``bench``) and build its engine over the data folder."""
-    store = RunStore(data_dir)
+def open_session(kind: str, config: RigConfig, data_dir: str | Path | None = None) -> Session:
+    """Connect the rig (``sim`` or ``bench``) and build its engine over the data folder
+    (default :func:`rig.store.default_data_dir`)."""
+    store = RunStore(default_data_dir() if data_dir is None else data_dir)
     store.reconcile()
     rig = build_rig(kind, config)
     try:

@@ -27,6 +27,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Iterator
 
+DATA_ENV = "CAPSULE_RIG_DATA"
 CAMPAIGN_ID = re.compile(r"^[0-9]{8}T[0-9]{6}Z-[a-z0-9][a-z0-9-]{0,40}-[0-9a-f]{6}$")
 STATES = ("queued", "running", "paused", "completed", "failed", "aborted")
 FINAL_STATES = ("completed", "failed", "aborted")
@@ -77,6 +78,11 @@ CREATE TABLE IF NOT EXISTS trials (
     PRIMARY KEY (campaign_id, trial)
 );
 """
+
+
+def default_data_dir() -> Path:
+    """The data folder: ``$CAPSULE_RIG_DATA``, else ``./runs``."""
+    return Path(os.environ.get(DATA_ENV, "runs"))
 
 
 class UnknownCampaign(KeyError):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 import threading
@@ -14,9 +13,7 @@ from rig.config import ConfigError, load_rig_config
 from rig.events import CampaignEvent
 from rig.plan import PlanError, expand, load_plan
 from rig.safety import PlanRefused, check_plan
-from rig.store import RunStore, UnknownCampaign
-
-DATA_ENV = "CAPSULE_RIG_DATA"
+from rig.store import RunStore, UnknownCampaign, default_data_dir
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DEMO_PLAN = "fig15a.toml"
@@ -80,11 +77,6 @@ def _result_table(results: list[dict]) -> str:
 
 def _terminate(signum, frame) -> None:
     raise SystemExit(128 + signum)
-
-
-def default_data_dir() -> Path:
-    """``$CAPSULE_RIG_DATA`` or ``./runs``."""
-    return Path(os.environ.get(DATA_ENV, "runs"))
 
 
 def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None) -> int:
