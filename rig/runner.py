@@ -236,7 +236,13 @@ class CampaignEngine:
         self.store.set_state(self._status.campaign_id, state, message)
 
     def _execute(self, campaign_id: str, plan: Plan, trials: list[TrialSpec]) -> None:
-        recorder = CampaignRecorder(self._status.mcap_path)
+        try:
+            recorder = CampaignRecorder(self._status.mcap_path)
+        except BaseException as error:
+            self._set_state("failed", f"cannot create the recording: {error}")
+            with self._lock:
+                self._active = False
+            raise
         state, message = "failed", "the campaign ended unexpectedly"
         try:
             self._start_recording(recorder, campaign_id, plan, trials)
