@@ -200,6 +200,12 @@ def _history_figure(path: Path, recording, picks: list[dict], predictor: Predict
     plt.close(fig)
 
 
+def with_difference(trial: dict) -> dict:
+    """The trial with ``difference_mm_s`` = measured − model v_avg (None when either is missing)."""
+    measured, model = trial.get("velocity_mm_s"), trial.get("model_velocity_mm_s")
+    return {**trial, "difference_mm_s": None if measured is None or model is None else measured - model}
+
+
 def _history_picks(trials: list[dict]) -> list[dict]:
     ok = sorted((t for t in trials if t["status"] == "ok" and t["velocity_mm_s"] is not None), key=lambda t: t["velocity_mm_s"])
     if len(ok) <= HISTORY_TRIALS:
@@ -237,7 +243,7 @@ def _html(comparison: CampaignComparison, trials: list[dict], figures: list[str]
     setting_cols = ["setting", "period_ms", "duty", "force_mN", "repeats", "velocity_mm_s", "velocity_sd_mm_s",
                     "model_velocity_mm_s", "difference_mm_s", "model_max_force_mN", "model_impacting"]
     trial_cols = ["trial", "setting", "repeat", "actual_period_ms", "actual_duty", "force_mN", "voltage_V", "velocity_mm_s",
-                  "velocity_uncertainty_mm_s", "model_velocity_mm_s", "model_impacting", "frames", "frames_lost", "status", "message"]
+                  "velocity_uncertainty_mm_s", "model_velocity_mm_s", "difference_mm_s", "model_impacting", "frames", "frames_lost", "status", "message"]
 
     def table(rows: list[dict], cols: list[str]) -> str:
         head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
@@ -275,7 +281,7 @@ def build_report(store: RunStore, campaign_id: str, predictor: Predictor) -> Pat
     row = store.campaign(campaign_id)
     folder = store.campaign_dir(campaign_id) / "report"
     folder.mkdir(parents=True, exist_ok=True)
-    trials = store.trials(campaign_id)
+    trials = [with_difference(t) for t in store.trials(campaign_id)]
     comparison, sweep, curve = compare(store, campaign_id, predictor)
     figures = []
     if comparison.axis:
@@ -285,7 +291,7 @@ def build_report(store: RunStore, campaign_id: str, predictor: Predictor) -> Pat
     if picks and Path(row.mcap_path).exists():
         _history_figure(folder / "histories.png", read_recording(row.mcap_path), picks, predictor)
         figures.append("histories.png")
-    _write_csv(folder / "results.csv", trials, RESULT_COLUMNS)
+    _write_csv(folder / "results.csv", trials, (*RESULT_COLUMNS, "difference_mm_s"))
     _write_csv(folder / "settings.csv", [asdict(s) for s in comparison.settings], SettingSummary.__dataclass_fields__)
     summary = {**asdict(comparison), "model_curve": curve}
     (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")

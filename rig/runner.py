@@ -386,6 +386,10 @@ class CampaignEngine:
         recorder.write("/trial/result", result)
         if result["status"] != "ok":
             recorder.log(logging.ERROR, f"trial {result['trial']} {result['status']}: {result['message']}")
+        else:
+            recorder.log(logging.INFO, f"trial {result['trial']}: T = {result['actual_period_ms']:.3f} ms, D = {result['actual_duty']:.4f}, "
+                                       f"P_d = {result['force_mN']:.2f} mN, v = {result['velocity_mm_s']:.3f} "
+                                       f"± {result['velocity_uncertainty_mm_s']:.3f} mm/s, model {result['model_velocity_mm_s']:.3f} mm/s")
         recorder.flush()
         self.store.record_trial(self._status.campaign_id, result)
         with self._lock:
