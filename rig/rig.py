@@ -38,6 +38,44 @@ class Supply(Protocol):
     def close(self) -> None: ...
 
 
+class SerializedSupply:
+    """A supply whose every command is exclusive: the engine's read-backs and an emergency
+    stop from another thread never interleave their bytes on the one serial line."""
+
+    def __init__(self, supply: Supply):
+        self.inner = supply
+        self._lock = threading.RLock()
+
+    @property
+    def identity(self) -> str:
+        return str(getattr(self.inner, "identity", ""))
+
+    def _call(self, name: str, *args):
+        with self._lock:
+            return getattr(self.inner, name)(*args)
+
+    def set_voltage(self, voltage_V: float) -> None:
+        self._call("set_voltage", voltage_V)
+
+    def set_current_limit(self, current_A: float) -> None:
+        self._call("set_current_limit", current_A)
+
+    def output_on(self) -> None:
+        self._call("output_on")
+
+    def output_off(self) -> None:
+        self._call("output_off")
+
+    def status(self):
+        return self._call("status")
+
+    def measure(self) -> tuple[float, float]:
+        return self._call("measure")
+
+    def close(self) -> None:
+        self._call("close")
+
+
 class Frame(NamedTuple):
     """One camera frame: BGR image and its timestamp [s, host monotonic clock, mid-exposure]."""
 
@@ -97,6 +135,8 @@ class Rig:
 
     def __post_init__(self) -> None:
         self._safe_lock = threading.Lock()
+        if not isinstance(self.supply, SerializedSupply):
+            self.supply = SerializedSupply(self.supply)
 
     def deenergise(self) -> list[str]:
         """Stop the PWM and switch the supply output off, each tried up to three times;
@@ -115,7 +155,7 @@ class Rig:
         """Instrument identities and firmware versions, for the recording's metadata."""
         out = {"rig": self.kind, **self.description}
         out["pwm"] = dict(getattr(self.pwm, "identity", {}) or {})
-        out["supply"] = str(getattr(self.supply, "identity", ""))
+        out["supply"] = self.supply.identity
         return out
 
     def close(self) -> None:
