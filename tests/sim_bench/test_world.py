@@ -75,3 +75,14 @@ def test_coil_current_rises_with_the_winding_time_constant():
     final = 5.0 / COIL.coil_resistance * abs(float(COIL.force_per_amp(config.coil_distance)))
     at_tau = np.interp(tau, rows[:, 0], rows[:, 3])
     assert at_tau == pytest.approx(final * (1 - np.exp(-1)), rel=0.01)
+
+
+def test_coil_falloff_follows_the_coil_model_at_the_magnets_distance():
+    config = WorldConfig(scatter=0.0, trial_scatter=0.0, coil_dynamics=False, falloff="coil")
+    world = World(config, COIL, SquareWaveDrive(30e-3, 0.8, ideal_volts(6.8e-3, config)), 0.0)
+    world.advance_to(1.5)
+    on = world.trajectory()
+    on = on[on[:, 3] > 0]
+    xm = on[:, 1] + on[:, 2]
+    current = ideal_volts(6.8e-3, config) / COIL.coil_resistance
+    assert np.allclose(on[:, 3], current * np.abs(COIL.force_per_amp(config.coil_distance + xm)), rtol=1e-3)
