@@ -52,7 +52,7 @@ def calibration_record(config: RigConfig, coil: CoilCalibration) -> dict:
     calibration = config.calibration_file()
     record = {"coil": coil.to_json(), "file": None, "values": []}
     if calibration is not None:
-        record.update(file=str(config.calibration), values=calibration.rows())
+        record.update(file=str(config.model.calibration), values=calibration.rows())
     return json.loads(json.dumps(record, default=str))
 
 

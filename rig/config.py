@@ -1,8 +1,7 @@
 """The rig configuration file (TOML, validated): instruments, camera, coil, limits, calibration.
 
-Example for ``--rig bench`` (``calibration`` is a top-level key, so it comes first)::
+Example for ``--rig bench``::
 
-    calibration = "calibration.json"   # calibrated model values and coil (capsule-rig calibrate)
     [pwm]
     kind = "board"                 # or keysight-33500b, rigol-dg1000z, siglent-sdg1000x
     url = "/dev/ttyACM0"           # or socket://192.168.1.20:5025
@@ -22,6 +21,8 @@ Example for ``--rig bench`` (``calibration`` is a top-level key, so it comes fir
     [limits]
     voltage_max_V = 25.0
     current_max_A = 2.0
+    [model]
+    calibration = "calibration.json"   # calibrated model values and coil (capsule-rig calibrate)
 
 ``--rig sim`` needs no file; one may still give ``[twin]``, ``[coil]``, ``[limits]``.
 """
@@ -74,6 +75,11 @@ class CoilSettings(BaseModel):
     axial_offset_mm: float = 0.0
 
 
+class ModelSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    calibration: str | None = Field(None, description="calibration file (JSON), relative to the configuration file")
+
+
 class TwinSettings(BaseModel):
     """Options of the digital twin (``--rig sim``)."""
 
@@ -89,20 +95,20 @@ class RigConfig(BaseModel):
     camera: CameraSettings = Field(default_factory=CameraSettings)
     coil: CoilSettings = Field(default_factory=CoilSettings)
     limits: SafetyLimits = Field(default_factory=SafetyLimits)
-    calibration: str | None = Field(None, description="calibration file (JSON) relative to this file")
+    model: ModelSettings = Field(default_factory=ModelSettings)
     twin: TwinSettings = Field(default_factory=TwinSettings)
     base_dir: Path = Field(Path("."), exclude=True)
 
     def calibration_file(self) -> CalibrationFile | None:
-        """The calibration file in force (``calibration``, relative to the configuration file)."""
-        if self.calibration is None:
+        """The calibration file in force (``[model] calibration``), or None for nominal values."""
+        if self.model.calibration is None:
             return None
-        path = Path(self.calibration)
+        path = Path(self.model.calibration)
         path = path if path.is_absolute() else self.base_dir / path
         try:
             return CalibrationFile.load(path)
         except (OSError, ValueError) as error:
-            raise ConfigError(f"calibration: cannot load {path}: {error}") from None
+            raise ConfigError(f"model.calibration: cannot load {path}: {error}") from None
 
     def model_params(self) -> ModelParams:
         """Table 2 with every calibrated value of the calibration file replaced."""

@@ -306,14 +306,16 @@ class CampaignEngine:
         recorder.flush()
 
     def _trials(self, recorder: CampaignRecorder, trials: list[TrialSpec]) -> tuple[str, str]:
+        failed = 0
         for trial in trials:
             if not self._checkpoint():
                 break
-            result = self._trial(recorder, trial)
-            if result["status"] == "failed":
+            result, fatal = self._trial(recorder, trial)
+            if fatal:
                 return "failed", f"trial {trial.index} failed: {result['message']}"
             if result["status"] == "aborted":
                 break
+            failed += result["status"] == "failed"
             if trial is not trials[-1] and trial.rest > 0:
                 self._rest(trial.rest)
         if self._emergency.is_set():
@@ -321,7 +323,7 @@ class CampaignEngine:
         if self._abort.is_set():
             done = self._status.trials_done
             return "aborted", f"aborted by the operator after {done} of {len(trials)} trial(s)"
-        return "completed", f"{len(trials)} trial(s)"
+        return "completed", f"{len(trials)} trial(s)" + (f", {failed} failed in the analysis" if failed else "")
 
     def _checkpoint(self) -> bool:
         """Trial boundary: wait while paused; False when the campaign must end."""
@@ -347,7 +349,10 @@ class CampaignEngine:
 
     # -- one trial -----------------------------------------------------------------------
 
-    def _trial(self, recorder: CampaignRecorder, trial: TrialSpec) -> dict:
+    def _trial(self, recorder: CampaignRecorder, trial: TrialSpec) -> tuple[dict, bool]:
+        """Run, analyse and record one trial; the result and whether the campaign must stop
+        (the excitation failed or the coil could not be confirmed safe). A trial whose
+        tracking or model prediction fails is recorded as failed and the campaign goes on."""
         with self._lock:
             self._status.current_trial = trial.index
         drive = trial_drive(trial, self.rig.coil, self.rig.limits)
@@ -361,9 +366,9 @@ class CampaignEngine:
             "model_max_force_mN": None, "model_impacting": None, "frames": 0, "frames_lost": 0,
             "window_s": [trial.settle, trial.duration], "status": "ok", "message": "", "started_s": self._now(),
         }
+        fatal = False
         try:
-            tracked = self._excite_and_film(recorder, trial, drive, result)
-            self._analyse(recorder, trial, tracked, result)
+            filmed = self._excite_and_film(recorder, trial, drive, result)
         except EmergencyStop:
             result.update(status="aborted", message="emergency stop during the trial")
         except (KeyboardInterrupt, SystemExit):
@@ -374,12 +379,20 @@ class CampaignEngine:
         except Exception as error:
             log.exception("trial %d failed", trial.index)
             result.update(status="failed", message=f"{type(error).__name__}: {error}")
+            fatal = True
+        else:
+            try:
+                self._analyse(recorder, trial, filmed, result)
+            except Exception as error:
+                log.exception("analysis of trial %d failed", trial.index)
+                result.update(status="failed", message=f"analysis: {type(error).__name__}: {error}")
         finally:
             failures = self.rig.deenergise()
             if failures:
                 result.update(status="failed", message=f"{result['message']}; {'; '.join(failures)}".lstrip("; "))
+                fatal = True
         self._record_result(recorder, result)
-        return result
+        return result, fatal
 
     def _record_result(self, recorder: CampaignRecorder, result: dict) -> None:
         result["finished_s"] = self._now()
@@ -442,7 +455,9 @@ class CampaignEngine:
                     raise TrialFailed(f"the PWM source did not finish {trial.cycles} cycles within {trial.duration + STOP_GRACE_S:.1f} s")
                 time.sleep(min(MONITOR_INTERVAL_S, max(0.02, deadline - now)))
             cycles_done = status.cycles
-            rig.deenergise()
+            failures = rig.deenergise()
+            if failures:
+                raise TrialFailed("; ".join(failures))
             with self._lock:
                 events = list(self._pwm_events)
             stopped = [e for e in events if e.kind == "stopped"]
@@ -515,7 +530,7 @@ class CampaignEngine:
             window_s=[float(tracked.window[0]), float(tracked.window[1])],
         )
         if result["velocity_mm_s"] is None:
-            result.update(status="failed", message=f"tracking gave no velocity ({tracked.frames_lost} of {tracked.frames} frames lost)")
+            result.update(status="failed", message=f"analysis: tracking gave no velocity ({tracked.frames_lost} of {tracked.frames} frames lost)")
 
     def _wall_ns(self, t_monotonic: float) -> int:
         """Host monotonic time [s] → wall clock [ns] (for MCAP log times)."""

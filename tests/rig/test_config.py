@@ -22,7 +22,7 @@ def calibration(tmp_path):
 def test_calibration_file_sets_model_and_coil(tmp_path):
     calibration(tmp_path)
     config_path = tmp_path / "rig.toml"
-    config_path.write_text('calibration = "calibration.json"\n[coil]\nforce_max_mN = 20\n[limits]\ncurrent_max_A = 1.5\n')
+    config_path.write_text('[model]\ncalibration = "calibration.json"\n[coil]\nforce_max_mN = 20\n[limits]\ncurrent_max_A = 1.5\n')
     config = load_rig_config(config_path)
     assert config.model_params().k == 70.0 and config.model_params().mu == 0.2293
     coil = coil_calibration(config)
@@ -32,7 +32,7 @@ def test_calibration_file_sets_model_and_coil(tmp_path):
     record = calibration_record(config, coil)
     assert {row["name"] for row in record["values"]} == {"k", "coil_resistance", "coil_magnet_position"}
     explicit = tmp_path / "explicit.toml"
-    explicit.write_text('calibration = "calibration.json"\n[coil]\nposition_mm = 42\nresistance_ohm = 11\n')
+    explicit.write_text('[model]\ncalibration = "calibration.json"\n[coil]\nposition_mm = 42\nresistance_ohm = 11\n')
     coil = coil_calibration(load_rig_config(explicit))
     assert coil.position == pytest.approx(0.042) and coil.coil_resistance == 11
 
@@ -40,7 +40,7 @@ def test_calibration_file_sets_model_and_coil(tmp_path):
 @pytest.mark.parametrize("text, words", [
     ('[pwm]\nkind = "arduino"\nurl = "/dev/x"\n', ["pwm.kind", "arduino"]),
     ('[limits]\nduty_min = 0.9\nduty_max = 0.5\n', ["duty_min"]),
-    ('calibration = "missing.json"\n', ["calibration", "missing.json"]),
+    ('[model]\ncalibration = "missing.json"\n', ["model.calibration", "missing.json"]),
     ('[coil]\nposition_mm = -1\n', ["coil.position_mm", "-1"]),
     ('colour = "red"\n', ["colour"]),
 ])
