@@ -30,6 +30,7 @@ from calibration.table import BenchTable
 
 MIN_SAMPLES = 50
 MIN_CYCLES = 3
+MIN_SAMPLES_PER_CYCLE = 12
 NOISE_FLOOR = 20.0
 """Extrema smaller than this many noise sigmas are left out of the decrement."""
 
@@ -72,14 +73,37 @@ def _extremum_times(parabolas: list, reach: float) -> np.ndarray:
     return np.asarray(times)
 
 
-def _values_at(parabolas: list, times: np.ndarray, noise_variance: float) -> tuple[np.ndarray, np.ndarray]:
-    """Each parabola evaluated at the given time: values and their variances."""
+def _local_amplitudes(t: np.ndarray, y: np.ndarray, times: np.ndarray, omega: float, sigma: float,
+                      noise_variance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Value at each of ``times`` of exp(-sigma u) (a cos(omega u) + b sin(omega u)), u = t - time,
+    fitted to the samples within a quarter period: the values and their variances (NaN
+    where fewer than 4 samples fall inside, at the ends of the record)."""
+    quarter = 0.5 * math.pi / omega
     values, variances = [], []
-    for (centre, coef, factor), time in zip(parabolas, times):
-        row = np.array([(time - centre) ** 2, time - centre, 1.0])
-        values.append(row @ coef)
-        variances.append(noise_variance * row @ factor @ row)
+    for time in times:
+        lo, hi = np.searchsorted(t, [time - quarter, time + quarter])
+        if hi - lo < 4:
+            values.append(math.nan)
+            variances.append(math.nan)
+            continue
+        u = t[lo:hi] - time
+        decay = np.exp(-sigma * u)
+        design = np.column_stack([decay * np.cos(omega * u), decay * np.sin(omega * u)])
+        coef, *_ = np.linalg.lstsq(design, y[lo:hi], rcond=None)
+        values.append(coef[0])
+        variances.append(noise_variance * np.linalg.inv(design.T @ design)[0, 0])
     return np.asarray(values), np.asarray(variances)
+
+
+def _spike_window(x: np.ndarray) -> int:
+    """Odd running-median length, about a sixteenth of a cycle (at least 3 samples), for
+    dropout detection: short enough that the median follows the oscillation."""
+    low, high = np.percentile(x, [1, 99])
+    crossings = _crossings(x - np.median(x), 0.1 * (high - low))
+    if crossings.size < 3:
+        return 3
+    samples_per_cycle = 2.0 * float(np.median(np.diff(crossings)))
+    return max(3, 2 * int(samples_per_cycle / 32) + 1)
 
 
 def _release(x: np.ndarray, noise: float) -> int:
@@ -160,9 +184,12 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     if np.any(np.diff(t) <= 0):
         row = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
         raise CalibrationError(f"{where}time does not increase at sample {row} ({t[row]:g} s after {t[row - 1]:g} s)")
-    dropouts = spikes(x, window=7)
+    dropouts = spikes(x, window=_spike_window(x))
     t, x = t[~dropouts], x[~dropouts]
-    noise = robust_sigma(np.diff(x, 2)) / math.sqrt(6.0)
+    # pre-fit noise scale: second differences, capped for coarse sampling where the
+    # signal's own curvature dominates them (the fit below gives the real noise)
+    excursion = float(np.ptp(x))
+    noise = min(robust_sigma(np.diff(x, 2)) / math.sqrt(6.0), 0.01 * excursion) or 1e-3 * excursion
     release = _release(x, noise)
     tau, y = t[release:] - t[release], x[release:]
     baseline = float(np.mean(y[y.size // 2:]))
@@ -173,17 +200,24 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
             f"release at {t[release]:g} s, at least {MIN_CYCLES} are needed"
         )
     half_period = float(np.median(np.diff(tau[crossings])))
+    samples_per_cycle = 2 * half_period / float(np.median(np.diff(tau)))
+    if samples_per_cycle < MIN_SAMPLES_PER_CYCLE:
+        raise CalibrationError(
+            f"{where}{samples_per_cycle:.1f} samples per cycle of the vibration, at least "
+            f"{MIN_SAMPLES_PER_CYCLE} are needed to locate its extrema (raise the sensor's sample rate)"
+        )
     fit, inliers, s2, cov_ls = _fit_damped_sinusoid(tau, y, baseline, crossings, half_period, where)
     sigma_ls, u_sigma_ls = float(fit.x[1]), float(math.sqrt(cov_ls[1, 1]))
 
+    # from here on only the samples the sinusoid fit kept, without the baseline
+    tau, y = tau[inliers], y[inliers]
     free = y - (fit.x[4] + fit.x[5] * tau)
-    crossings = _crossings(free, 5.0 * noise)
-    samples_per_cycle = 2 * half_period / float(np.median(np.diff(tau)))
+    crossings = _crossings(free, 5.0 * math.sqrt(s2))
     half_width = max(2, int(round(samples_per_cycle / 16)))
     parabolas = _local_parabolas(tau, free, _largest_in_half_cycles(free, crossings), half_width)
     rough_times = _extremum_times(parabolas, half_width * float(np.median(np.diff(tau))))
-    rough_values, _ = _values_at(parabolas, rough_times, s2)
-    usable = np.abs(rough_values) > NOISE_FLOOR * math.sqrt(s2)
+    rough_values, _ = _local_amplitudes(tau, free, rough_times, float(fit.x[2]), sigma_ls, s2)
+    usable = np.abs(np.nan_to_num(rough_values)) > NOISE_FLOOR * math.sqrt(s2)
     if usable.size:
         usable &= np.cumsum(~usable) == 0
     if usable.sum() < 2 * MIN_CYCLES:
@@ -194,14 +228,14 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     rough_times = rough_times[usable]
     index = np.concatenate([[0.0], np.cumsum(np.rint(np.diff(rough_times) / half_period))])
     period_coef, period_cov, _ = _weighted_line(index, rough_times, np.ones_like(rough_times))
-    # The extrema of a damped oscillation are evenly spaced. Fitting each parabola around
-    # the sample nearest its time on the fitted grid (not around the noisy largest
-    # sample) and evaluating it there keeps the amplitude linear in the data, unbiased.
+    # The extrema of a damped oscillation are evenly spaced. Each amplitude is the value
+    # at its time on the fitted grid of a local damped cosine fitted to the quarter
+    # periods either side: linear in the data (unbiased), free of the shape error a
+    # parabola has, and independent of its neighbours' samples.
     times = period_coef[0] + period_coef[1] * index
-    nearest = np.clip(np.searchsorted(tau, times), 1, tau.size - 1)
-    nearest -= (times - tau[nearest - 1]) < (tau[nearest] - times)
-    parabolas = _local_parabolas(tau, free, nearest, half_width)
-    values, variances = _values_at(parabolas, times, s2)
+    values, variances = _local_amplitudes(tau, free, times, float(fit.x[2]), sigma_ls, s2)
+    inside = np.isfinite(values)
+    index, times, values, variances = index[inside], times[inside], values[inside], variances[inside]
     log_amplitude = np.log(np.abs(values)) + variances / (2.0 * values**2)
     # weights A^2 / var(A) from the fitted envelope, not from the noisy amplitudes
     # themselves (that would favour extrema that noise has enlarged and bias delta low)
@@ -262,7 +296,7 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
         top.plot(times, values * 1e3, "o", ms=3, mfc="none", color="tab:red", label="extrema (sub-sample)")
         top.set_ylabel("displacement [mm]")
         top.legend(loc="upper right", fontsize=8)
-        bottom.plot(tau[inliers], (y - _model(fit.x, tau))[inliers] * 1e6, ".", ms=1.5, color="k")
+        bottom.plot(tau, (y - _model(fit.x, tau)) * 1e6, ".", ms=1.5, color="k")
         bottom.set_ylabel("residual [µm]")
         bottom.set_xlabel("time after release [s]")
 
