@@ -5,15 +5,16 @@ records its displacement. The record is cleaned (sensor dropouts removed), the r
 found (the end of the held, largest excursion), and a damped sinusoid with a linear
 baseline x = A exp(-sigma t) cos(omega_d t + phi) + b0 + b1 t is fitted by least squares
 (Levenberg-Marquardt, refitted without the samples beyond 5 robust sigmas): its
-baseline removes the sensor's stand-off and drift, and it is the cross-check. On the
-baseline-free record every extremum is located between samples (vertex of a parabola
-through the samples around it); its amplitude is that parabola refitted around, and
-evaluated at, the extremum's time on the evenly spaced grid of extremum times. The
-logarithmic decrement delta is the slope of ln|X_j| against the half-cycle index j
-(times -2), by weighted least squares over all extrema above the noise floor; delta over n whole cycles, (1/n) ln(X_0/X_n), is given
-beside it as the paper does. Then zeta = delta / sqrt(4 pi^2 + delta^2) (exact; the
-small-damping form delta / 2 pi beside it), omega_d from the spacing of the extrema,
-omega_n = omega_d / sqrt(1 - zeta^2) and c = 2 m omega_n zeta = m delta omega_d / pi.
+baseline removes the sensor's stand-off and drift, and it is the cross-check with its
+own uncertainty. On the baseline-free record every extremum is located between samples
+(vertex of a parabola through the samples around it); the extremum times give omega_d
+and an evenly spaced grid, and each amplitude X_j is the value at its grid time of a
+damped cosine fitted to the quarter periods either side. The logarithmic decrement delta
+is the slope of ln|X_j| against the half-cycle index j (times -2), by weighted least
+squares over all extrema above the noise floor, its uncertainty from their scatter;
+delta over n whole cycles, (1/n) ln(X_0/X_n), is given beside it as the paper does.
+Then zeta = delta / sqrt(4 pi^2 + delta^2) (exact; the small-damping form delta / 2 pi
+beside it), omega_n = omega_d / sqrt(1 - zeta^2) and c = 2 m omega_n zeta = m delta omega_d / pi.
 """
 
 from __future__ import annotations
