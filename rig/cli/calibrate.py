@@ -14,6 +14,7 @@ from pathlib import Path
 from sim_bench.coil import NOMINAL_MAGNET_POSITION, AxialMagnet, SolenoidGeometry
 
 DEFAULT_FILE = Path("calibration.json")
+PLOT_FORMATS = (".png", ".pdf", ".svg")
 
 
 def _fail(args: argparse.Namespace, message: str) -> int:
@@ -41,6 +42,13 @@ def _non_negative(text: str) -> float:
 
 def _duty(text: str) -> float:
     return _number(text, 0.0, 1.0, True, "0 < duty < 1")
+
+
+def _plot_path(text: str) -> Path:
+    path = Path(text)
+    if path.suffix.lower() not in PLOT_FORMATS:
+        raise argparse.ArgumentTypeError(f"{text!r}: the plot format must be one of {', '.join(PLOT_FORMATS)}")
+    return path
 
 
 def _fit_options(args: argparse.Namespace) -> dict:
@@ -179,7 +187,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         parser = group.add_parser(kind, help=text, description=text)
         parser.add_argument("file", type=Path, metavar="FILE.csv", help="bench data")
         parser.add_argument("--out", type=Path, help="merge the result into this calibration file (JSON)")
-        parser.add_argument("--plot", type=Path, help="write the lab-notebook plot here (PNG, PDF, SVG)")
+        parser.add_argument("--plot", type=_plot_path, help="write the lab-notebook plot here (PNG, PDF, SVG)")
         parser.add_argument("--json", action="store_true", help="print one JSON object")
         if kind == "spring":
             parser.add_argument("--name", choices=("k", "k1", "k2"), default="k",

@@ -14,6 +14,16 @@ from sim_bench.params import ModelParams
 SIM_HELP = "the digital twin: simulated devices and synthetic bench data"
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range >= 0")
+    return value
+
+
 def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     options: dict = {}
     if args.kind == "spring" and args.constraint:
@@ -42,7 +52,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser = sim.add_parser("calibration-data", help=text, description=text)
     parser.add_argument("kind", choices=KINDS, help="which bench test")
     parser.add_argument("--out", type=Path, required=True, metavar="FILE.csv", help="CSV file to write")
-    parser.add_argument("--seed", type=int, help="random seed (default: fresh randomness)")
+    parser.add_argument("--seed", type=_seed, help="random seed, >= 0 (default: fresh randomness)")
     parser.add_argument("--constraint", choices=("k1", "k2"),
                         help="spring: test a constraint (Table 2 stiffness) instead of the helical spring")
     parser.add_argument("--form", choices=FRICTION_FORMS, default="angle",

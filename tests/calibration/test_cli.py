@@ -70,3 +70,11 @@ def test_bad_input_is_one_line_with_exit_code_2(tmp_path):
     assert far.returncode == 2 and "outside the supply range" in far.stderr
     duty = run("calibrate", "voltage", "--force-mN", "5", "--period-ms", "30", "--duty", "1.5", cwd=tmp_path)
     assert duty.returncode == 2 and "0 < duty < 1" in duty.stderr
+
+
+def test_argument_errors_name_the_option_and_the_allowed_values(tmp_path):
+    plot = run("calibrate", "friction", "f.csv", "--plot", "fit.xyz", cwd=tmp_path)
+    assert plot.returncode == 2 and "--plot" in plot.stderr and ".png, .pdf, .svg" in plot.stderr
+    seed = run("sim", "calibration-data", "coil", "--out", "c.csv", "--seed", "-1", cwd=tmp_path)
+    assert seed.returncode == 2 and "--seed" in seed.stderr and ">= 0" in seed.stderr
+    assert not (tmp_path / "c.csv").exists()
