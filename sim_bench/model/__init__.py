@@ -7,6 +7,10 @@ propagation, flow Jacobians and saltation matrices are in ``modes``; event
 location on the closed form in ``events``; the period kernel in ``stepper``;
 the stroboscopic map and its Newton acceleration in ``stroboscopic``, and
 ``period_map`` gives P^n(z) with its exact Jacobian for continuation methods.
+
+The kernels are numba-compiled with ``cache=True``.  Numba checks a cached kernel
+only against its own source file, so after editing ``modes``, ``events`` or
+``stepper`` delete ``sim_bench/model/__pycache__/*.nb[ic]`` before measuring.
 """
 
 from sim_bench.model.maps import MapResult, map
