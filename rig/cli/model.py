@@ -164,7 +164,12 @@ SWEEP_COLUMNS = (
     "xr_min_mm",
     "xr_max_mm",
 )
-USER_UNITS = {"period": ("period_ms", 1e3, "period T [ms]"), "duty": ("duty", 1.0, "duty D [-]"), "force": ("force_mN", 1e3, "force P_d [mN]")}
+# SI parameter name -> (user-edge name, factor from SI, axis label)
+USER_UNITS = {
+    "period": ("period_ms", 1e3, "period T [ms]"),
+    "duty": ("duty", 1.0, "duty D [-]"),
+    "force": ("force_mN", 1e3, "force P_d [mN]"),
+}
 
 
 def _write_csv(path: str, columns, rows) -> None:
@@ -248,12 +253,9 @@ def run_sweep(args, parser) -> int:
     _check_output(args.plot, "--plot")
     params = load_params(args.params)
     key = ranged[0]
-    period = values["period_ms"] * 1e-3
-    duty = values["duty"]
-    force = values["force_mN"] * 1e-3
-    kwargs = {"period": period if key == "period_ms" else float(period[0]),
-              "duty": duty if key == "duty" else float(duty[0]),
-              "force": force if key == "force_mN" else float(force[0])}
+    si = {"period": values["period_ms"] * 1e-3, "duty": values["duty"], "force": values["force_mN"] * 1e-3}
+    swept = {"period_ms": "period", "duty": "duty", "force_mN": "force"}[key]
+    kwargs = {name: (v if name == swept else float(v[0])) for name, v in si.items()}
     n_points = values[key].size
     with _progress_bar(n_points * len(branches), args) as bar:
         result = sweep(params, branches=branches, progress=bar.update, **kwargs)
