@@ -5,6 +5,8 @@ import sys
 import matplotlib.image
 import pytest
 
+from rig.cli import main
+
 
 def run(*args, cwd):
     return subprocess.run([sys.executable, "-m", "rig.cli", *args], cwd=cwd, capture_output=True, text=True,
@@ -68,13 +70,18 @@ def test_bad_input_is_one_line_with_exit_code_2(tmp_path):
     assert shown.returncode == 2 and "field 'version'" in shown.stderr and shown.stderr.count("\n") == 1
     far = run("calibrate", "voltage", "--force-mN", "500", "--period-ms", "30", "--duty", "0.5", cwd=tmp_path)
     assert far.returncode == 2 and "outside the supply range" in far.stderr
-    duty = run("calibrate", "voltage", "--force-mN", "5", "--period-ms", "30", "--duty", "1.5", cwd=tmp_path)
-    assert duty.returncode == 2 and "0 < duty < 1" in duty.stderr
 
 
-def test_argument_errors_name_the_option_and_the_allowed_values(tmp_path):
-    plot = run("calibrate", "friction", "f.csv", "--plot", "fit.xyz", cwd=tmp_path)
-    assert plot.returncode == 2 and "--plot" in plot.stderr and ".png, .pdf, .svg" in plot.stderr
-    seed = run("sim", "calibration-data", "coil", "--out", "c.csv", "--seed", "-1", cwd=tmp_path)
-    assert seed.returncode == 2 and "--seed" in seed.stderr and ">= 0" in seed.stderr
-    assert not (tmp_path / "c.csv").exists()
+@pytest.mark.parametrize("argv,option,allowed", [
+    (["calibrate", "friction", "f.csv", "--plot", "fit.xyz"], "--plot", ".png, .pdf, .svg"),
+    (["sim", "calibration-data", "coil", "--out", "c.csv", "--seed", "-1"], "--seed", ">= 0"),
+    (["calibrate", "damping", "d.csv", "--mass-g", "0"], "--mass-g", "> 0"),
+    (["calibrate", "voltage", "--force-mN", "5", "--period-ms", "30", "--duty", "1.5"], "--duty", "0 < duty < 1"),
+])
+def test_argument_errors_name_the_option_and_the_allowed_values(tmp_path, monkeypatch, capsys, argv, option, allowed):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    error = capsys.readouterr().err
+    assert exit_info.value.code == 2 and option in error and allowed in error
+    assert list(tmp_path.iterdir()) == []
