@@ -74,6 +74,16 @@ def drive_from_values(values: dict[str, float]) -> CoilDrive:
                      amplifier_drop=values.get("amplifier_drop", 0.0))
 
 
+def _force_per_amp(unit: CoilDrive, q: np.ndarray, covariance: np.ndarray, position: float) -> tuple[float, float]:
+    """Pull per ampere [N/A] at ``position`` for fitted (moment, offset) and its standard uncertainty."""
+    value = float(q[0] * unit.force_per_amp(position + q[1]))
+    step = 1e-7
+    slope = float(q[0] * (unit.force_per_amp(position + q[1] + step) - unit.force_per_amp(position + q[1] - step))
+                  / (2 * step))
+    gradient = np.array([value / q[0], slope])
+    return value, float(math.sqrt(gradient @ covariance @ gradient))
+
+
 def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geometry: SolenoidGeometry = SolenoidGeometry(),
              magnet_length: float = AxialMagnet().length, voltage: np.ndarray | None = None,
              resistance: float | None = None, inductance: float | None = None,
@@ -171,6 +181,9 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
     if magnet_position is not None:
         estimates.append(Estimate("coil_magnet_position", magnet_position, 0.0, "m",
                                   method="given (magnet position on the bench, balance datum)"))
+        per_amp, u_per_amp = _force_per_amp(unit, fit.x, covariance, magnet_position)
+        estimates.append(Estimate("coil_force_per_amp", per_amp, u_per_amp, "N/A", dof,
+                                  method="coil model at the magnet position, moment-offset covariance propagated"))
     if amplifier_drop is not None:
         estimates.append(Estimate("amplifier_drop", amplifier_drop, 0.0, "V",
                                   method="given (supply minus coil voltage at the drive current)"))
@@ -185,8 +198,6 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
         "time_constant_s": drive.time_constant,
         "correlation_moment_offset": float(covariance[0, 1] / (u_moment * u_offset)),
     }
-    if magnet_position is not None:
-        details["force_per_amp_at_magnet_position_N_per_A"] = float(drive.force_per_amp(magnet_position))
 
     def draw(figure) -> None:
         title = (f"{estimates[0].text()},  axial offset = {offset * 1e3:.3f} ± {u_offset * 1e3:.3f} mm"

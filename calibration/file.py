@@ -38,7 +38,7 @@ EXPECTED_UNITS: dict[str, str] = {
     "k_contact_offset": "m", "k1_contact_offset": "m", "k2_contact_offset": "m",
     "coil_moment": "A m^2", "coil_axial_offset": "m", "coil_resistance": "ohm", "coil_inductance": "H",
     "coil_inner_radius": "m", "coil_outer_radius": "m", "coil_length": "m", "coil_turns": "1",
-    "magnet_length": "m", "coil_magnet_position": "m", "amplifier_drop": "V",
+    "magnet_length": "m", "coil_magnet_position": "m", "coil_force_per_amp": "N/A", "amplifier_drop": "V",
 }
 """The SI unit each known value must carry."""
 

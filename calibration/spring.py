@@ -2,7 +2,8 @@
 
 The test machine loads the part and unloads it again, once or in several cycles; rows
 are in acquisition order. Rows where the displacement rises form the loading branch,
-rows where it falls the unloading branch.
+rows where it falls the unloading branch (a compression test exported with negative
+displacement and force is turned round first).
 The linear range is found from the data: the window of displacement, on both branches,
 over which a straight line fits as well as a cubic (F-test, p > 0.001) and which spans
 the largest change of force, less 5 % at each end. Inside it both branches share one stiffness with their own
@@ -113,6 +114,8 @@ def fit_spring(displacement: np.ndarray, force: np.ndarray, time: np.ndarray | N
         raise CalibrationError(f"{where}{x.size} force-deflection points, at least {MIN_POINTS} are needed")
     if np.ptp(x) <= 0:
         raise CalibrationError(f"{where}the displacement does not change (all rows {x[0]:g} m)")
+    if abs(x.min()) > abs(x.max()):  # compression exported as negative displacement and force
+        x, f = -x, -f
     loading = _branches(x)
     clean = ~_spikes_per_branch(f, loading)
     has_unloading = int((~loading & clean).sum()) >= MIN_WINDOW_POINTS

@@ -21,6 +21,10 @@ def test_recovers_moment_offset_and_resistance():
         estimate = result.estimate(name)
         assert abs(estimate.value - truth) < 4 * estimate.uncertainty, name
     assert result.details["readings_rejected"] == 1  # the misread
+    per_amp = result.estimate("coil_force_per_amp")  # what the rig uses, correlation included
+    truth = drive_from_values({"coil_moment": 0.24, "coil_axial_offset": 8e-3}).force_per_amp(0.032)
+    assert abs(per_amp.value - truth) < 4 * per_amp.uncertainty
+    assert per_amp.uncertainty / per_amp.value < result.headline.uncertainty / result.headline.value
     assert result.details["r_squared"] > 0.9999
 
 

@@ -56,6 +56,14 @@ def test_loading_only_export_is_fitted():
     assert "hysteresis_energy_J" not in result.details
 
 
+def test_compression_exported_as_negative_values():
+    data = spring_data(np.random.default_rng(4))
+    t, x_mm, f = data.rows.T
+    plain, negated = fit_spring(x_mm * 1e-3, f, t), fit_spring(-x_mm * 1e-3, -f, t)
+    assert negated.headline.value == pytest.approx(plain.headline.value)
+    assert negated.details["hysteresis_energy_J"] == pytest.approx(plain.details["hysteresis_energy_J"])
+
+
 def test_refuses_bad_data():
     x = np.linspace(0, 1e-3, 8)
     with pytest.raises(CalibrationError, match="8 force-deflection points, at least 12"):
