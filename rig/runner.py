@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import cv2
-import numpy as np
 
 from rig.analysis import Predictor, TrackedTrial, Tracker
 from rig.events import EventBus

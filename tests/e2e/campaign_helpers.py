@@ -1,11 +1,9 @@
-import os
-import signal
+"""Helpers of the end-to-end tests: the command line in a subprocess, plan files, polling."""
+
 import subprocess
 import sys
 import time
 from pathlib import Path
-
-import pytest
 
 
 def capsule_rig(*args, **kwargs) -> subprocess.Popen:

@@ -1,6 +1,5 @@
 """Faults of a running campaign process: SIGTERM, Ctrl-C and kill -9."""
 
-import os
 import signal
 import subprocess
 import sys

@@ -1,4 +1,3 @@
-import os
 
 import jsonschema
 import pytest
