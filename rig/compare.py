@@ -6,7 +6,8 @@ are pooled (mean ± sample standard deviation; one repeat keeps the tracker's ow
 uncertainty), the swept parameter is found, and the report shows V_avg against it with
 the model curve (paper Figs. 15a / 17), measured against modelled displacement time
 histories (Fig. 15b–d), the RMS difference and the setting of fastest progression
-measured and modelled.
+measured and modelled; a campaign over both T and D also gets the (T, D) plane with the
+model's impacting region and grazing boundary (Fig. 16).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from rig.store import RESULT_COLUMNS, RunStore  # noqa: E402
 
 AXES = {"period_ms": "period T [ms]", "duty": "duty cycle D [-]", "force_mN": "force P_d [mN]"}
 CURVE_POINTS = 121
+PLANE_POINTS = 41
 HISTORY_TRIALS = 3
 
 
@@ -168,6 +170,41 @@ def _velocity_figure(path: Path, comparison: CampaignComparison, sweep: list[Set
     plt.close(fig)
 
 
+def _plane_figure(path: Path, settings: list[SettingSummary], predictor: Predictor) -> None:
+    """Fig. 16 style: the (T, D) plane at the campaign's force, the model's impacting region
+    and grazing boundary on a fine grid, each setting coloured by its measured V_avg."""
+    force = Counter(round(s.force_mN, 4) for s in settings).most_common(1)[0][0]
+    points = [s for s in settings if round(s.force_mN, 4) == force]
+    periods = np.array([s.period_ms for s in points])
+    duties = np.array([s.duty for s in points])
+    pad_t, pad_d = 0.06 * np.ptp(periods), 0.06 * np.ptp(duties)
+    grid_t = np.linspace(max(periods.min() - pad_t, 1.0), periods.max() + pad_t, PLANE_POINTS)
+    grid_d = np.linspace(max(duties.min() - pad_d, 0.01), min(duties.max() + pad_d, 0.99), PLANE_POINTS)
+    impacting = np.array([[predictor.predict(t * 1e-3, d, force * 1e-3).impacting for t in grid_t] for d in grid_d], dtype=float)
+    fig, ax = plt.subplots(figsize=(7.5, 5.0), dpi=110)
+    ax.contourf(grid_t, grid_d, impacting, levels=[-0.5, 0.5, 1.5], colors=["#f4f4f4", "#dde8f6"])
+    if 0 < impacting.mean() < 1:
+        ax.contour(grid_t, grid_d, impacting, levels=[0.5], colors="tab:blue", linewidths=1.5)
+    v = np.array([s.velocity_mm_s for s in points])
+    for marker, flag, label in (("^", True, "model: impacting"), ("s", False, "model: non-impacting")):
+        chosen = np.array([bool(s.model_impacting) == flag for s in points])
+        if chosen.any():
+            shown = ax.scatter(periods[chosen], duties[chosen], c=v[chosen], marker=marker, s=70, cmap="viridis",
+                               vmin=v.min(), vmax=v.max(), edgecolors="k", label=label)
+    fig.colorbar(shown, ax=ax, label="measured V_avg [mm/s]")
+    ax.set_xlabel(AXES["period_ms"])
+    ax.set_ylabel(AXES["duty"])
+    ax.set_title(f"impacting region of the model (shaded) and its grazing boundary, P_d = {force:g} mN")
+    ax.legend(fontsize=8, loc="best", framealpha=0.9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _spans_plane(settings: list[SettingSummary]) -> bool:
+    return len({round(s.period_ms, 4) for s in settings}) > 1 and len({round(s.duty, 4) for s in settings}) > 1
+
+
 def _history_figure(path: Path, recording, picks: list[dict], predictor: Predictor) -> None:
     fig, axes = plt.subplots(len(picks), 1, figsize=(7.5, 2.6 * len(picks)), dpi=110, squeeze=False)
     tracks = recording.on("/tracking/capsule")
@@ -287,6 +324,9 @@ def build_report(store: RunStore, campaign_id: str, predictor: Predictor) -> Pat
     if comparison.axis:
         _velocity_figure(folder / "velocity.png", comparison, sweep, trials, curve)
         figures.append("velocity.png")
+    if _spans_plane(comparison.settings):
+        _plane_figure(folder / "plane.png", comparison.settings, predictor)
+        figures.append("plane.png")
     picks = _history_picks(trials)
     if picks and Path(row.mcap_path).exists():
         _history_figure(folder / "histories.png", read_recording(row.mcap_path), picks, predictor)
