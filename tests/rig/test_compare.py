@@ -26,3 +26,23 @@ def test_the_swept_parameter_is_found_with_the_others_held():
     axis, sweep = swept_axis(summarise(duty_sweep))
     assert axis == "duty" and [s.duty for s in sweep] == [0.2, 0.4, 0.6, 0.8]
     assert swept_axis(summarise([trial(0, 0, 30, 0.8, 1.0)])) == (None, [])
+
+
+def test_report_of_a_period_duty_grid_has_the_plane_figure(tmp_path):
+    import cv2
+
+    from rig.compare import build_report
+    from rig.prediction import ModelPredictor
+    from rig.store import RunStore, new_campaign_id
+    from sim_bench.params import ModelParams
+
+    store = RunStore(tmp_path)
+    campaign_id = new_campaign_id("grid")
+    store.create_campaign(campaign_id, "grid", "sim", {"name": "grid"}, 4)
+    for n, (period, duty) in enumerate([(30, 0.3), (30, 0.8), (50, 0.3), (50, 0.8)]):
+        row = trial(n, n, period, duty, 1.0 + n)
+        store.record_trial(campaign_id, {**row, "window_s": [0.2, 1.0], "frames": 30, "frames_lost": 0, "message": ""})
+    page = build_report(store, campaign_id, ModelPredictor(ModelParams()))
+    assert "plane.png" in page.read_text() and "velocity.png" in page.read_text()
+    assert cv2.imread(str(page.parent / "plane.png")) is not None
+    assert (page.parent / "results.csv").read_text().splitlines()[0].endswith("difference_mm_s")
