@@ -59,6 +59,9 @@ class Prediction:
 
 
 class Predictor(Protocol):
+    def warm_up(self) -> None:
+        """Make the first prediction as fast as the later ones (compile what it needs)."""
+
     def predict(self, period: float, duty: float, force: float) -> Prediction: ...
 
     def displacement(self, period: float, duty: float, force: float, t_end: float, sample_rate: float) -> tuple[np.ndarray, np.ndarray]:

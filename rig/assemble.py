@@ -152,6 +152,7 @@ def build_twin(config: RigConfig) -> Rig:
             "world_physical": world.physical.__dict__,
             "camera": camera_config.model_dump(mode="json"),
         },
+        warm_ups=[("the twin world's integrator", world.warm_up)],
         before_trial=lambda: world.reset(time.monotonic()),
         truth=truth,
         closers=[supply_device.close, board.close],

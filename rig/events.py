@@ -19,7 +19,7 @@ from typing import Callable
 log = logging.getLogger(__name__)
 
 KINDS = (
-    "campaign_started", "campaign_paused", "campaign_resumed", "campaign_finished",
+    "campaign_started", "preparing", "campaign_paused", "campaign_resumed", "campaign_finished",
     "trial_started", "trial_progress", "trial_finished", "supply_readback", "tracked_position", "fault", "log",
 )
 

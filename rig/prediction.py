@@ -8,7 +8,7 @@ from functools import lru_cache
 import numpy as np
 
 from rig.analysis import Prediction
-from sim_bench.model import steady_state
+from sim_bench.model import steady_state, warm_up
 from sim_bench.params import Excitation, ModelParams
 
 
@@ -29,6 +29,10 @@ class ModelPredictor:
             period_multiplicity=orbit.multiplicity,
             converged=orbit.converged,
         )
+
+    def warm_up(self) -> None:
+        """Compile the model's kernels now rather than at the first prediction."""
+        warm_up(self.params)
 
     def predict(self, period: float, duty: float, force: float) -> Prediction:
         """The steady state at period [s], duty [-], force [N] (rounded to 1 ns, 1e-9, 1 nN)."""

@@ -114,8 +114,10 @@ def retried(action: Callable, *args, attempts: int = 3):
 class Rig:
     """Instruments and calibration of one bench (``kind`` ``bench``) or of the twin (``sim``).
 
-    ``before_trial`` runs just before the supply output goes on (the twin puts the
-    capsule back on its start mark); ``truth(t0, t1)`` gives the twin's true
+    ``warm_ups`` are ``(what, action)`` steps the engine runs once before the first
+    trial, while nothing is energised, so that no trial waits for them (the twin
+    compiles its world's integrator); ``before_trial`` runs just before the supply
+    output goes on (the twin puts the capsule back on its start mark); ``truth(t0, t1)`` gives the twin's true
     trajectory rows (t [s], X_c [m], X_r [m], force [N]); ``twin`` holds the simulated
     devices and world by name (empty on the bench).
     """
@@ -128,6 +130,7 @@ class Rig:
     limits: SafetyLimits
     model_params: ModelParams
     description: dict = field(default_factory=dict)
+    warm_ups: list[tuple[str, Callable[[], None]]] = field(default_factory=list)
     before_trial: Callable[[], None] | None = None
     truth: Callable[[float, float], np.ndarray] | None = None
     closers: list[Callable[[], None]] = field(default_factory=list)

@@ -121,6 +121,8 @@ class CampaignEngine:
         self._epoch = time.monotonic()
         self._wall_offset = time.time() - time.monotonic()
         self._pwm_events: list = []
+        self._warm_lock = threading.Lock()
+        self._warm = False
         rig.pwm.add_listener(self._on_pwm)
 
     # -- control, from any thread ------------------------------------------------------
@@ -130,6 +132,23 @@ class CampaignEngine:
         trials = expand(plan)
         check_plan(trials, self.rig.coil, self.rig.limits)
         return trials
+
+    def warm_up(self) -> None:
+        """Compile what the trials and their analysis run (the rig's ``warm_ups``, the
+        model) now, while nothing is energised; once per engine, each step announced by a
+        ``preparing`` event (``step``; ``elapsed_s`` None when it begins, its duration [s]
+        when it is done). Runs by itself at the start of a campaign."""
+        with self._warm_lock:
+            if self._warm:
+                return
+            for what, action in [*self.rig.warm_ups, ("the model's kernels", self.predictor.warm_up)]:
+                self._publish("preparing", step=what, elapsed_s=None)
+                started = time.monotonic()
+                action()
+                elapsed = time.monotonic() - started
+                log.info("prepared %s in %.1f s", what, elapsed)
+                self._publish("preparing", step=what, elapsed_s=elapsed)
+            self._warm = True
 
     def submit(self, plan: Plan) -> str:
         """Start ``plan`` on a background thread; returns the campaign id at once."""
@@ -247,6 +266,7 @@ class CampaignEngine:
             self._start_recording(recorder, campaign_id, plan, trials)
             self._set_state("running")
             self._publish("campaign_started", name=plan.name, trials_total=len(trials))
+            self.warm_up()
             state, message = self._trials(recorder, trials)
         except (KeyboardInterrupt, SystemExit) as interrupt:
             state = "aborted"

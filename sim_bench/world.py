@@ -28,7 +28,10 @@ The world deliberately differs from the model (each difference configurable in
 
 Integration is a fixed-step semi-implicit Euler scheme compiled with numba (5 µs steps,
 over 200 per contact oscillation of the stiffer end stop), with the stick–slip switch
-resolved per step; it runs far faster than real time.
+resolved per step; it runs far faster than real time. The compiled integrator releases
+the GIL, so that the simulated instruments' serving threads keep answering while the
+camera thread advances the world; :meth:`World.warm_up` compiles it ahead of the first
+trial.
 """
 
 from __future__ import annotations
@@ -124,7 +127,7 @@ def scattered(params: ModelParams, scatter: float, seed: int) -> Physical:
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _integrate(state, t0, t1, dt, volts, resistance, inductance, phys, friction, table_z, table_f,
                dynamics, record_dt, next_record, out):
     """Advance ``state`` = [xc, vc, xm, vm, current] from t0 to t1 at constant amplifier
@@ -334,14 +337,28 @@ class World:
         for (start, volts), end in zip(segments, bounds):
             if end <= start:
                 continue
-            rows, self._next_record = _integrate(
-                self._state, start, end, self.config.dt, float(volts), self.coil.coil_resistance, self._inductance,
-                self._phys, self._friction, self._table_z, self._table_f, self.config.coil_dynamics, self.config.record_dt,
-                self._next_record, out,
-            )
+            rows, self._next_record = self._run_integrator(self._state, start, end, volts, self._next_record, out)
             if rows:
                 self._rows.append(out[:rows].copy())
         self._time = t
+
+    def _run_integrator(self, state: np.ndarray, t0: float, t1: float, volts: float, next_record: float,
+                   out: np.ndarray) -> tuple[int, float]:
+        """The compiled integrator from ``t0`` to ``t1`` [s] at amplifier output ``volts`` [V]."""
+        cfg = self.config
+        return _integrate(
+            state, float(t0), float(t1), float(cfg.dt), float(volts), float(self.coil.coil_resistance), float(self._inductance),
+            self._phys, self._friction, self._table_z, self._table_f, bool(cfg.coil_dynamics), float(cfg.record_dt),
+            float(next_record), out,
+        )
+
+    def warm_up(self) -> None:
+        """Compile the integrator (or load it from numba's cache) by integrating a few steps
+        of a scratch copy of the state, so that no trial waits for the compiler; the
+        world itself is left as it was."""
+        with self._lock:
+            out = np.empty((2, 4))
+            self._run_integrator(self._state.copy(), 0.0, 4 * self.config.dt, 0.0, 0.0, out)
 
     def trajectory(self) -> np.ndarray:
         """Rows (t [s], x_capsule [m], x_relative [m], force [N]) recorded since the last reset."""

@@ -41,6 +41,11 @@ class ProgressPrinter:
                 self._head = (f"trial {d['trial'] + 1:>3}/{self.total}  T = {d['period_ms']:6.2f} ms  D = {d['duty']:.3f}  "
                               f"P_d = {d['force_mN']:5.2f} mN  ({d['voltage_V']:.2f} V)")
                 self._write(self._head + "  running", final=False)
+            elif event.kind == "preparing":
+                if d["elapsed_s"] is None:
+                    self._write(f"preparing: {d['step']} …", final=not self.live)
+                else:
+                    self._write(f"preparing: {d['step']} ready in {d['elapsed_s']:.1f} s", final=True)
             elif event.kind == "trial_progress" and self.live:
                 self._write(f"{self._head}  {d['elapsed_s']:4.1f}/{d['duration_s']:.1f} s", final=False)
             elif event.kind == "trial_finished":

@@ -11,6 +11,7 @@ the stroboscopic map and its Newton acceleration in ``stroboscopic``, and
 The kernels are numba-compiled with ``cache=True``.  Numba checks a cached kernel
 only against its own source file, so after editing ``modes``, ``events`` or
 ``stepper`` delete ``sim_bench/model/__pycache__/*.nb[ic]`` before measuring.
+The kernels called from Python release the GIL; ``warm_up`` compiles them ahead of use.
 """
 
 from sim_bench.model.maps import MapResult, map
@@ -18,6 +19,7 @@ from sim_bench.model.poincare import MapImage, period_map
 from sim_bench.model.simulate import Event, SimulationResult, simulate
 from sim_bench.model.steady_state import SteadyState, steady_state
 from sim_bench.model.sweep import SolutionTable, SweepResult, sweep
+from sim_bench.model.precompile import warm_up
 
 __all__ = [
     "Event",
@@ -32,4 +34,5 @@ __all__ = [
     "simulate",
     "steady_state",
     "sweep",
+    "warm_up",
 ]

@@ -50,7 +50,7 @@ class SimulationResult:
     final_state: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sample_segments(p, force, segments, times, out):
     """Evaluate recorded segments at sorted ``times``: out rows (Xr, Vr, Xc, Vc, mode, fmc)."""
     u = np.empty(4)

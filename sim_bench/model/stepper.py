@@ -179,7 +179,7 @@ def _matmul_into(a, b, tmp):
             b[i, j] = tmp[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def advance_period(p, period, duty, force, u, mode, t0, phase_stop, stats, jac, want_jac, record, segments, events, counts):
     """Advance ``u`` in place from phase 0 of a period starting at time t0 to phase ``phase_stop``.
 
@@ -314,7 +314,7 @@ def advance_period(p, period, duty, force, u, mode, t0, phase_stop, stats, jac, 
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def initial_mode(p, u, mode):
     """Set ``mode`` from the state ``u`` (eqs. 7-9)."""
     contact, slip = classify(p, u[0], u[1], u[3])

@@ -79,7 +79,7 @@ def merge_stats(total, part):
     total[S_TSTICK] += part[S_TSTICK]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_periods(p, period, duty, force, z, n, z_out, stats, jac, intermediate):
     """P^n(z): n periods from reduced state z with its mode from eqs. (7)-(9).
 
@@ -193,7 +193,7 @@ def _measure_orbit(p, period, duty, force, z, n, xc, converged, periods, residua
     out[O_STATUS] = status
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerate, out):
     """Steady orbit reached from u0 = (Xr, Vr, Xc, Vc) at phase 0; results into ``out`` (see O_*).
 

@@ -19,6 +19,7 @@ def plan(name, periods, duration_s=0.6, **extra):
 @pytest.fixture
 def session(tmp_path):
     with open_session("sim", RigConfig(), tmp_path / "data") as session:
+        session.engine.warm_up()
         yield session
 
 
@@ -109,3 +110,41 @@ def test_pause_resume_and_abort_act_at_trial_boundaries(session):
     assert all(r["status"] == "ok" for r in status.results)
     assert len(session.store.trials(campaign_id)) == status.trials_done
     assert coil_is_safe(session.rig)
+
+
+
+def test_kernels_are_compiled_before_anything_is_energised_and_no_trial_compiles(tmp_path, monkeypatch):
+    from sim_bench import world
+    from sim_bench.model import stepper, stroboscopic
+    from sim_bench.model.simulate import sample_segments
+
+    kernels = (world._integrate, stroboscopic.find_orbit, stepper.advance_period, stepper.initial_mode, sample_segments)
+    with open_session("sim", RigConfig(), tmp_path / "data") as session:
+        supply, board = session.rig.twin["supply"], session.rig.twin["board"]
+        seen = []
+        warm_up_model = session.predictor.warm_up
+
+        def warm_up_and_look():
+            warm_up_model()
+            seen.append((any(s.output_on for s in supply.history()), board.output_runs(),
+                         [tuple(k.signatures) for k in kernels]))
+
+        monkeypatch.setattr(session.predictor, "warm_up", warm_up_and_look)
+        with session.engine.events.listen() as events:
+            status = session.engine.run(plan("warm", [30], duration_s=0.3))
+            kinds = []
+            while (event := events.get(0.5)) is not None:
+                kinds.append((event.kind, event.data.get("step"), event.data.get("elapsed_s") is not None))
+        assert status.state == "completed", status.message
+        assert any(s.output_on for s in supply.history()) and board.output_runs()
+        assert [k for k in kinds if k[0] == "preparing"] == [
+            ("preparing", step, done) for step in ("the twin world's integrator", "the model's kernels")
+            for done in (False, True)]
+        assert kinds.index(("preparing", "the model's kernels", True)) < kinds.index(("trial_started", None, False))
+        [(energised, runs, compiled)] = seen
+        assert not energised and runs == []
+        assert all(compiled)
+        assert [tuple(k.signatures) for k in kernels] == compiled, "a trial compiled a kernel anew"
+        assert all(k.targetoptions["nogil"] for k in kernels), "the serving threads must run while a kernel does"
+        session.engine.warm_up()
+        assert len(seen) == 1
