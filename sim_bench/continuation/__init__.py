@@ -1,0 +1,1 @@
+"""Path-following of the capsule model's periodic orbits: branches, bifurcations, curves, optima."""
