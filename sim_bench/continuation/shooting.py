@@ -170,20 +170,33 @@ class ShootingMap:
             scales=self.scales(force),
         )
 
-    def correct(self, z, parameters, n: int = 1, *, tol: float = 1e-12, max_iterations: int = 30) -> MapEvaluation:
-        """Newton's method on P^n(z) - z = 0 at fixed parameters; returns the converged evaluation."""
-        z = np.asarray(z, dtype=float).copy()
+    def correct(self, z, parameters, n: int = 1, *, tol: float = 1e-12, max_iterations: int = 40) -> MapEvaluation:
+        """Damped Newton on P^n(z) - z = 0 at fixed parameters; returns the converged evaluation.
+
+        A step is halved until the scaled residual falls: the map is piecewise
+        smooth and full steps can cycle across a grazing contact.
+        """
         ev = self.evaluate(z, parameters, n)
         for _ in range(max_iterations):
             if ev.residual_norm < tol:
                 return ev
-            a = ev.monodromy - np.eye(3)
             try:
-                z = z - np.linalg.solve(a, ev.residual)
+                step = -np.linalg.solve(ev.monodromy - np.eye(3), ev.residual)
             except np.linalg.LinAlgError as exc:
                 raise OrbitError(f"singular shooting Jacobian at (T, D, P_d)={ev.parameters}") from exc
-            ev = self.evaluate(z, parameters, n)
-        if ev.residual_norm < 1e3 * tol:
+            for _ in range(30):
+                try:
+                    trial = self.evaluate(ev.z + step, parameters, n)
+                except OrbitError:
+                    step *= 0.5
+                    continue
+                if trial.residual_norm < ev.residual_norm:
+                    break
+                step *= 0.5
+            else:
+                break
+            ev = trial
+        if ev.residual_norm < 1e2 * tol:
             return ev
         raise OrbitError(f"Newton did not converge at (T, D, P_d)={ev.parameters}: residual {ev.residual_norm:.3g}")
 

@@ -1,0 +1,194 @@
+"""Detection and location of special points between consecutive branch points.
+
+Smooth test functions change sign at a fold (det(M - I), a multiplier through
++1), a period doubling (det(M + I), through -1), grazing with k1 (max Xr - G1),
+grazing with k2 (min Xr + G2) and the sticking boundary of a capsule at rest
+(A_f - Pf: the capsule starts moving).  Their zeros are located on the branch by
+Brent's method on the secant parameter, every trial orbit corrected back onto
+the branch.  Any other change of the mode sequence is located by bisection and
+classified from the sequences on either side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from sim_bench.continuation.branch import BranchPoint, Continuation
+from sim_bench.continuation.shooting import MapEvaluation, OrbitError
+from sim_bench.model.modes import CK1, CK2, STICK
+
+KINDS = ("grazing", "fold", "period_doubling", "stick_boundary", "mode_change")
+
+RANK = {"mode_change": 0, "stick_boundary": 1, "grazing": 2, "fold": -1, "period_doubling": -1}
+"""which of two coinciding mode-sequence changes names the point"""
+
+MULTIPLIER_TOL = 1e-6
+"""a located fold or period doubling whose multiplier misses +-1 by more than this is a
+jump of the multipliers at a mode change, not a smooth bifurcation"""
+
+BISECTION_WIDTH = 1e-12
+CORNER_TOL = 1e-10
+"""[m] an end point of a corner crossing this close to a constraint is its grazing point"""
+
+
+@dataclass(frozen=True)
+class SpecialPoint:
+    """A located special point of a branch.
+
+    kind: one of KINDS; constraint: 'k1' or 'k2' for grazing, else None;
+    condition: residual of the defining condition (multiplier - (+-1) for fold and
+    period doubling, max Xr - G1 or min Xr + G2 [m] for grazing, A_f - Pf [N] for
+    the capsule starting to move) or None when the point was located by
+    bisection on the mode sequence; bracket: secant width of the final bracket;
+    modes_before / modes_after: Table 1 codes of the mode sequences either side.
+    """
+
+    kind: str
+    point: BranchPoint
+    constraint: str | None
+    condition: float | None
+    bracket: float
+    modes_before: tuple[int, ...]
+    modes_after: tuple[int, ...]
+
+    @property
+    def value(self) -> float:
+        return self.point.value
+
+
+def test_functions(cont: Continuation, ev: MapEvaluation) -> dict[str, float]:
+    """Values of the smooth test functions at one orbit."""
+    params = cont.map.params
+    m = ev.monodromy
+    eye = np.eye(3)
+    return {
+        "fold": float(np.linalg.det(m - eye)),
+        "period_doubling": float(np.linalg.det(m + eye)),
+        "k1": ev.xr_max - params.gap1,
+        "k2": ev.xr_min + params.gap2,
+        "rest": ev.max_force - params.friction_force,
+    }
+
+
+def _point(cont: Continuation, ev: MapEvaluation, a: BranchPoint) -> BranchPoint:
+    return BranchPoint(ev, cont.parameter, cont.tangent_at(ev, a.tangent))
+
+
+def _nearest_multiplier(ev: MapEvaluation, target: float) -> complex:
+    mu = ev.multipliers
+    return mu[np.argmin(np.abs(mu - target))]
+
+
+def _locate_smooth(cont: Continuation, a: BranchPoint, b: BranchPoint, name: str) -> SpecialPoint | None:
+    """Zero of one test function between a and b."""
+
+    def g(theta: float) -> float:
+        if theta <= 0.0:
+            return test_functions(cont, a.evaluation)[name]
+        if theta >= 1.0:
+            return test_functions(cont, b.evaluation)[name]
+        return test_functions(cont, cont.on_segment(a, b, theta))[name]
+
+    try:
+        theta = brentq(g, 0.0, 1.0, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+        ev = cont.on_segment(a, b, theta)
+    except (ValueError, OrbitError, np.linalg.LinAlgError):
+        # across a corner of the branch (grazing with a stiff constraint) the
+        # secant leaves the curve; the crossing's end points lie on the surface
+        if name not in ("k1", "k2"):
+            return None
+        ev = min((a.evaluation, b.evaluation), key=lambda e: abs(test_functions(cont, e)[name]))
+        if abs(test_functions(cont, ev)[name]) > CORNER_TOL:
+            return None
+        return SpecialPoint("grazing", _point(cont, ev, a), name, test_functions(cont, ev)[name], 1.0,
+                            a.evaluation.modes, b.evaluation.modes)
+    eps = 1e-9
+    try:
+        left = cont.on_segment(a, b, theta - eps) if theta > eps else a.evaluation
+        right = cont.on_segment(a, b, theta + eps) if theta < 1 - eps else b.evaluation
+    except (OrbitError, np.linalg.LinAlgError):
+        left, right = a.evaluation, b.evaluation
+    if name in ("fold", "period_doubling"):
+        target = 1.0 if name == "fold" else -1.0
+        mu = _nearest_multiplier(ev, target)
+        condition = float(abs(mu - target))
+        if condition > MULTIPLIER_TOL:
+            return None
+        kind, constraint = name, None
+    elif name in ("k1", "k2"):
+        kind, constraint = "grazing", name
+        condition = test_functions(cont, ev)[name]
+    else:
+        kind, constraint = "stick_boundary", None
+        condition = test_functions(cont, ev)[name]
+    return SpecialPoint(kind, _point(cont, ev, a), constraint, condition, 2 * eps, left.modes, right.modes)
+
+
+def _classify_change(before: tuple[int, ...], after: tuple[int, ...]) -> tuple[str, str | None]:
+    """Kind of a mode-sequence change: contact episodes -> grazing, stick phases -> stick_boundary."""
+
+    def count(seq, pred):
+        episodes, inside = 0, False
+        for code in seq:
+            hit = pred(code)
+            if hit and not inside:
+                episodes += 1
+            inside = hit
+        return episodes
+
+    for contact, name in ((CK1, "k1"), (CK2, "k2")):
+        if count(before, lambda c: c // 6 == contact) != count(after, lambda c: c // 6 == contact):
+            return "grazing", name
+    if count(before, lambda c: (c % 6) // 2 == STICK) != count(after, lambda c: (c % 6) // 2 == STICK):
+        return "stick_boundary", None
+    return "mode_change", None
+
+
+def _bisect_changes(cont, a: BranchPoint, b: BranchPoint, lo, hi, ev_lo, ev_hi, out, depth=0):
+    """Every mode-sequence change in the secant interval [lo, hi]."""
+    if ev_lo.modes == ev_hi.modes or depth > 60:
+        return
+    if hi - lo <= BISECTION_WIDTH:
+        kind, constraint = _classify_change(ev_lo.modes, ev_hi.modes)
+        out.append((0.5 * (lo + hi), hi - lo, ev_lo.modes, ev_hi.modes, kind, constraint))
+        return
+    mid = 0.5 * (lo + hi)
+    try:
+        ev_mid = cont.on_segment(a, b, mid)
+    except (OrbitError, np.linalg.LinAlgError):
+        return
+    _bisect_changes(cont, a, b, lo, mid, ev_lo, ev_mid, out, depth + 1)
+    _bisect_changes(cont, a, b, mid, hi, ev_mid, ev_hi, out, depth + 1)
+
+
+def locate_between(cont: Continuation, a: BranchPoint, b: BranchPoint) -> list[SpecialPoint]:
+    """Special points of the branch between consecutive points a and b, in arclength order."""
+    fa = test_functions(cont, a.evaluation)
+    fb = test_functions(cont, b.evaluation)
+    found: list[SpecialPoint] = []
+    for name in fa:
+        if fa[name] == 0.0 or np.sign(fa[name]) != np.sign(fb[name]):
+            sp = _locate_smooth(cont, a, b, name)
+            if sp is not None:
+                found.append(sp)
+    if a.evaluation.modes != b.evaluation.modes:
+        changes: list = []
+        _bisect_changes(cont, a, b, 0.0, 1.0, a.evaluation, b.evaluation, changes)
+        scale = cont.pscale
+        for theta, width, before, after, kind, constraint in changes:
+            try:
+                ev = cont.on_segment(a, b, theta)
+            except (OrbitError, np.linalg.LinAlgError):
+                continue
+            value = float(ev.parameters[cont.index])
+            near = [sp for sp in found if abs(sp.value - value) < 1e-6 * scale]
+            if any(RANK[sp.kind] >= RANK[kind] for sp in near):
+                continue
+            found = [sp for sp in found if sp not in near or sp.kind in ("fold", "period_doubling")]
+            found.append(SpecialPoint(kind, _point(cont, ev, a), constraint, None, width, before, after))
+    sign = np.sign(b.value - a.value) or 1.0
+    found.sort(key=lambda sp: sign * sp.value)
+    return found
