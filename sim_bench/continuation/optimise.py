@@ -1,0 +1,128 @@
+"""Safe-speed operating points: max V_avg under a cap on A_f, or least A_f for a wanted V_avg.
+
+Candidates are stable periodic orbits.  A coarse (T, D) grid of attractors from
+rest seeds the search; the optimum is then sought on the level curve of the
+constraint (two-parameter continuation, optimum located along the curve) and,
+for the speed problem, also in the interior by a Nelder-Mead search on the
+attractor; the best feasible candidate wins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from sim_bench.continuation.analysis import orbit_from_steady_state
+from sim_bench.continuation.curves import CurveProblem
+from sim_bench.continuation.shooting import MapEvaluation, OrbitError, ShootingMap
+from sim_bench.params import ModelParams
+
+DEFAULT_BOUNDS = ((20e-3, 80e-3), (0.1, 0.9))
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """The chosen (T, D) [s, -] at P_d [N], its V_avg [m/s], A_f [N] and orbit."""
+
+    period: float
+    duty: float
+    force: float
+    velocity: float
+    max_force: float
+    orbit: MapEvaluation
+
+
+def _stable(ev: MapEvaluation) -> bool:
+    return bool(np.max(np.abs(ev.multipliers)) < 1.0)
+
+
+def _attractor(shooting, period, duty, force) -> MapEvaluation | None:
+    try:
+        return orbit_from_steady_state(shooting, np.array([period, duty, force]))
+    except (OrbitError, ValueError, np.linalg.LinAlgError):
+        return None
+
+
+def _grid(shooting, bounds, force, shape=(25, 17)):
+    (tlo, thi), (dlo, dhi) = bounds
+    out = []
+    for period in np.linspace(tlo, thi, shape[0]):
+        for duty in np.linspace(dlo, dhi, shape[1]):
+            ev = _attractor(shooting, period, duty, force)
+            if ev is not None:
+                out.append(ev)
+    return out
+
+
+def optimise(
+    params: ModelParams,
+    force: float,
+    *,
+    max_force: float | None = None,
+    velocity: float | None = None,
+    bounds=DEFAULT_BOUNDS,
+) -> OperatingPoint:
+    """Best stable operating point at amplitude ``force`` [N] in the (T, D) box ``bounds``.
+
+    With ``max_force`` [N]: the greatest V_avg with A_f <= max_force.  With
+    ``velocity`` [m/s]: the least A_f with V_avg = velocity.  Exactly one is given.
+    """
+    if (max_force is None) == (velocity is None):
+        raise ValueError("give exactly one of max_force and velocity")
+    shooting = ShootingMap(params)
+    (tlo, thi), (dlo, dhi) = bounds
+    grid = _grid(shooting, bounds, force)
+    if max_force is not None:
+        feasible = [e for e in grid if e.max_force <= max_force and _stable(e)]
+        score = lambda e: e.velocity  # noqa: E731
+        kind, level, of, sign = "max_force", max_force, "velocity", 1.0
+    else:
+        feasible = [e for e in grid if _stable(e)]
+        kind, level, of, sign = "velocity", velocity, "max_force", -1.0
+        score = lambda e: -e.max_force  # noqa: E731
+    candidates: list[MapEvaluation] = []
+    if max_force is not None:
+        candidates.extend(feasible)
+    problem = CurveProblem(shooting, kind, level, force)
+    seeds = sorted(grid, key=lambda e: abs(_level(e, kind) - level))[:3]
+    for seed in seeds:
+        try:
+            curve = problem.follow(seed, bounds)
+        except (OrbitError, np.linalg.LinAlgError):
+            continue
+        stable = [e for e in curve.points if _stable(e)]
+        if not stable:
+            continue
+        best = problem.locate_extremum(curve, of, sign)
+        if best is not None and _stable(best):
+            candidates.append(best)
+        candidates.append(max(stable, key=score))
+    if max_force is not None and feasible:
+        start = max(feasible, key=score)
+
+        def objective(x):
+            period, duty = x[0] * 1e-3, x[1]
+            if not (tlo <= period <= thi and dlo <= duty <= dhi):
+                return 1.0
+            ev = _attractor(shooting, period, duty, force)
+            if ev is None or ev.max_force > max_force or not _stable(ev):
+                return 1.0
+            return -ev.velocity
+
+        res = minimize(objective, [start.parameters[0] * 1e3, start.parameters[1]], method="Nelder-Mead",
+                       options={"xatol": 1e-7, "fatol": 1e-12, "initial_simplex": None, "maxiter": 400})
+        ev = _attractor(shooting, res.x[0] * 1e-3, res.x[1], force)
+        if ev is not None and ev.max_force <= max_force and _stable(ev):
+            candidates.append(ev)
+    if max_force is not None:
+        candidates = [e for e in candidates if e.max_force <= max_force * (1 + 1e-9)]
+    if not candidates:
+        raise OrbitError("no stable orbit satisfies the constraint inside the (T, D) range")
+    best = max(candidates, key=score)
+    return OperatingPoint(float(best.parameters[0]), float(best.parameters[1]), force, best.velocity, best.max_force, best)
+
+
+def _level(ev: MapEvaluation, kind: str) -> float:
+    return ev.max_force if kind == "max_force" else ev.velocity
