@@ -6,7 +6,7 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMAND_MODULES: tuple[str, ...] = ("rig.cli.model",)
+SUBCOMMAND_MODULES: tuple[str, ...] = ("rig.cli.model", "rig.cli.model_continuation")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,304 @@
+"""``capsule-rig model continue|curve|optimise``: path-following of the capsule's periodic orbits."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+
+import numpy as np
+
+from rig.cli.groups import subgroup
+from rig.cli.model import ArgumentError, _check_output, check_excitation, load_params, parse_number
+
+EDGE = {"period": ("period_ms", 1e3), "duty": ("duty", 1.0), "force": ("force_mN", 1e3)}
+OPTIONS = {"period": "--period-ms", "duty": "--duty", "force": "--force-mN"}
+
+BRANCH_COLUMNS = (
+    "branch", "multiplicity", "period_ms", "duty", "force_mN", "velocity_mm_s", "max_force_mN",
+    "xr_min_mm", "xr_max_mm", "stable", "multiplier_max_abs", "multipliers", "modes",
+)
+
+
+def _value_or_range(text: str, option: str):
+    parts = text.split(":")
+    if len(parts) == 1:
+        return parse_number(text, option), None
+    if len(parts) != 2:
+        raise ArgumentError(f"{option}: {text!r} is neither a number nor start:stop")
+    lo, hi = (parse_number(p, option) for p in parts)
+    if not lo < hi:
+        raise ArgumentError(f"{option}: empty range {text!r} (stop <= start)")
+    return lo, hi
+
+
+def _excitation(args):
+    """(free parameter name, (lo, hi) SI, Excitation) from --period-ms/--duty/--force-mN."""
+    from sim_bench.params import Excitation
+
+    values, free = {}, []
+    for name, attr in (("period", "period_ms"), ("duty", "duty"), ("force", "force_mN")):
+        a, b = _value_or_range(getattr(args, attr), OPTIONS[name])
+        check_excitation(OPTIONS[name], np.array([a] if b is None else [a, b]))
+        scale = EDGE[name][1]
+        values[name] = a / scale
+        if b is not None:
+            free.append((name, (a / scale, b / scale)))
+    if len(free) != 1:
+        raise ArgumentError("exactly one of --period-ms, --duty, --force-mN must be a start:stop range")
+    name, bounds = free[0]
+    if name == "duty" and not (0 < bounds[0] and bounds[1] < 1):
+        raise ArgumentError("--duty: range must lie inside (0, 1)")
+    return name, bounds, Excitation(period=values["period"], duty=values["duty"], force=values["force"])
+
+
+def special_record(sp, parameter: str) -> dict:
+    """JSON object of one special point (edge units)."""
+    name, scale = EDGE[parameter]
+    ev = sp.point.evaluation
+    rec = {
+        "kind": sp.kind,
+        name: sp.value * scale,
+        "period_ms": float(ev.parameters[0]) * 1e3,
+        "duty": float(ev.parameters[1]),
+        "force_mN": float(ev.parameters[2]) * 1e3,
+        "velocity_mm_s": ev.velocity * 1e3,
+        "max_force_mN": ev.max_force * 1e3,
+        "stable": sp.point.stable,
+        "multiplicity": ev.multiplicity,
+        "multipliers": [[float(m.real), float(m.imag)] for m in ev.multipliers],
+        "condition": sp.condition,
+    }
+    if sp.kind == "grazing":
+        rec["constraint"] = sp.constraint
+    return rec
+
+
+def _write_branches(result, path: str) -> None:
+    from sim_bench.model.modes import mode_name
+
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(BRANCH_COLUMNS)
+        for i, br in enumerate(result.branches):
+            for p in br.points:
+                ev = p.evaluation
+                mu = ev.multipliers
+                w.writerow([
+                    i, ev.multiplicity, ev.parameters[0] * 1e3, ev.parameters[1], ev.parameters[2] * 1e3,
+                    ev.velocity * 1e3, ev.max_force * 1e3, ev.xr_min * 1e3, ev.xr_max * 1e3,
+                    "true" if p.stable else "false", float(np.max(np.abs(mu))),
+                    " ".join(f"{m.real:.9g}{m.imag:+.9g}j" for m in mu),
+                    " ".join(mode_name(c).replace(" ", "") for c in ev.modes),
+                ])
+
+
+LABELS = {"grazing": "G", "fold": "F", "period_doubling": "PD", "stick_boundary": "S", "mode_change": "M"}
+
+
+def plot_branches(result, path: str) -> None:
+    """Fig. 3 style: V_avg and A_f against the parameter, solid stable, dashed unstable, labelled points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    name, scale = EDGE[result.parameter]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, br in enumerate(result.branches):
+        x = np.array([p.value * scale for p in br.points])
+        v = np.array([p.velocity * 1e3 for p in br.points])
+        f = np.array([p.max_force * 1e3 for p in br.points])
+        st = np.array([p.stable for p in br.points])
+        colour = colours[(br.multiplicity.bit_length() - 1) % len(colours)]
+        for ax, y in ((axes[0], v), (axes[1], f)):
+            for stable, style in ((True, "-"), (False, "--")):
+                yy = np.where(st == stable, y, np.nan)
+                label = f"period-{br.multiplicity}" if (stable and ax is axes[0] and i == 0 or stable and ax is axes[0] and br.multiplicity > 1) else None
+                ax.plot(x, yy, style, color=colour, lw=1.4, label=label)
+    for _, sp in result.special_points:
+        x = sp.value * scale
+        for ax, y in ((axes[0], sp.point.velocity * 1e3), (axes[1], sp.point.max_force * 1e3)):
+            ax.plot([x], [y], "o", ms=4, color="k")
+            if sp.kind != "mode_change":
+                ax.annotate(LABELS[sp.kind] + (f"({sp.constraint})" if sp.constraint else ""), (x, y),
+                            textcoords="offset points", xytext=(3, 4), fontsize=7)
+    axes[0].set_ylabel("V_avg [mm/s]")
+    axes[1].set_ylabel("A_f [mN]")
+    axes[1].set_xlabel(name)
+    axes[0].legend(fontsize=8)
+    axes[0].set_title("Periodic orbits: solid stable, dashed unstable; G grazing, F fold, PD period doubling, S stick boundary")
+    axes[0].title.set_fontsize(8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run_continue(args, parser) -> int:
+    from sim_bench.continuation.analysis import continue_orbits
+
+    parameter, bounds, exc = _excitation(args)
+    _check_output(args.out, "--out")
+    _check_output(args.plot, "--plot")
+    params = load_params(args.params)
+    result = continue_orbits(params, exc, parameter, bounds, max_multiplicity=args.max_multiplicity)
+    if args.out:
+        _write_branches(result, args.out)
+    if args.plot:
+        plot_branches(result, args.plot)
+    records = [special_record(sp, parameter) | {"branch": i} for i, sp in result.special_points]
+    if args.json:
+        print(json.dumps(records, indent=2))
+    else:
+        name, scale = EDGE[parameter]
+        for r in records:
+            extra = f" ({r['constraint']})" if "constraint" in r else ""
+            print(f"{r['kind']}{extra}: {name} = {r[name]:.6f}, V_avg = {r['velocity_mm_s']:.4f} mm/s, "
+                  f"A_f = {r['max_force_mN']:.4f} mN, {'stable' if r['stable'] else 'unstable'}")
+    return 0
+
+
+def _box(args):
+    lo, hi = _value_or_range(args.period_range_ms, "--period-range-ms")
+    dlo, dhi = _value_or_range(args.duty_range, "--duty-range")
+    if hi is None or dhi is None:
+        raise ArgumentError("--period-range-ms and --duty-range take start:stop")
+    if not lo > 0:
+        raise ArgumentError(f"--period-range-ms: {lo:g} must be > 0 ms")
+    if not (0 < dlo and dhi < 1):
+        raise ArgumentError(f"--duty-range: {args.duty_range!r} must lie inside (0, 1)")
+    return (lo * 1e-3, hi * 1e-3), (dlo, dhi)
+
+
+def _orbit_record(ev) -> dict:
+    return {
+        "period_ms": float(ev.parameters[0]) * 1e3,
+        "duty": float(ev.parameters[1]),
+        "force_mN": float(ev.parameters[2]) * 1e3,
+        "velocity_mm_s": ev.velocity * 1e3,
+        "max_force_mN": ev.max_force * 1e3,
+        "stable": bool(np.max(np.abs(ev.multipliers)) < 1.0),
+    }
+
+
+def run_curve(args, parser) -> int:
+    from sim_bench.continuation.analysis import orbit_from_steady_state
+    from sim_bench.continuation.curves import CurveProblem
+    from sim_bench.continuation.shooting import OrbitError, ShootingMap
+
+    force = parse_number(args.force_mN, "--force-mN")
+    check_excitation("--force-mN", np.array([force]))
+    box = _box(args)
+    start_t = parse_number(args.start_period_ms, "--start-period-ms")
+    start_d = parse_number(args.start_duty, "--start-duty")
+    check_excitation("--start-period-ms", np.array([start_t]))
+    check_excitation("--duty", np.array([start_d]))
+    kinds = {"grazing": ("grazing_" + args.constraint, 0.0), "force": ("max_force", None), "velocity": ("velocity", None)}
+    kind, value = kinds[args.kind]
+    if value is None:
+        if args.value is None:
+            raise ArgumentError(f"--value: required for --kind {args.kind} ({'mN' if args.kind == 'force' else 'mm/s'})")
+        value = parse_number(args.value, "--value") * 1e-3
+    _check_output(args.out, "--out")
+    shooting = ShootingMap(load_params(args.params))
+    try:
+        seed = orbit_from_steady_state(shooting, np.array([start_t * 1e-3, start_d, force * 1e-3]))
+        problem = CurveProblem(shooting, kind, value, force * 1e-3, seed.multiplicity)
+        curve = problem.follow(seed, box)
+    except OrbitError as exc:
+        raise ArgumentError(f"--start-period-ms/--start-duty: no curve found from there ({exc})") from None
+    rows = [_orbit_record(e) for e in curve.points]
+    if args.out:
+        with open(args.out, "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    out = {"kind": args.kind, "points": len(rows), "curve": rows}
+    if args.kind in ("force", "velocity"):
+        of, sign = ("velocity", 1.0) if args.kind == "force" else ("max_force", -1.0)
+        best = problem.locate_extremum(curve, of, sign)
+        out["extremum"] = _orbit_record(best) if best is not None else None
+    print(json.dumps(out if args.json else {k: v for k, v in out.items() if k != "curve"}, indent=2))
+    return 0
+
+
+def run_optimise(args, parser) -> int:
+    from sim_bench.continuation.optimise import optimise
+    from sim_bench.continuation.shooting import OrbitError
+
+    if (args.max_force_mN is None) == (args.velocity_mm_s is None):
+        raise ArgumentError("give exactly one of --max-force-mN and --velocity-mm-s")
+    force = parse_number(args.force_mN, "--force-mN")
+    check_excitation("--force-mN", np.array([force]))
+    box = _box(args)
+    cap = vel = None
+    if args.max_force_mN is not None:
+        cap = parse_number(args.max_force_mN, "--max-force-mN")
+        if not cap > 0:
+            raise ArgumentError(f"--max-force-mN: {cap:g} must be > 0 mN")
+        cap *= 1e-3
+    else:
+        vel = parse_number(args.velocity_mm_s, "--velocity-mm-s") * 1e-3
+    try:
+        best = optimise(load_params(args.params), force * 1e-3, max_force=cap, velocity=vel, bounds=box)
+    except OrbitError as exc:
+        raise ArgumentError(f"{'--max-force-mN' if cap is not None else '--velocity-mm-s'}: {exc}") from None
+    print(json.dumps(_orbit_record(best.orbit), indent=2))
+    return 0
+
+
+def _guarded(handler):
+    def run(args, parser) -> int:
+        try:
+            return handler(args, parser)
+        except ArgumentError as exc:
+            print(f"capsule-rig model {args.model_command}: error: {exc}", file=sys.stderr)
+            return 2
+
+    return run
+
+
+def _box_arguments(p) -> None:
+    p.add_argument("--force-mN", default="6.8", metavar="P", help="force amplitude P_d [mN] (default 6.8)")
+    p.add_argument("--period-range-ms", default="20:80", metavar="LO:HI", help="period range [ms] (default 20:80)")
+    p.add_argument("--duty-range", default="0.1:0.9", metavar="LO:HI", help="duty range (default 0.1:0.9)")
+    p.add_argument("--params", metavar="FILE", help="model parameter or calibration file (JSON); Table 2 otherwise")
+
+
+def register(commands) -> None:
+    """Add ``model continue``, ``model curve`` and ``model optimise``."""
+    group = subgroup(commands, "model", "capsule model: steady states, sweeps and (T, D) maps")
+
+    cont = group.add_parser(
+        "continue",
+        help="bifurcation diagram: periodic orbits continued in T, D or P_d",
+        description="Exactly one of --period-ms, --duty, --force-mN is a start:stop range.",
+    )
+    cont.add_argument("--period-ms", required=True, metavar="T", help="period [ms] (value or start:stop)")
+    cont.add_argument("--duty", required=True, metavar="D", help="duty cycle in (0, 1) (value or start:stop)")
+    cont.add_argument("--force-mN", required=True, metavar="P", help="force amplitude [mN] (value or start:stop)")
+    cont.add_argument("--params", metavar="FILE", help="model parameter or calibration file (JSON)")
+    cont.add_argument("--max-multiplicity", type=int, default=4, help="follow period doublings up to this period")
+    cont.add_argument("--out", metavar="CSV", help="one row per branch point")
+    cont.add_argument("--plot", metavar="PNG", help="V_avg and A_f bifurcation diagram")
+    cont.add_argument("--json", action="store_true", help="print the special points as a JSON list")
+    cont.set_defaults(handler=_guarded(run_continue))
+
+    curve = group.add_parser("curve", help="two-parameter curve in (T, D): grazing, iso-A_f or iso-V_avg")
+    curve.add_argument("--kind", required=True, choices=("grazing", "force", "velocity"))
+    curve.add_argument("--value", metavar="X", help="A_f [mN] for force, V_avg [mm/s] for velocity")
+    curve.add_argument("--constraint", choices=("k1", "k2"), default="k2", help="grazing constraint (default k2)")
+    curve.add_argument("--start-period-ms", required=True, metavar="T", help="period of the orbit the curve starts near [ms]")
+    curve.add_argument("--start-duty", required=True, metavar="D", help="duty of that orbit")
+    _box_arguments(curve)
+    curve.add_argument("--out", metavar="CSV", help="one row per curve point")
+    curve.add_argument("--json", action="store_true", help="include every curve point in the JSON output")
+    curve.set_defaults(handler=_guarded(run_curve))
+
+    opt = group.add_parser("optimise", help="best (T, D): max V_avg under an A_f cap, or least A_f for a V_avg")
+    target = opt.add_mutually_exclusive_group(required=True)
+    target.add_argument("--max-force-mN", metavar="F", help="cap on A_f [mN]; maximise V_avg")
+    target.add_argument("--velocity-mm-s", metavar="V", help="wanted V_avg [mm/s]; minimise A_f")
+    _box_arguments(opt)
+    opt.set_defaults(handler=_guarded(run_optimise))
