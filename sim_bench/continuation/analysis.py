@@ -131,7 +131,7 @@ def switch_period_doubling(
         if any(_on_branch(doubled, start, br) for br in known):
             return None
         points = doubled.run(start, 1.0, bounds, control, initial_tangent=w, stop=collapsed)
-        if len(history) > 2 and history[-1] > history[-2]:
+        if len(history) > 2 and history[-1] > history[-2] or history and history[-1] < COLLAPSE_DISTANCE:
             points.pop()
         branch = Branch(cont.parameter, doubled.n, points, origin=f"period doubling at {sp.value:.9g}")
         _scan(doubled, branch)

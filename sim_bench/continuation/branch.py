@@ -19,6 +19,10 @@ PARAMETER_SCALES = {"period": 1e-3, "duty": 1e-2, "force": 1e-4}
 """Unit of each parameter in the scaled coordinates [s, -, N]."""
 
 NEWTON_TOL = 1e-12
+LOCATION_TOL = 1e-15
+"""corrector tolerance while locating special points: near grazing the multipliers
+vary like the inverse square root of the penetration, so they need the orbit to
+(nearly) machine precision"""
 ACCEPT_TOL = 1e-10
 MAX_CORRECTOR_ITERATIONS = 40
 MAX_HALVINGS = 30
@@ -140,7 +144,7 @@ class Continuation:
         return self.tangent(self.system(ev)[1], previous)
 
     # correctors --------------------------------------------------------------
-    def correct(self, y_pred: np.ndarray, normal: np.ndarray) -> MapEvaluation:
+    def correct(self, y_pred: np.ndarray, normal: np.ndarray, tol: float = NEWTON_TOL) -> MapEvaluation:
         """Damped Newton on {residual = 0, normal . (y - y_pred) = 0}.
 
         The map is only piecewise smooth: near a grazing contact with a stiff
@@ -152,7 +156,7 @@ class Continuation:
         res, jac = self.system(ev)
         merit = float(np.max(np.abs(res)))
         for _ in range(MAX_CORRECTOR_ITERATIONS):
-            if merit < NEWTON_TOL:
+            if merit < tol:
                 return ev
             full = np.vstack([jac, normal])
             rhs = -np.append(res, normal @ (y - y_pred))
@@ -169,7 +173,7 @@ class Continuation:
                     continue
                 res_try, jac_try = self.system(ev_try)
                 merit_try = max(float(np.max(np.abs(res_try))), abs(float(normal @ (y_try - y_pred))))
-                if merit_try < merit or merit_try < NEWTON_TOL:
+                if merit_try < merit or merit_try < tol:
                     break
                 step *= 0.5
             else:
@@ -231,7 +235,7 @@ class Continuation:
                     ok = False
             if not ok:
                 if ds <= control.minimum:
-                    crossed = self.cross_boundary(points[-1], points[-2] if len(points) > 1 else None)
+                    crossed = self.cross_boundary(points)
                     if not crossed:
                         break
                     points.extend(crossed[1])
@@ -265,28 +269,34 @@ class Continuation:
         """Signed distances [m] of the orbit from grazing k1 (max Xr - G1) and k2 (min Xr + G2)."""
         return {"k1": ev.xr_max - self.map.params.gap1, "k2": ev.xr_min + self.map.params.gap2}
 
-    def cross_boundary(self, last: BranchPoint, before: BranchPoint | None):
+    def cross_boundary(self, points: list[BranchPoint]):
         """Continue a branch through a grazing point where it has a corner.
 
         Near grazing with a stiff constraint the orbit's Jacobian changes over a
         penetration far below any useful step, so the curve has a corner there and
-        the tangent predictor misses its continuation.  When ``last`` is within
-        BOUNDARY_NEAR of a grazing surface, solve {residual = 0, distance = level}
-        on the other side (opposite to the point ``before`` it) for growing levels
-        BOUNDARY_LEVELS, each tangent oriented away from the previous point.
-        Returns (surface name, points) or None.
+        the tangent predictor misses its continuation.  When the last point is
+        within BOUNDARY_NEAR of a grazing surface, solve {residual = 0, distance =
+        level} on the side opposite to the last point farther away than that, for
+        the levels of BOUNDARY_LEVELS beyond the last point's, each tangent
+        oriented away from the previous point.  Returns (surface name, points) or None.
         """
+        last = points[-1]
         values = self.boundary_values(last.evaluation)
-        came_from = self.boundary_values(before.evaluation) if before is not None else values
         for name, g0 in sorted(values.items(), key=lambda kv: abs(kv[1])):
             if abs(g0) > BOUNDARY_NEAR:
                 continue
-            side = -np.sign(came_from[name] or g0 or 1.0)
+            far = [self.boundary_values(p.evaluation)[name] for p in points[:-1]]
+            far = [g for g in far if abs(g) > BOUNDARY_NEAR]
+            if not far:
+                continue
+            side = -np.sign(far[-1])
             y_prev = self.to_y(last.evaluation)
             t_prev = last.tangent
             found = []
             try:
                 for level in BOUNDARY_LEVELS:
+                    if side * g0 >= level:
+                        continue
                     ev = self._solve_on_level(y_prev, name, side * level)
                     y = self.to_y(ev)
                     t = self.tangent(self.system(ev)[1], t_prev)
@@ -322,12 +332,12 @@ class Continuation:
             return ev
         raise OrbitError("no orbit found across the grazing boundary")
 
-    def on_segment(self, a: BranchPoint, b: BranchPoint, theta: float) -> MapEvaluation:
+    def on_segment(self, a: BranchPoint, b: BranchPoint, theta: float, tol: float = NEWTON_TOL) -> MapEvaluation:
         """The orbit on the branch between points a and b at secant fraction ``theta``."""
         ya, yb = self.to_y(a.evaluation), self.to_y(b.evaluation)
         chord = yb - ya
         normal = chord / np.linalg.norm(chord)
-        return self.correct(ya + theta * chord, normal)
+        return self.correct(ya + theta * chord, normal, tol)
 
 
 def _relative_change(a: float, b: float, floor: float) -> float:

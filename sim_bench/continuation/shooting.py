@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_bench.continuation import variational as var
-from sim_bench.model.modes import P_VSCALE, P_XSCALE, mode_name, pack
+from sim_bench.model.events import next_zero
+from sim_bench.model.modes import P_VSCALE, P_XSCALE, homogeneous, mode_coefficients, mode_name, pack
 from sim_bench.model.stepper import (
     EVENT_COLUMNS,
     OK,
@@ -65,6 +66,8 @@ class MapEvaluation:
     k2_time: float
     modes: tuple[int, ...]
     scales: np.ndarray = field(repr=False)
+    segments: np.ndarray = field(repr=False)
+    """recorded segments: start time [s], (Xr, Vr, Xc, Vc) at the start, contact, slip, forcing"""
 
     @property
     def residual(self) -> np.ndarray:
@@ -168,6 +171,7 @@ class ShootingMap:
             k2_time=float(stats[S_TK2]),
             modes=_mode_sequence(self._segments, int(counts[0]), n * period),
             scales=self.scales(force),
+            segments=self._segments[: int(counts[0])].copy(),
         )
 
     def correct(self, z, parameters, n: int = 1, *, tol: float = 1e-12, max_iterations: int = 40) -> MapEvaluation:
@@ -199,6 +203,45 @@ class ShootingMap:
         if ev.residual_norm < 1e2 * tol:
             return ev
         raise OrbitError(f"Newton did not converge at (T, D, P_d)={ev.parameters}: residual {ev.residual_norm:.3g}")
+
+
+def segment_table(ev: MapEvaluation, shooting: ShootingMap) -> list[tuple[int, float, float, float]]:
+    """(mode code, duration [s], min Xr [m], max Xr [m]) of each positive-length segment, repeats merged."""
+    p = shooting.packed(float(ev.parameters[2]))
+    seg = ev.segments
+    t_end = ev.orbit_time
+    rows: list[list] = []
+    for k in range(seg.shape[0]):
+        stop = seg[k + 1, 0] if k + 1 < seg.shape[0] else t_end
+        dt = stop - seg[k, 0]
+        if dt <= 0.0:
+            continue
+        contact, slip, forcing = int(seg[k, 5]), int(seg[k, 6]), int(seg[k, 7])
+        fe = float(ev.parameters[2]) if forcing == 1 else 0.0
+        lo, hi = _xr_range(p, contact, slip, fe, seg[k, 1], seg[k, 2], dt)
+        code = 6 * contact + 2 * slip + forcing
+        if rows and rows[-1][0] == code:
+            rows[-1][1] += dt
+            rows[-1][2] = min(rows[-1][2], lo)
+            rows[-1][3] = max(rows[-1][3], hi)
+        else:
+            rows.append([code, dt, lo, hi])
+    return [tuple(r) for r in rows]
+
+
+def _xr_range(p, contact, slip, fe, xr0, vr0, dt) -> tuple[float, float]:
+    """Extremes of Xr over one segment of the closed-form solution."""
+    _, _, xeq, alpha, w0sq, _ = mode_coefficients(p, contact, slip, fe)
+    z0, dz0 = xr0 - xeq, vr0
+    ddz0 = -2.0 * alpha * dz0 - w0sq * z0
+    values = [xr0, xeq + homogeneous(z0, dz0, dt, alpha, w0sq)[0]]
+    t = 0.0
+    for _ in range(1000):
+        t = next_zero(dz0, ddz0, t, alpha, w0sq)
+        if not t < dt:
+            break
+        values.append(xeq + homogeneous(z0, dz0, t, alpha, w0sq)[0])
+    return min(values), max(values)
 
 
 def _mode_sequence(segments: np.ndarray, n_segments: int, t_end: float) -> tuple[int, ...]:

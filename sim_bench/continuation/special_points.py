@@ -12,13 +12,24 @@ classified from the sequences on either side.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from difflib import SequenceMatcher
 
 import numpy as np
 from scipy.optimize import brentq
 
-from sim_bench.continuation.branch import BranchPoint, Continuation
-from sim_bench.continuation.shooting import MapEvaluation, OrbitError
-from sim_bench.model.modes import CK1, CK2, STICK
+from sim_bench.continuation.branch import LOCATION_TOL, BranchPoint, Continuation
+from sim_bench.continuation.shooting import MapEvaluation, OrbitError, segment_table
+from sim_bench.model.modes import (
+    CK1,
+    CK2,
+    P_C,
+    STICK,
+    capsule_acceleration,
+    interaction_force,
+    mode_coefficients,
+    propagate,
+    relative_acceleration,
+)
 
 KINDS = ("grazing", "fold", "period_doubling", "stick_boundary", "mode_change")
 
@@ -39,10 +50,11 @@ class SpecialPoint:
     """A located special point of a branch.
 
     kind: one of KINDS; constraint: 'k1' or 'k2' for grazing, else None;
-    condition: residual of the defining condition (multiplier - (+-1) for fold and
+    condition: residual of the defining condition: |multiplier - (+-1)| for fold and
     period doubling, max Xr - G1 or min Xr + G2 [m] for grazing, A_f - Pf [N] for
-    the capsule starting to move) or None when the point was located by
-    bisection on the mode sequence; bracket: secant width of the final bracket;
+    the capsule starting to move; for other changes of the mode sequence, located
+    by bisection, the duration [s] of the shortest segment that appears there (None when
+    none appears); bracket: secant width of the final bracket;
     modes_before / modes_after: Table 1 codes of the mode sequences either side.
     """
 
@@ -90,11 +102,11 @@ def _locate_smooth(cont: Continuation, a: BranchPoint, b: BranchPoint, name: str
             return test_functions(cont, a.evaluation)[name]
         if theta >= 1.0:
             return test_functions(cont, b.evaluation)[name]
-        return test_functions(cont, cont.on_segment(a, b, theta))[name]
+        return test_functions(cont, cont.on_segment(a, b, theta, LOCATION_TOL))[name]
 
     try:
         theta = brentq(g, 0.0, 1.0, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
-        ev = cont.on_segment(a, b, theta)
+        ev = cont.on_segment(a, b, theta, LOCATION_TOL)
     except (ValueError, OrbitError, np.linalg.LinAlgError):
         # across a corner of the branch (grazing with a stiff constraint) the
         # secant leaves the curve; the crossing's end points lie on the surface
@@ -147,13 +159,85 @@ def _classify_change(before: tuple[int, ...], after: tuple[int, ...]) -> tuple[s
     return "mode_change", None
 
 
+def change_condition(cont: Continuation, ev_lo: MapEvaluation, ev_hi: MapEvaluation, kind, constraint):
+    """Defining condition of a mode-sequence change from the orbits either side of it.
+
+    The side with more segments carries the new ones.  Grazing: the penetration of
+    the new contact segments, min Xr + G2 or max Xr - G1 [m].  Otherwise the
+    smallest of: the duration of a new segment [s] (a switch crossing another
+    one), and, on either side, Pf - |fmc| at an interior maximum of |fmc| while
+    stuck [N] or |Vc| at an interior extremum while sliding [m/s] (tangency to the
+    stick threshold or to Vc = 0: a new segment whose length grows like a square
+    root).  Each vanishes at its kind of change.
+    """
+    lo, hi = segment_table(ev_lo, cont.map), segment_table(ev_hi, cont.map)
+    rich, poor = (lo, hi) if len(lo) >= len(hi) else (hi, lo)
+    matcher = SequenceMatcher(a=[r[0] for r in poor], b=[r[0] for r in rich], autojunk=False)
+    new = [rich[j] for tag, _, _, j1, j2 in matcher.get_opcodes() if tag in ("insert", "replace") for j in range(j1, j2)]
+    params = cont.map.params
+    if kind == "grazing":
+        contact = CK1 if constraint == "k1" else CK2
+        depth = [r[3] - params.gap1 if contact == CK1 else r[2] + params.gap2 for r in new if r[0] // 6 == contact]
+        if depth:
+            return float(min(depth, key=abs))
+    candidates = [r[1] for r in new]
+    for ev in (ev_lo, ev_hi):
+        candidates.extend(tangency_gaps(cont.map, ev))
+    return float(min(candidates, key=abs)) if candidates else None
+
+
+def tangency_gaps(shooting, ev: MapEvaluation) -> list[float]:
+    """Pf - |fmc| at interior maxima of |fmc| while stuck [N]; |Vc| at interior extrema while sliding [m/s]."""
+    p = shooting.packed(float(ev.parameters[2]))
+    pf = shooting.params.friction_force
+    seg = ev.segments
+    out = []
+    for k in range(seg.shape[0]):
+        stop = seg[k + 1, 0] if k + 1 < seg.shape[0] else ev.orbit_time
+        dt = stop - seg[k, 0]
+        if dt <= 0.0:
+            continue
+        contact, slip, forcing = int(seg[k, 5]), int(seg[k, 6]), int(seg[k, 7])
+        fe = float(ev.parameters[2]) if forcing == 1 else 0.0
+        u0 = seg[k, 1:5].copy()
+
+        def state(t):
+            u = np.empty(4)
+            propagate(p, contact, slip, fe, u0, t, u)
+            return u
+
+        if slip == STICK:
+            rate = lambda t: _fmc_rate(p, contact, slip, fe, state(t))  # noqa: E731
+            value = lambda t: pf - abs(interaction_force(p, contact, state(t)[0], state(t)[1]))  # noqa: E731
+        else:
+            rate = lambda t: capsule_acceleration(p, contact, slip, state(t)[0], state(t)[1])  # noqa: E731
+            value = lambda t: abs(state(t)[3])  # noqa: E731
+        ts = np.linspace(0.0, dt, 65)
+        rs = [rate(t) for t in ts]
+        for i in range(64):
+            if rs[i] == 0.0 or np.sign(rs[i]) != np.sign(rs[i + 1]):
+                try:
+                    t_ext = brentq(rate, ts[i], ts[i + 1], xtol=1e-16) if rs[i] != 0.0 else ts[i]
+                except ValueError:
+                    continue
+                if 0.0 < t_ext < dt:
+                    out.append(value(t_ext))
+    return out
+
+
+def _fmc_rate(p, contact, slip, fe, u) -> float:
+    """d fmc / dt = K Vr + c Vr' in a mode."""
+    stiffness, _, _, _, _, _ = mode_coefficients(p, contact, slip, fe)
+    return stiffness * u[1] + p[P_C] * relative_acceleration(p, contact, slip, fe, u[0], u[1])
+
+
 def _bisect_changes(cont, a: BranchPoint, b: BranchPoint, lo, hi, ev_lo, ev_hi, out, depth=0):
     """Every mode-sequence change in the secant interval [lo, hi]."""
     if ev_lo.modes == ev_hi.modes or depth > 60:
         return
     if hi - lo <= BISECTION_WIDTH:
         kind, constraint = _classify_change(ev_lo.modes, ev_hi.modes)
-        out.append((0.5 * (lo + hi), hi - lo, ev_lo.modes, ev_hi.modes, kind, constraint))
+        out.append((0.5 * (lo + hi), hi - lo, ev_lo, ev_hi, kind, constraint))
         return
     mid = 0.5 * (lo + hi)
     try:
@@ -178,7 +262,8 @@ def locate_between(cont: Continuation, a: BranchPoint, b: BranchPoint) -> list[S
         changes: list = []
         _bisect_changes(cont, a, b, 0.0, 1.0, a.evaluation, b.evaluation, changes)
         scale = cont.pscale
-        for theta, width, before, after, kind, constraint in changes:
+        for theta, width, ev_lo, ev_hi, kind, constraint in changes:
+            before, after = ev_lo.modes, ev_hi.modes
             try:
                 ev = cont.on_segment(a, b, theta)
             except (OrbitError, np.linalg.LinAlgError):
@@ -188,7 +273,8 @@ def locate_between(cont: Continuation, a: BranchPoint, b: BranchPoint) -> list[S
             if any(RANK[sp.kind] >= RANK[kind] for sp in near):
                 continue
             found = [sp for sp in found if sp not in near or sp.kind in ("fold", "period_doubling")]
-            found.append(SpecialPoint(kind, _point(cont, ev, a), constraint, None, width, before, after))
+            condition = change_condition(cont, ev_lo, ev_hi, kind, constraint)
+            found.append(SpecialPoint(kind, _point(cont, ev, a), constraint, condition, width, before, after))
     sign = np.sign(b.value - a.value) or 1.0
     found.sort(key=lambda sp: sign * sp.value)
     return found

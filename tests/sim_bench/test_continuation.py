@@ -1,0 +1,183 @@
+"""Continuation of the capsule's periodic orbits: exact Jacobians, branches, special points, curves, CLI."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sim_bench.continuation.analysis import continue_orbits, orbit_from_steady_state
+from sim_bench.continuation.curves import CurveProblem
+from sim_bench.continuation.shooting import ShootingMap
+from sim_bench.model import steady_state
+from sim_bench.params import Excitation, ModelParams
+
+PARAMS = ModelParams()
+FORCE = 6.8e-3
+
+
+@pytest.fixture(scope="module")
+def result():
+    """The paper's Fig. 3 continuation: T over 20-50 ms at D = 0.8, P_d = 6.8 mN."""
+    return continue_orbits(PARAMS, Excitation(period=0.03, duty=0.8, force=FORCE), "period", (0.020, 0.050))
+
+
+def _fd_jacobian(sm, ev, h):
+    lam = ev.parameters
+    scales = np.r_[ev.scales, lam]
+    jac = np.zeros((4, 6))
+    for j in range(6):
+        step = h * scales[j]
+        zp, zm, lp, lm = ev.z.copy(), ev.z.copy(), lam.copy(), lam.copy()
+        if j < 3:
+            zp[j] += step
+            zm[j] -= step
+        else:
+            lp[j - 3] += step
+            lm[j - 3] -= step
+        a, b = sm.evaluate(zp, lp, ev.multiplicity), sm.evaluate(zm, lm, ev.multiplicity)
+        jac[:3, j] = (a.image - b.image) / (2 * step)
+        jac[3, j] = (a.displacement - b.displacement) / (2 * step)
+    return jac * scales[None, :] / np.r_[ev.scales, ev.scales[0]][:, None]
+
+
+@pytest.mark.parametrize("period, n", [(26.839e-3, 1), (32.4958e-3, 1), (30e-3, 2), (50e-3, 1)])
+def test_exact_jacobian_matches_finite_differences(period, n):
+    sm = ShootingMap(PARAMS)
+    ev = orbit_from_steady_state(sm, np.array([period, 0.8, FORCE]))
+    assert ev.multiplicity == n
+    exact = np.vstack([np.hstack([ev.monodromy, ev.parameter_jacobian]), ev.displacement_gradient])
+    exact = exact * np.r_[ev.scales, ev.parameters][None, :] / np.r_[ev.scales, ev.scales[0]][:, None]
+    fd = _fd_jacobian(sm, ev, 1e-7)
+    err = np.abs(fd - exact)
+    # a capsule stuck at phase 0 makes the map only piecewise smooth in Vc (second-order kink)
+    stuck_start = ev.z[2] == 0.0
+    smooth_cols = [0, 1, 3, 4, 5] if stuck_start else list(range(6))
+    assert err[:, smooth_cols].max() < 1e-5 * max(1.0, np.abs(exact).max())
+    assert err.max() < 1e-3 * max(1.0, np.abs(exact).max())
+
+
+def test_paper_test_points_are_fixed_points():
+    sm = ShootingMap(PARAMS)
+    p1 = orbit_from_steady_state(sm, np.array([26.8390e-3, 0.8, FORCE]))
+    p2 = orbit_from_steady_state(sm, np.array([32.4958e-3, 0.8, FORCE]))
+    assert p1.velocity == pytest.approx(5.00e-3, rel=1e-3) and p1.max_force == pytest.approx(64.66e-3, rel=1e-3)
+    assert p2.velocity == pytest.approx(5.00e-3, rel=1e-3) and p2.max_force == pytest.approx(11.528e-3, rel=1e-3)
+
+
+def test_branch_points_stable_agree_with_steady_state_unstable_are_fixed_points(result):
+    stable = [p for br in result.branches for p in br.points if p.stable and p.evaluation.multiplicity == 1]
+    unstable = [p for br in result.branches for p in br.points if not p.stable]
+    assert stable and unstable
+    for p in stable[:: max(1, len(stable) // 12)]:
+        ev = p.evaluation
+        lam = ev.parameters
+        x0 = np.array([ev.z[0] * 1.0001, ev.z[1] + ev.z[2], 0.0, ev.z[2]])
+        ss = steady_state(PARAMS, Excitation(period=lam[0], duty=lam[1], force=lam[2]), x0)
+        assert ss.converged
+        assert ss.velocity == pytest.approx(ev.velocity, rel=1e-6, abs=1e-12)
+        assert ss.max_force == pytest.approx(ev.max_force, rel=1e-6)
+    for p in unstable:
+        assert p.evaluation.residual_norm < 1e-10
+
+
+def test_special_points_found_and_defining_conditions_hold(result):
+    kinds = {sp.kind for _, sp in result.special_points}
+    assert {"grazing", "fold", "period_doubling", "stick_boundary", "mode_change"} <= kinds
+    for _, sp in result.special_points:
+        assert sp.condition is not None, sp
+        # multiplier +-1, penetration [m], A_f - Pf [N], new segment length [s] or tangency gap
+        assert abs(sp.condition) < 1e-8, sp
+        if sp.kind == "grazing":
+            assert sp.constraint in ("k1", "k2")
+            ev = sp.point.evaluation
+            if sp.constraint == "k2" and sp.bracket < 1e-6:
+                assert ev.xr_min + PARAMS.gap2 == pytest.approx(0.0, abs=1e-8) or abs(sp.condition) < 1e-12
+    folds = [sp for _, sp in result.special_points if sp.kind == "fold"]
+    for sp in folds:
+        mu = sp.point.evaluation.multipliers
+        assert np.min(np.abs(mu - 1.0)) < 1e-8
+    # the capsule at rest starts to move where A_f = Pf
+    start = [sp for _, sp in result.special_points if sp.kind == "stick_boundary" and sp.point.velocity == 0.0]
+    assert start and abs(start[0].point.max_force - PARAMS.friction_force) < 1e-8
+
+
+def test_period_two_branch_from_each_period_doubling(result):
+    doubled = [br for br in result.branches if br.multiplicity == 2]
+    pds = [sp for br in result.branches if br.multiplicity == 1 for sp in br.special if sp.kind == "period_doubling"]
+    assert pds and doubled
+    for sp in pds:
+        ends = [v for br in doubled for v in (br.points[0].value, br.points[-1].value)]
+        assert min(abs(e - sp.value) for e in ends) < 0.1e-3
+    for br in doubled:
+        for p in br.points[1:]:
+            half = ShootingMap(PARAMS).evaluate(p.evaluation.z, p.evaluation.parameters, 1)
+            assert half.residual_norm > 1e-7  # a true period-2 orbit
+            assert p.evaluation.residual_norm < 1e-10
+
+
+def test_grazing_curve_passes_through_one_parameter_grazing_point(result):
+    graze = [sp for _, sp in result.special_points if sp.kind == "grazing" and abs(sp.value - 32.0298e-3) < 0.01e-3]
+    assert graze
+    target = graze[0].value
+    sm = ShootingMap(PARAMS)
+    seed = orbit_from_steady_state(sm, np.array([32.5e-3, 0.78, FORCE]))
+    problem = CurveProblem(sm, "grazing_k2", 0.0, FORCE)
+    y, ev = problem.start(seed)
+    points = problem.march(y, ev, 1.0, ((0.030, 0.034), (0.77, 0.82)), max_points=40)
+    points += problem.march(y, ev, -1.0, ((0.030, 0.034), (0.77, 0.82)), max_points=40)
+    points = sorted([ev] + points, key=lambda e: e.parameters[1])
+    duties = np.array([e.parameters[1] for e in points])
+    assert duties.min() < 0.8 < duties.max()
+    i = int(np.searchsorted(duties, 0.8))
+    a, b = points[i - 1], points[i]
+    chord = problem.to_y(b) - problem.to_y(a)
+    theta = (0.8 - a.parameters[1]) / (b.parameters[1] - a.parameters[1])
+    from scipy.optimize import brentq
+
+    def duty_gap(th):
+        return problem.correct(problem.to_y(a) + th * chord, chord / np.linalg.norm(chord))[1].parameters[1] - 0.8
+
+    th = brentq(duty_gap, 0.0, 1.0, xtol=1e-13)
+    on_curve = problem.correct(problem.to_y(a) + th * chord, chord / np.linalg.norm(chord))[1]
+    assert abs(on_curve.xr_min + PARAMS.gap2) < 1e-10
+    assert on_curve.parameters[0] == pytest.approx(target, rel=1e-6)
+    assert theta == pytest.approx(th, abs=0.5)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "rig.cli", "model", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_cli_continue_json_csv_plot(tmp_path):
+    out, plot = tmp_path / "branch.csv", tmp_path / "branch.png"
+    proc = _cli("continue", "--period-ms", "24:27", "--duty", "0.8", "--force-mN", "6.8",
+                "--out", str(out), "--plot", str(plot), "--json")
+    assert proc.returncode == 0, proc.stderr
+    points = json.loads(proc.stdout)
+    kinds = {p["kind"] for p in points}
+    assert {"grazing", "fold"} <= kinds
+    for p in points:
+        assert {"kind", "period_ms", "velocity_mm_s", "max_force_mN"} <= set(p)
+        assert 24 <= p["period_ms"] <= 27
+        if p["kind"] == "grazing":
+            assert p["constraint"] in ("k1", "k2")
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("branch,multiplicity,period_ms") and len(lines) > 20
+    assert plot.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (("continue", "--period-ms", "20:50", "--duty", "1.5", "--force-mN", "6.8"), "--duty"),
+        (("continue", "--period-ms", "50:20", "--duty", "0.8", "--force-mN", "6.8"), "--period-ms"),
+        (("continue", "--period-ms", "30", "--duty", "0.8", "--force-mN", "6.8"), "range"),
+        (("optimise", "--max-force-mN", "-1"), "--max-force-mN"),
+    ],
+)
+def test_cli_bad_arguments_one_line_exit_2(args, needle):
+    proc = _cli(*args)
+    assert proc.returncode == 2
+    assert needle in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
