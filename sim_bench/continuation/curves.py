@@ -39,13 +39,13 @@ CONDITION_SCALES = {"grazing_k1": 1e-6, "grazing_k2": 1e-6, "fold": 1.0, "max_fo
 
 @dataclass
 class Curve:
-    """Points of a two-parameter curve, ordered along it; ``extremum`` the located optimum."""
+    """Points of a two-parameter curve at P_d = force [N], ordered along it; a closed one repeats its start."""
 
     kind: str
     value: float
     force: float
     points: list[MapEvaluation] = field(default_factory=list)
-    extremum: MapEvaluation | None = None
+    closed: bool = False
 
 
 class CurveProblem:
@@ -120,18 +120,42 @@ class CurveProblem:
             return y, ev
         raise OrbitError(f"no orbit with {self.kind} = {self.value:g} near (T, D)={ev.parameters[:2]}")
 
-    def start(self, ev: MapEvaluation) -> tuple[np.ndarray, MapEvaluation]:
-        """Correct a nearby orbit onto the curve, moving along the gradient of h only."""
+    def start(self, ev: MapEvaluation, max_iterations: int = 40) -> tuple[np.ndarray, MapEvaluation]:
+        """Correct a nearby orbit onto the curve by damped minimum-norm Newton steps."""
         y = self.to_y(ev)
         res, jac = self.system(y, ev)
-        null = np.linalg.svd(jac[:3])[2][-2:]
-        normal = null[0] if abs(null[0] @ jac[3]) >= abs(null[1] @ jac[3]) else null[1]
-        other = null[1] if normal is null[0] else null[0]
-        return self.correct(y, other / np.linalg.norm(other))
+        merit = float(np.max(np.abs(res)))
+        for _ in range(max_iterations):
+            if merit < NEWTON_TOL:
+                break
+            step = -np.linalg.lstsq(jac, res, rcond=None)[0]
+            for _ in range(30):
+                try:
+                    ev_try = self.evaluate(y + step)
+                    res_try = np.append(ev_try.residual / ev_try.scales, self.h(ev_try))
+                except OrbitError:
+                    step *= 0.5
+                    continue
+                if float(np.max(np.abs(res_try))) < merit:
+                    break
+                step *= 0.5
+            else:
+                break
+            y, ev = y + step, ev_try
+            res, jac = self.system(y, ev)
+            merit = float(np.max(np.abs(res)))
+        if float(np.max(np.abs(ev.residual / ev.scales))) < ACCEPT_TOL and abs(self.h(ev)) < 1e-8:
+            return y, ev
+        raise OrbitError(f"no orbit with {self.kind} = {self.value:g} near (T, D)={ev.parameters[:2]}")
 
     def march(self, y, ev, direction, bounds, ds=0.3, max_points=400) -> list[MapEvaluation]:
-        """Points from (y, ev) along one direction until (T, D) leaves ``bounds``."""
+        """Points from (y, ev) along one direction until (T, D) leaves ``bounds`` or the curve closes.
+
+        A closed curve ends with its start point repeated.
+        """
         (tlo, thi), (dlo, dhi) = bounds
+        y_start = y.copy()
+        travelled = 0.0
         res, jac = self.system(y, ev)
         seed = np.zeros(5)
         seed[3] = direction
@@ -153,15 +177,21 @@ class CurveProblem:
             if not (tlo <= period <= thi and dlo <= duty <= dhi):
                 break
             out.append(ev_new)
+            travelled += float(np.linalg.norm(y_new - y))
             y, t = y_new, t_new
+            if travelled > 4 * ds and np.linalg.norm(y - y_start) < 1.5 * ds and len(out) > 8:
+                out.append(ev)
+                break
             ds = min(ds * 1.3, 1.0)
         return out
 
     def follow(self, ev: MapEvaluation, bounds) -> Curve:
         """The whole curve through (a correction of) ``ev`` inside the (T, D) box ``bounds``."""
         y, ev = self.start(ev)
-        back = self.march(y, ev, -1.0, bounds)
         ahead = self.march(y, ev, 1.0, bounds)
+        if ahead and ahead[-1] is ev:
+            return Curve(self.kind, self.value, self.force, [ev] + ahead, closed=True)
+        back = self.march(y, ev, -1.0, bounds)
         return Curve(self.kind, self.value, self.force, back[::-1] + [ev] + ahead)
 
     def locate_extremum(self, curve: Curve, of: str, sign: float) -> MapEvaluation | None:

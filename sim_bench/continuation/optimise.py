@@ -85,9 +85,9 @@ def optimise(
     candidates: list[MapEvaluation] = []
     if max_force is not None:
         candidates.extend(feasible)
-    problem = CurveProblem(shooting, kind, level, force)
     seeds = sorted(grid, key=lambda e: abs(_level(e, kind) - level))[:3]
     for seed in seeds:
+        problem = CurveProblem(shooting, kind, level, force, seed.multiplicity)
         try:
             curve = problem.follow(seed, bounds)
         except (OrbitError, np.linalg.LinAlgError):
