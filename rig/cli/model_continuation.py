@@ -182,44 +182,105 @@ def _orbit_record(ev) -> dict:
     }
 
 
+def _curve_rows(curves) -> list[dict]:
+    return [_orbit_record(e) | {"curve": i} for i, c in enumerate(curves) for e in c.points]
+
+
+def plot_curves(curves, path: str, title: str, extrema=()) -> None:
+    """The curves in the (T, D) plane (paper Figs. 5-7 style), optima marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for i, c in enumerate(curves):
+        t = [e.parameters[0] * 1e3 for e in c.points]
+        d = [e.parameters[1] for e in c.points]
+        ax.plot(t, d, "-", lw=1.4, label=f"curve {i} (period-{c.points[0].multiplicity})")
+    for e in extrema:
+        ax.plot([e.parameters[0] * 1e3], [e.parameters[1]], "k*", ms=10)
+        ax.annotate(f"{e.velocity * 1e3:.3f} mm/s, {e.max_force * 1e3:.3f} mN", (e.parameters[0] * 1e3, e.parameters[1]),
+                    textcoords="offset points", xytext=(5, 5), fontsize=8)
+    ax.set_xlabel("period_ms")
+    ax.set_ylabel("duty")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def run_curve(args, parser) -> int:
-    from sim_bench.continuation.analysis import orbit_from_steady_state
-    from sim_bench.continuation.curves import CurveProblem
+    from sim_bench.continuation.analysis import continue_orbits, orbit_from_steady_state
+    from sim_bench.continuation.curves import CurveProblem, follow_special_points
+    from sim_bench.continuation.optimise import _grid
     from sim_bench.continuation.shooting import OrbitError, ShootingMap
+    from sim_bench.params import Excitation
 
     force = parse_number(args.force_mN, "--force-mN")
     check_excitation("--force-mN", np.array([force]))
     box = _box(args)
-    start_t = parse_number(args.start_period_ms, "--start-period-ms")
-    start_d = parse_number(args.start_duty, "--start-duty")
-    check_excitation("--start-period-ms", np.array([start_t]))
-    check_excitation("--duty", np.array([start_d]))
-    kinds = {"grazing": ("grazing_" + args.constraint, 0.0), "force": ("max_force", None), "velocity": ("velocity", None)}
-    kind, value = kinds[args.kind]
-    if value is None:
+    _check_output(args.out, "--out")
+    _check_output(args.plot, "--plot")
+    params = load_params(args.params)
+    shooting = ShootingMap(params)
+    extrema = []
+    if args.kind in ("grazing", "fold"):
+        duty = parse_number(args.duty, "--duty")
+        check_excitation("--duty", np.array([duty]))
+        line = continue_orbits(params, Excitation(period=box[0][0], duty=duty, force=force * 1e-3), "period", box[0])
+        curves = follow_special_points(shooting, line, args.kind, box, args.constraint)
+        if not curves:
+            raise ArgumentError(f"--kind: no {args.kind} point on the period continuation at duty {duty:g} to start from")
+        title = f"{args.kind} curves" + (f" ({args.constraint})" if args.kind == "grazing" else "")
+    else:
         if args.value is None:
             raise ArgumentError(f"--value: required for --kind {args.kind} ({'mN' if args.kind == 'force' else 'mm/s'})")
         value = parse_number(args.value, "--value") * 1e-3
-    _check_output(args.out, "--out")
-    shooting = ShootingMap(load_params(args.params))
-    try:
-        seed = orbit_from_steady_state(shooting, np.array([start_t * 1e-3, start_d, force * 1e-3]))
-        problem = CurveProblem(shooting, kind, value, force * 1e-3, seed.multiplicity)
-        curve = problem.follow(seed, box)
-    except OrbitError as exc:
-        raise ArgumentError(f"--start-period-ms/--start-duty: no curve found from there ({exc})") from None
-    rows = [_orbit_record(e) for e in curve.points]
+        kind = "max_force" if args.kind == "force" else "velocity"
+        if args.start_period_ms is not None or args.start_duty is not None:
+            if args.start_period_ms is None or args.start_duty is None:
+                raise ArgumentError("--start-period-ms and --start-duty go together")
+            start_t = parse_number(args.start_period_ms, "--start-period-ms")
+            start_d = parse_number(args.start_duty, "--start-duty")
+            check_excitation("--period-ms", np.array([start_t]))
+            check_excitation("--duty", np.array([start_d]))
+            seeds = [orbit_from_steady_state(shooting, np.array([start_t * 1e-3, start_d, force * 1e-3]))]
+        else:
+            grid = _grid(shooting, box, force * 1e-3, shape=(13, 9))
+            seeds = sorted(grid, key=lambda e: abs((e.max_force if kind == "max_force" else e.velocity) - value))[:1]
+        curves = []
+        for seed in seeds:
+            problem = CurveProblem(shooting, kind, value, force * 1e-3, seed.multiplicity)
+            try:
+                curve = problem.follow(seed, box)
+            except OrbitError as exc:
+                raise ArgumentError(f"--value: no {args.kind} = {args.value} curve found near the start ({exc})") from None
+            curves.append(curve)
+            of, sign = ("velocity", 1.0) if kind == "max_force" else ("max_force", -1.0)
+            best = problem.locate_extremum(curve, of, sign)
+            if best is not None:
+                extrema.append(best)
+        title = f"iso-{'A_f' if kind == 'max_force' else 'V_avg'} = {args.value}"
+    rows = _curve_rows(curves)
     if args.out:
         with open(args.out, "w", newline="", encoding="utf-8") as fh:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-    out = {"kind": args.kind, "points": len(rows), "curve": rows}
-    if args.kind in ("force", "velocity"):
-        of, sign = ("velocity", 1.0) if args.kind == "force" else ("max_force", -1.0)
-        best = problem.locate_extremum(curve, of, sign)
-        out["extremum"] = _orbit_record(best) if best is not None else None
-    print(json.dumps(out if args.json else {k: v for k, v in out.items() if k != "curve"}, indent=2))
+    if args.plot:
+        plot_curves(curves, args.plot, title, extrema)
+    out = {
+        "kind": args.kind,
+        "curves": [{"points": len(c.points), "multiplicity": c.points[0].multiplicity, "closed": c.closed} for c in curves],
+    }
+    if extrema:
+        out["extremum"] = _orbit_record(max(extrema, key=lambda e: e.velocity) if args.kind == "force"
+                                        else min(extrema, key=lambda e: e.max_force))
+    if args.json:
+        out["points"] = rows
+    print(json.dumps(out, indent=2))
     return 0
 
 
@@ -285,14 +346,22 @@ def register(commands) -> None:
     cont.add_argument("--json", action="store_true", help="print the special points as a JSON list")
     cont.set_defaults(handler=_guarded(run_continue))
 
-    curve = group.add_parser("curve", help="two-parameter curve in (T, D): grazing, iso-A_f or iso-V_avg")
-    curve.add_argument("--kind", required=True, choices=("grazing", "force", "velocity"))
+    curve = group.add_parser(
+        "curve",
+        help="two-parameter curves in (T, D): grazing, fold, iso-A_f or iso-V_avg",
+        description="grazing/fold: followed from the points a period continuation at --duty finds; "
+        "force/velocity: the level curve --value through --start-period-ms/--start-duty (or the nearest grid orbit), "
+        "with the fastest (force) or gentlest (velocity) orbit on it located.",
+    )
+    curve.add_argument("--kind", required=True, choices=("grazing", "fold", "force", "velocity"))
     curve.add_argument("--value", metavar="X", help="A_f [mN] for force, V_avg [mm/s] for velocity")
     curve.add_argument("--constraint", choices=("k1", "k2"), default="k2", help="grazing constraint (default k2)")
-    curve.add_argument("--start-period-ms", required=True, metavar="T", help="period of the orbit the curve starts near [ms]")
-    curve.add_argument("--start-duty", required=True, metavar="D", help="duty of that orbit")
+    curve.add_argument("--duty", default="0.8", metavar="D", help="duty of the period continuation that seeds grazing/fold curves")
+    curve.add_argument("--start-period-ms", metavar="T", help="period of the orbit an iso curve starts near [ms]")
+    curve.add_argument("--start-duty", metavar="D", help="duty of that orbit")
     _box_arguments(curve)
     curve.add_argument("--out", metavar="CSV", help="one row per curve point")
+    curve.add_argument("--plot", metavar="PNG", help="the curves in the (T, D) plane")
     curve.add_argument("--json", action="store_true", help="include every curve point in the JSON output")
     curve.set_defaults(handler=_guarded(run_curve))
 

@@ -170,6 +170,11 @@ class CurveProblem:
                     break
                 ds *= 0.5
                 continue
+            if (y_new - y) @ t <= 0.0:
+                if ds < 1e-4:
+                    break
+                ds *= 0.5
+                continue
             if np.arccos(np.clip(t @ t_new, -1, 1)) > 0.3 and ds > 1e-4:
                 ds *= 0.5
                 continue
@@ -221,3 +226,46 @@ class CurveProblem:
 
 def _measure(ev: MapEvaluation, of: str) -> float:
     return ev.velocity if of == "velocity" else ev.max_force
+
+
+def follow_special_points(shooting: ShootingMap, result, kind: str, bounds, constraint: str = "k2") -> list[Curve]:
+    """Two-parameter curves in (T, D) through the grazing or fold points of a one-parameter result.
+
+    ``result`` is a ContinuationResult in T or D; ``kind`` is 'grazing' (with
+    ``constraint`` 'k1' or 'k2') or 'fold'.  A point already lying on a computed
+    curve is not followed again.
+    """
+    if kind not in ("grazing", "fold"):
+        raise ValueError(f"kind must be 'grazing' or 'fold', got {kind!r}")
+    condition = f"grazing_{constraint}" if kind == "grazing" else "fold"
+    curves: list[Curve] = []
+    for _, sp in result.special_points:
+        if sp.kind != kind or (kind == "grazing" and sp.constraint != constraint):
+            continue
+        ev = sp.point.evaluation
+        if any(_passes_near(curve, ev) for curve in curves):
+            continue
+        problem = CurveProblem(shooting, condition, 0.0, float(ev.parameters[2]), ev.multiplicity)
+        try:
+            curves.append(problem.follow(ev, bounds))
+        except (OrbitError, np.linalg.LinAlgError):
+            continue
+    return curves
+
+
+def _passes_near(curve: Curve, ev: MapEvaluation) -> bool:
+    """Whether the curve's polyline in (T / 1 ms, D / 0.01) passes near the orbit's (T, D).
+
+    Near: within 0.02 plus a fifth of the local segment length (the chord of a
+    curved piece strays from it by about that much)."""
+    if not curve.points or curve.points[0].multiplicity != ev.multiplicity:
+        return False
+    scale = np.array([PARAMETER_SCALES["period"], PARAMETER_SCALES["duty"]])
+    pts = np.array([e.parameters[:2] for e in curve.points]) / scale
+    q = ev.parameters[:2] / scale
+    if len(pts) == 1:
+        return bool(np.linalg.norm(pts[0] - q) < 0.05)
+    a, d = pts[:-1], np.diff(pts, axis=0)
+    lengths = np.einsum("ij,ij->i", d, d)
+    s = np.clip(np.einsum("ij,ij->i", q - a, d) / np.where(lengths > 0, lengths, 1.0), 0.0, 1.0)
+    return bool(np.any(np.linalg.norm(a + s[:, None] * d - q, axis=1) < 0.02 + 0.2 * np.sqrt(lengths)))
