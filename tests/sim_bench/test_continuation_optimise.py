@@ -65,11 +65,21 @@ def test_cli_optimise_and_curve(tmp_path, fastest):
                 "--out", str(csv_path))
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
-    assert out["points"] > 20
+    assert len(out["curves"]) == 1 and out["curves"][0]["points"] > 20
     assert out["extremum"]["velocity_mm_s"] == pytest.approx(fastest.velocity * 1e3, rel=1e-6)
     rows = csv_path.read_text().splitlines()
-    assert rows[0].startswith("period_ms,duty,force_mN,velocity_mm_s,max_force_mN")
+    assert rows[0].startswith("period_ms,duty,force_mN,velocity_mm_s,max_force_mN,stable,curve")
     assert all(abs(float(r.split(",")[4]) - 11.05) < 1e-8 for r in rows[1:])
+
+
+def test_cli_grazing_curves_plot(tmp_path):
+    png = tmp_path / "grazing.png"
+    proc = _cli("curve", "--kind", "grazing", "--period-range-ms", "30:34", "--duty-range", "0.7:0.85",
+                "--plot", str(png), "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["curves"] and all(abs(p["period_ms"] - 32) < 2.01 for p in out["points"])
+    assert png.stat().st_size > 10_000
 
 
 def test_cli_curve_needs_value_for_iso_curves():
