@@ -106,7 +106,8 @@ def plot_branches(result, path: str) -> None:
     name, scale = EDGE[result.parameter]
     fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i, br in enumerate(result.branches):
+    labelled: set[int] = set()
+    for br in result.branches:
         x = np.array([p.value * scale for p in br.points])
         v = np.array([p.velocity * 1e3 for p in br.points])
         f = np.array([p.max_force * 1e3 for p in br.points])
@@ -115,7 +116,10 @@ def plot_branches(result, path: str) -> None:
         for ax, y in ((axes[0], v), (axes[1], f)):
             for stable, style in ((True, "-"), (False, "--")):
                 yy = np.where(st == stable, y, np.nan)
-                label = f"period-{br.multiplicity}" if (stable and ax is axes[0] and i == 0 or stable and ax is axes[0] and br.multiplicity > 1) else None
+                label = None
+                if ax is axes[0] and stable and br.multiplicity not in labelled:
+                    label = f"period-{br.multiplicity}"
+                    labelled.add(br.multiplicity)
                 ax.plot(x, yy, style, color=colour, lw=1.4, label=label)
     for _, sp in result.special_points:
         x = sp.value * scale

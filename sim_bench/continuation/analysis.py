@@ -187,13 +187,48 @@ def continue_orbits(
         for sp in list(branch.special):
             if sp.kind != "period_doubling":
                 continue
-            doubled = switch_period_doubling(shooting, cont, sp, (lo, hi), control, result.branches)
-            if doubled is None:
+            if any(_reaches(cont, br, sp, 2 * cont.n) for br in result.branches):
                 continue
+            doubled = switch_period_doubling(shooting, cont, sp, (lo, hi), control, result.branches)
+            if doubled is None or _retraces(Continuation(shooting, parameter, fixed, doubled.multiplicity), doubled, result.branches):
+                continue
+            _drop_junction_folds(shooting, doubled, cont.n)
             result.branches.append(doubled)
             pending.append((Continuation(shooting, parameter, fixed, doubled.multiplicity), doubled))
     _drop_repeated_special_points(result)
     return result
+
+
+def _retraces(cont: Continuation, new: Branch, known: list[Branch]) -> bool:
+    """Whether most of a new branch lies on a known one (the same orbits, possibly phase-shifted)."""
+    samples = new.points[:: max(1, len(new.points) // 7)][:7]
+    for br in known:
+        if br.multiplicity == new.multiplicity:
+            hits = sum(_on_branch(cont, p.evaluation, br) for p in samples)
+            if hits > len(samples) // 2:
+                return True
+    return False
+
+
+def _reaches(cont: Continuation, branch: Branch, sp: SpecialPoint, multiplicity: int) -> bool:
+    """Whether a period-``multiplicity`` branch already ends in (collapses onto) the period doubling ``sp``."""
+    if branch.multiplicity != multiplicity or not branch.points:
+        return False
+    target = cont.to_y(sp.point.evaluation)
+    for p in (branch.points[0], branch.points[-1]):
+        if np.linalg.norm(cont.to_y(p.evaluation) - target) < 0.1:
+            return True
+    return False
+
+
+def _drop_junction_folds(shooting: ShootingMap, branch: Branch, n: int) -> None:
+    """A multiplier +1 of P^2n where the period-2n orbit meets period n is the pitchfork, not a fold."""
+    branch.special = [
+        sp
+        for sp in branch.special
+        if sp.kind != "fold"
+        or shooting.evaluate(sp.point.evaluation.z, sp.point.evaluation.parameters, n).residual_norm > 1e-4
+    ]
 
 
 def _drop_repeated_special_points(result: ContinuationResult) -> None:

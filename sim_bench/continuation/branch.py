@@ -48,7 +48,7 @@ class StepControl:
     """largest relative change of V_avg or A_f in one step before it is retried smaller"""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BranchPoint:
     """A periodic orbit on a branch: its exact map evaluation and the curve's unit tangent."""
 

@@ -38,7 +38,7 @@ class OrbitError(RuntimeError):
     """The flow could not be advanced (mode switches chatter) or Newton failed."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MapEvaluation:
     """P^n at one reduced state and parameter vector, with its exact derivatives.
 

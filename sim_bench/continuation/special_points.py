@@ -41,11 +41,13 @@ MULTIPLIER_TOL = 1e-6
 jump of the multipliers at a mode change, not a smooth bifurcation"""
 
 BISECTION_WIDTH = 1e-12
+CLUSTER_WIDTH = 1e-4
+"""changes of one kind closer than this (in parameter scale units) are one event"""
 CORNER_TOL = 1e-10
 """[m] an end point of a corner crossing this close to a constraint is its grazing point"""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SpecialPoint:
     """A located special point of a branch.
 
@@ -272,9 +274,19 @@ def locate_between(cont: Continuation, a: BranchPoint, b: BranchPoint) -> list[S
             near = [sp for sp in found if abs(sp.value - value) < 1e-6 * scale]
             if any(RANK[sp.kind] >= RANK[kind] for sp in near):
                 continue
-            found = [sp for sp in found if sp not in near or sp.kind in ("fold", "period_doubling")]
+            found = [sp for sp in found if all(sp is not n for n in near) or sp.kind in ("fold", "period_doubling")]
             condition = change_condition(cont, ev_lo, ev_hi, kind, constraint)
             found.append(SpecialPoint(kind, _point(cont, ev, a), constraint, condition, width, before, after))
     sign = np.sign(b.value - a.value) or 1.0
     found.sort(key=lambda sp: sign * sp.value)
-    return found
+    return _merge_clusters(found, cont.pscale)
+
+
+def _merge_clusters(found: list[SpecialPoint], scale: float) -> list[SpecialPoint]:
+    """One report for a burst of changes of the same kind closer than CLUSTER_WIDTH (scaled)."""
+    kept: list[SpecialPoint] = []
+    for sp in found:
+        if any(k.kind == sp.kind and abs(k.value - sp.value) < CLUSTER_WIDTH * scale for k in kept):
+            continue
+        kept.append(sp)
+    return kept
