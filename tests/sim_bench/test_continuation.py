@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim_bench.continuation.analysis import continue_orbits, orbit_from_steady_state
-from sim_bench.continuation.curves import CurveProblem
+from sim_bench.continuation.curves import CurveProblem, follow_special_points
 from sim_bench.continuation.shooting import ShootingMap
 from sim_bench.model import steady_state
 from sim_bench.params import Excitation, ModelParams
@@ -67,19 +67,48 @@ def test_paper_test_points_are_fixed_points():
 
 
 def test_branch_points_stable_agree_with_steady_state_unstable_are_fixed_points(result):
-    stable = [p for br in result.branches for p in br.points if p.stable and p.evaluation.multiplicity == 1]
-    unstable = [p for br in result.branches for p in br.points if not p.stable]
-    assert stable and unstable
-    for p in stable[:: max(1, len(stable) // 12)]:
+    points = [p for br in result.branches for p in br.points]
+    stable = [p for p in points if np.max(np.abs(p.multipliers)) < 0.999]
+    unstable = [p for p in points if not p.stable]
+    assert len(stable) > 100 and len(unstable) > 20
+    assert {p.evaluation.multiplicity for p in stable} == {1, 2}
+    for p in stable:
         ev = p.evaluation
         lam = ev.parameters
-        x0 = np.array([ev.z[0] * 1.0001, ev.z[1] + ev.z[2], 0.0, ev.z[2]])
+        # started nearby: the orbit's state with Xr and Vr perturbed by 1e-9 of their scales
+        # (next to folds and grazing corners the basins are far smaller than the orbit)
+        xr, vr = ev.z[0] + 1e-9 * ev.scales[0], ev.z[1] + 1e-9 * ev.scales[1]
+        x0 = np.array([xr, vr + ev.z[2], 0.0, ev.z[2]])
         ss = steady_state(PARAMS, Excitation(period=lam[0], duty=lam[1], force=lam[2]), x0)
-        assert ss.converged
+        # steady_state may count a period-1 orbit twice when its closure error sits at its tolerance
+        assert ss.converged and ss.multiplicity % ev.multiplicity == 0
         assert ss.velocity == pytest.approx(ev.velocity, rel=1e-6, abs=1e-12)
         assert ss.max_force == pytest.approx(ev.max_force, rel=1e-6)
     for p in unstable:
         assert p.evaluation.residual_norm < 1e-10
+
+
+def test_continuation_in_force_and_duty():
+    for parameter, exc, bounds in (
+        ("force", Excitation(period=0.032, duty=0.8, force=FORCE), (5.0e-3, 7.0e-3)),
+        ("duty", Excitation(period=0.040, duty=0.8, force=FORCE), (0.76, 0.84)),
+    ):
+        res = continue_orbits(PARAMS, exc, parameter, bounds, max_multiplicity=1)
+        main = res.branches[0]
+        values = [p.value for p in main.points]
+        assert min(values) == pytest.approx(bounds[0]) and max(values) == pytest.approx(bounds[1])
+        assert all(p.evaluation.residual_norm < 1e-10 for p in main.points)
+        for _, sp in res.special_points:
+            assert sp.condition is not None and abs(sp.condition) < 1e-8
+
+
+def test_fold_curves_keep_a_multiplier_at_one(result):
+    curves = follow_special_points(ShootingMap(PARAMS), result, "fold", ((0.020, 0.050), (0.70, 0.90)))
+    assert curves
+    for curve in curves:
+        assert len(curve.points) > 3
+        for ev in curve.points:
+            assert np.min(np.abs(ev.multipliers - 1.0)) < 1e-8
 
 
 def test_special_points_found_and_defining_conditions_hold(result):
