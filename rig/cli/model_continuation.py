@@ -141,12 +141,18 @@ def plot_branches(result, path: str) -> None:
 
 def run_continue(args, parser) -> int:
     from sim_bench.continuation.analysis import continue_orbits
+    from sim_bench.continuation.shooting import OrbitError
 
     parameter, bounds, exc = _excitation(args)
     _check_output(args.out, "--out")
     _check_output(args.plot, "--plot")
+    if args.max_multiplicity < 1:
+        raise ArgumentError(f"--max-multiplicity: {args.max_multiplicity} must be >= 1")
     params = load_params(args.params)
-    result = continue_orbits(params, exc, parameter, bounds, max_multiplicity=args.max_multiplicity)
+    try:
+        result = continue_orbits(params, exc, parameter, bounds, max_multiplicity=args.max_multiplicity)
+    except OrbitError as exc_:
+        raise ArgumentError(f"{OPTIONS[parameter]}: no periodic orbit to start the branch from ({exc_})") from None
     if args.out:
         _write_branches(result, args.out)
     if args.plot:
@@ -217,8 +223,8 @@ def plot_curves(curves, path: str, title: str, extrema=()) -> None:
 
 def run_curve(args, parser) -> int:
     from sim_bench.continuation.analysis import continue_orbits, orbit_from_steady_state
-    from sim_bench.continuation.curves import CurveProblem, follow_special_points
-    from sim_bench.continuation.optimise import _grid
+    from sim_bench.continuation.curves import CurveProblem, follow_level, follow_special_points
+    from sim_bench.continuation.optimise import attractor_grid
     from sim_bench.continuation.shooting import OrbitError, ShootingMap
     from sim_bench.params import Excitation
 
@@ -248,21 +254,23 @@ def run_curve(args, parser) -> int:
                 raise ArgumentError("--start-period-ms and --start-duty go together")
             start_t = parse_number(args.start_period_ms, "--start-period-ms")
             start_d = parse_number(args.start_duty, "--start-duty")
-            check_excitation("--period-ms", np.array([start_t]))
-            check_excitation("--duty", np.array([start_d]))
-            seeds = [orbit_from_steady_state(shooting, np.array([start_t * 1e-3, start_d, force * 1e-3]))]
-        else:
-            grid = _grid(shooting, box, force * 1e-3, shape=(13, 9))
-            seeds = sorted(grid, key=lambda e: abs((e.max_force if kind == "max_force" else e.velocity) - value))[:1]
-        curves = []
-        for seed in seeds:
-            problem = CurveProblem(shooting, kind, value, force * 1e-3, seed.multiplicity)
+            if not start_t > 0:
+                raise ArgumentError(f"--start-period-ms: {start_t:g} must be > 0 ms")
+            if not 0 < start_d < 1:
+                raise ArgumentError(f"--start-duty: {start_d:g} outside the allowed range (0, 1)")
             try:
-                curve = problem.follow(seed, box)
+                seeds = [orbit_from_steady_state(shooting, np.array([start_t * 1e-3, start_d, force * 1e-3]))]
             except OrbitError as exc:
-                raise ArgumentError(f"--value: no {args.kind} = {args.value} curve found near the start ({exc})") from None
-            curves.append(curve)
-            of, sign = ("velocity", 1.0) if kind == "max_force" else ("max_force", -1.0)
+                raise ArgumentError(f"--start-period-ms/--start-duty: no steady orbit there ({exc})") from None
+        else:
+            grid = attractor_grid(shooting, box, force * 1e-3, shape=(13, 9))
+            seeds = sorted(grid, key=lambda e: abs((e.max_force if kind == "max_force" else e.velocity) - value))[:5]
+        curves = follow_level(shooting, kind, value, force * 1e-3, box, seeds)
+        if not curves:
+            raise ArgumentError(f"--value: no {args.kind} = {args.value} curve found near the start orbits")
+        of, sign = ("velocity", 1.0) if kind == "max_force" else ("max_force", -1.0)
+        for curve in curves:
+            problem = CurveProblem(shooting, kind, value, force * 1e-3, curve.points[0].multiplicity)
             best = problem.locate_extremum(curve, of, sign)
             if best is not None:
                 extrema.append(best)

@@ -2,7 +2,8 @@
 
 Unknowns y = (z scaled, T / 1 ms, D / 0.01); equations: the shooting residual
 P^n(z) - z = 0 and one scalar condition h(orbit) = value, with h one of
-``CONDITIONS`` (its gradient by central differences, the shooting part exact).
+``CONDITIONS`` (its gradient exact for V_avg, by central differences otherwise;
+the shooting part exact).
 The curve is followed by pseudo-arclength steps in both directions from a
 start orbit until it leaves the (T, D) box.
 """
@@ -76,6 +77,11 @@ class CurveProblem:
         jac[:3, :3] = (ev.monodromy - np.eye(3)) * zs[None, :] / zs[:, None]
         jac[:3, 3:] = ev.parameter_jacobian[:, :2] * self.pscale[None, :] / zs[:, None]
         h0 = self.h(ev)
+        if self.kind == "velocity":
+            grad = ev.velocity_gradient
+            jac[3, :3] = grad[:3] * zs / self.hscale
+            jac[3, 3:] = grad[3:5] * self.pscale / self.hscale
+            return np.append(ev.residual / zs, h0), jac
         for j in range(5):
             step = 1e-7
             yp, ym = y.copy(), y.copy()
@@ -250,6 +256,26 @@ def follow_special_points(shooting: ShootingMap, result, kind: str, bounds, cons
             curves.append(problem.follow(ev, bounds))
         except (OrbitError, np.linalg.LinAlgError):
             continue
+    return curves
+
+
+def follow_level(shooting: ShootingMap, kind: str, value: float, force: float, bounds, seeds) -> list[Curve]:
+    """Level curves {kind = value} in (T, D) through (corrections of) the seed orbits.
+
+    Seeds are tried in order; one whose correction fails is skipped, and one
+    already on a computed curve is not followed again.
+    """
+    curves: list[Curve] = []
+    for seed in seeds:
+        if any(_passes_near(c, seed) for c in curves):
+            continue
+        problem = CurveProblem(shooting, kind, value, force, seed.multiplicity)
+        try:
+            curve = problem.follow(seed, bounds)
+        except (OrbitError, np.linalg.LinAlgError):
+            continue
+        if not any(_passes_near(c, curve.points[len(curve.points) // 2]) for c in curves):
+            curves.append(curve)
     return curves
 
 

@@ -15,11 +15,13 @@ import numpy as np
 from scipy.optimize import minimize
 
 from sim_bench.continuation.analysis import orbit_from_steady_state
-from sim_bench.continuation.curves import CurveProblem
+from sim_bench.continuation.curves import CurveProblem, follow_level
 from sim_bench.continuation.shooting import MapEvaluation, OrbitError, ShootingMap
 from sim_bench.params import ModelParams
 
 DEFAULT_BOUNDS = ((20e-3, 80e-3), (0.1, 0.9))
+SEEDS = 5
+"""grid orbits nearest to the constraint's level from which level curves are followed"""
 
 
 @dataclass(frozen=True)
@@ -45,7 +47,8 @@ def _attractor(shooting, period, duty, force) -> MapEvaluation | None:
         return None
 
 
-def _grid(shooting, bounds, force, shape=(25, 17)):
+def attractor_grid(shooting, bounds, force, shape=(25, 17)) -> list[MapEvaluation]:
+    """Attractors from rest on a shape[0] x shape[1] grid over the (T, D) box, as fixed points."""
     (tlo, thi), (dlo, dhi) = bounds
     out = []
     for period in np.linspace(tlo, thi, shape[0]):
@@ -73,7 +76,7 @@ def optimise(
         raise ValueError("give exactly one of max_force and velocity")
     shooting = ShootingMap(params)
     (tlo, thi), (dlo, dhi) = bounds
-    grid = _grid(shooting, bounds, force)
+    grid = attractor_grid(shooting, bounds, force)
     if max_force is not None:
         feasible = [e for e in grid if e.max_force <= max_force and _stable(e)]
         score = lambda e: e.velocity  # noqa: E731
@@ -85,16 +88,12 @@ def optimise(
     candidates: list[MapEvaluation] = []
     if max_force is not None:
         candidates.extend(feasible)
-    seeds = sorted(grid, key=lambda e: abs(_level(e, kind) - level))[:3]
-    for seed in seeds:
-        problem = CurveProblem(shooting, kind, level, force, seed.multiplicity)
-        try:
-            curve = problem.follow(seed, bounds)
-        except (OrbitError, np.linalg.LinAlgError):
-            continue
+    seeds = sorted(grid, key=lambda e: abs(_level(e, kind) - level))[:SEEDS]
+    for curve in follow_level(shooting, kind, level, force, bounds, seeds):
         stable = [e for e in curve.points if _stable(e)]
         if not stable:
             continue
+        problem = CurveProblem(shooting, kind, level, force, curve.points[0].multiplicity)
         best = problem.locate_extremum(curve, of, sign)
         if best is not None and _stable(best):
             candidates.append(best)
@@ -112,7 +111,7 @@ def optimise(
             return -ev.velocity
 
         res = minimize(objective, [start.parameters[0] * 1e3, start.parameters[1]], method="Nelder-Mead",
-                       options={"xatol": 1e-7, "fatol": 1e-12, "initial_simplex": None, "maxiter": 400})
+                       options={"xatol": 1e-7, "fatol": 1e-12, "maxiter": 400})
         ev = _attractor(shooting, res.x[0] * 1e-3, res.x[1], force)
         if ev is not None and ev.max_force <= max_force and _stable(ev):
             candidates.append(ev)
