@@ -203,10 +203,19 @@ def test_cli_continue_json_csv_plot(tmp_path):
         (("continue", "--period-ms", "20:50", "--duty", "1.5", "--force-mN", "6.8"), "--duty"),
         (("continue", "--period-ms", "50:20", "--duty", "0.8", "--force-mN", "6.8"), "--period-ms"),
         (("continue", "--period-ms", "30", "--duty", "0.8", "--force-mN", "6.8"), "range"),
+        (("continue", "--period-ms", "20:50", "--duty", "0.8", "--force-mN", "-1"), "--force-mN"),
+        (("continue", "--period-ms", "20:50", "--duty", "0.8", "--force-mN", "6.8", "--max-multiplicity", "0"),
+         "--max-multiplicity"),
         (("optimise", "--max-force-mN", "-1"), "--max-force-mN"),
+        (("optimise", "--velocity-mm-s", "4", "--duty-range", "0.5:1.2"), "--duty-range"),
+        (("curve", "--kind", "velocity", "--start-period-ms", "40", "--start-duty", "0.8"), "--value"),
+        (("curve", "--kind", "force", "--value", "11", "--start-period-ms", "-3", "--start-duty", "0.8"),
+         "--start-period-ms"),
     ],
 )
-def test_cli_bad_arguments_one_line_exit_2(args, needle):
-    proc = _cli(*args)
-    assert proc.returncode == 2
-    assert needle in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+def test_cli_bad_arguments_one_line_exit_2(args, needle, capsys):
+    from rig.cli import main
+
+    assert main(["model", *args]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1

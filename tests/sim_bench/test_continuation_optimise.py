@@ -54,17 +54,18 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "rig.cli", "model", *args], capture_output=True, text=True, timeout=300)
 
 
-def test_cli_optimise_and_curve(tmp_path, fastest):
+def test_cli_optimise_and_iso_force_curve(tmp_path, fastest, capsys):
+    from rig.cli import main
+
     proc = _cli("optimise", "--max-force-mN", "11.05")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert out["period_ms"] == pytest.approx(fastest.period * 1e3, rel=1e-6)
     assert out["velocity_mm_s"] == pytest.approx(fastest.velocity * 1e3, rel=1e-6)
     csv_path = tmp_path / "iso.csv"
-    proc = _cli("curve", "--kind", "force", "--value", "11.05", "--start-period-ms", "40", "--start-duty", "0.8",
-                "--out", str(csv_path))
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout)
+    assert main(["model", "curve", "--kind", "force", "--value", "11.05", "--start-period-ms", "40",
+                 "--start-duty", "0.8", "--out", str(csv_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
     assert len(out["curves"]) == 1 and out["curves"][0]["points"] > 20
     assert out["extremum"]["velocity_mm_s"] == pytest.approx(fastest.velocity * 1e3, rel=1e-6)
     rows = csv_path.read_text().splitlines()
@@ -80,8 +81,3 @@ def test_cli_grazing_curves_plot(tmp_path):
     out = json.loads(proc.stdout)
     assert out["curves"] and all(abs(p["period_ms"] - 32) < 2.01 for p in out["points"])
     assert png.stat().st_size > 10_000
-
-
-def test_cli_curve_needs_value_for_iso_curves():
-    proc = _cli("curve", "--kind", "velocity", "--start-period-ms", "40", "--start-duty", "0.8")
-    assert proc.returncode == 2 and "--value" in proc.stderr
