@@ -153,7 +153,10 @@ def continue_orbits(
     ``excitation`` gives the two fixed parameters (its value of the continued one
     is ignored).  Branches: the attractor from rest at the lower bound, every
     period-2n branch born at a period doubling (n up to ``max_multiplicity``), and
-    the attractor from rest at the upper bound when it lies on none of them.
+    the attractor from rest at the upper bound when it lies on none of them.  An
+    end without a periodic attractor (e.g. D P_d above the friction threshold,
+    where the capsule accelerates without bound) starts no branch; OrbitError
+    when neither end has one.
     """
     lo, hi = bounds
     if not lo < hi:
@@ -162,11 +165,16 @@ def continue_orbits(
     fixed = excitation_vector(excitation)
     index = PARAMETERS.index(parameter)
     result = ContinuationResult(parameter, (lo, hi), fixed)
-    starts = []
+    starts, failures = [], []
     for value, direction in ((lo, 1.0), (hi, -1.0)):
         lam = fixed.copy()
         lam[index] = value
-        starts.append((orbit_from_steady_state(shooting, lam), direction))
+        try:
+            starts.append((orbit_from_steady_state(shooting, lam), direction))
+        except OrbitError as exc:
+            failures.append(str(exc))
+    if not starts:
+        raise OrbitError("; ".join(failures))
     pending: list[tuple[Continuation, Branch]] = []
     for start, direction in starts:
         cont = Continuation(shooting, parameter, fixed, start.multiplicity)

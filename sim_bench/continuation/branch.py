@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_bench.continuation.shooting import PARAMETERS, MapEvaluation, OrbitError, ShootingMap
+from sim_bench.model.modes import STICK
 
 PARAMETER_SCALES = {"period": 1e-3, "duty": 1e-2, "force": 1e-4}
 """Unit of each parameter in the scaled coordinates [s, -, N]."""
@@ -204,7 +205,10 @@ class Continuation:
         ``direction`` (+1 or -1) is the initial sign of d(lambda)/ds unless
         ``initial_tangent`` (scaled) gives the direction.  ``stop(point)`` may end
         the march early (returns True).  The last point lies exactly on a bound
-        when the branch leaves through it.
+        when the branch leaves through it.  The march also ends at an orbit whose
+        capsule never sticks nor turns: its velocity is then neutral (multiplier
+        exactly 1), which happens only where D P_d reaches the friction threshold
+        and the periodic orbits give way to unbounded acceleration.
         """
         lo, hi = bounds
         seed = np.zeros(4)
@@ -258,7 +262,7 @@ class Continuation:
             points.append(point)
             if guard is not None:
                 guard = (guard[0], guard[1], guard[2] - 1) if guard[2] > 1 else None
-            if stop is not None and stop(point):
+            if stop is not None and stop(point) or slides_throughout(ev):
                 break
             y, t = self.to_y(ev), t_new
             if turn < 0.25 * control.max_turn and change < 0.25 * control.max_relative_change:
@@ -338,6 +342,12 @@ class Continuation:
         chord = yb - ya
         normal = chord / np.linalg.norm(chord)
         return self.correct(ya + theta * chord, normal, tol)
+
+
+def slides_throughout(ev: MapEvaluation) -> bool:
+    """The capsule slides in one direction during the whole orbit (never sticks, never turns)."""
+    slips = {(code % 6) // 2 for code in ev.modes}
+    return len(slips) == 1 and STICK not in slips
 
 
 def _relative_change(a: float, b: float, floor: float) -> float:

@@ -17,7 +17,7 @@ from difflib import SequenceMatcher
 import numpy as np
 from scipy.optimize import brentq
 
-from sim_bench.continuation.branch import LOCATION_TOL, BranchPoint, Continuation
+from sim_bench.continuation.branch import LOCATION_TOL, BranchPoint, Continuation, slides_throughout
 from sim_bench.continuation.shooting import MapEvaluation, OrbitError, segment_table
 from sim_bench.model.modes import (
     CK1,
@@ -41,6 +41,9 @@ MULTIPLIER_TOL = 1e-6
 jump of the multipliers at a mode change, not a smooth bifurcation"""
 
 BISECTION_WIDTH = 1e-12
+JUMP_TOL = 1e-6
+"""scaled distance between the orbits either side of a bisected change above which the
+corrected secant jumped between two arms of the branch instead of resolving a change"""
 CLUSTER_WIDTH = 1e-4
 """changes of one kind closer than this (in parameter scale units) are one event"""
 CORNER_TOL = 1e-10
@@ -126,6 +129,8 @@ def _locate_smooth(cont: Continuation, a: BranchPoint, b: BranchPoint, name: str
     except (OrbitError, np.linalg.LinAlgError):
         left, right = a.evaluation, b.evaluation
     if name in ("fold", "period_doubling"):
+        if name == "fold" and slides_throughout(ev):
+            return None  # the neutral velocity of an orbit without stick, not a fold
         target = 1.0 if name == "fold" else -1.0
         mu = _nearest_multiplier(ev, target)
         condition = float(abs(mu - target))
@@ -145,12 +150,15 @@ def _classify_change(before: tuple[int, ...], after: tuple[int, ...]) -> tuple[s
     """Kind of a mode-sequence change: contact episodes -> grazing, stick phases -> stick_boundary."""
 
     def count(seq, pred):
+        """Episodes of consecutive codes satisfying pred, the orbit being periodic (cyclic)."""
         episodes, inside = 0, False
         for code in seq:
             hit = pred(code)
             if hit and not inside:
                 episodes += 1
             inside = hit
+        if episodes > 1 and pred(seq[0]) and pred(seq[-1]):
+            episodes -= 1
         return episodes
 
     for contact, name in ((CK1, "k1"), (CK2, "k2")):
@@ -167,7 +175,8 @@ def change_condition(cont: Continuation, ev_lo: MapEvaluation, ev_hi: MapEvaluat
     The side with more segments carries the new ones.  Grazing: the penetration of
     the new contact segments, min Xr + G2 or max Xr - G1 [m].  Otherwise the
     smallest of: the duration of a new segment [s] (a switch crossing another
-    one), and, on either side, Pf - |fmc| at an interior maximum of |fmc| while
+    one), on either side the duration of a segment between a forcing edge and a
+    state event [s] (a switch crossing the edge), Pf - |fmc| at an interior maximum of |fmc| while
     stuck [N] or |Vc| at an interior extremum while sliding [m/s] (tangency to the
     stick threshold or to Vc = 0: a new segment whose length grows like a square
     root).  Each vanishes at its kind of change.
@@ -183,9 +192,21 @@ def change_condition(cont: Continuation, ev_lo: MapEvaluation, ev_hi: MapEvaluat
         if depth:
             return float(min(depth, key=abs))
     candidates = [r[1] for r in new]
-    for ev in (ev_lo, ev_hi):
+    for ev, rows in ((ev_lo, lo), (ev_hi, hi)):
         candidates.extend(tangency_gaps(cont.map, ev))
+        candidates.extend(_edge_gaps(rows))
     return float(min(candidates, key=abs)) if candidates else None
+
+
+def _edge_gaps(rows) -> list[float]:
+    """Durations [s] of the segments that begin or end at a forcing edge (a switch crossing the edge)."""
+    out = []
+    for i, row in enumerate(rows):
+        after_edge = i == 0 or rows[i - 1][0] % 2 != row[0] % 2
+        before_edge = i == len(rows) - 1 or rows[i + 1][0] % 2 != row[0] % 2
+        if after_edge != before_edge:
+            out.append(row[1])
+    return out
 
 
 def tangency_gaps(shooting, ev: MapEvaluation) -> list[float]:
@@ -238,6 +259,8 @@ def _bisect_changes(cont, a: BranchPoint, b: BranchPoint, lo, hi, ev_lo, ev_hi, 
     if ev_lo.modes == ev_hi.modes or depth > 60:
         return
     if hi - lo <= BISECTION_WIDTH:
+        if np.max(np.abs(cont.to_y(ev_lo) - cont.to_y(ev_hi))) > JUMP_TOL:
+            return  # the secant crosses a corner of the branch here: no orbit between the two sides
         kind, constraint = _classify_change(ev_lo.modes, ev_hi.modes)
         out.append((0.5 * (lo + hi), hi - lo, ev_lo, ev_hi, kind, constraint))
         return
