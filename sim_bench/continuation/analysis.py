@@ -133,6 +133,8 @@ def switch_period_doubling(
         points = doubled.run(start, 1.0, bounds, control, initial_tangent=w, stop=collapsed)
         if len(history) > 2 and history[-1] > history[-2] or history and history[-1] < COLLAPSE_DISTANCE:
             points.pop()
+        if len(points) < 3:
+            return None
         branch = Branch(cont.parameter, doubled.n, points, origin=f"period doubling at {sp.value:.9g}")
         _scan(doubled, branch)
         return branch

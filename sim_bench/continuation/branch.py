@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_bench.continuation.shooting import PARAMETERS, MapEvaluation, OrbitError, ShootingMap
-from sim_bench.model.modes import STICK
+from sim_bench.continuation.shooting import PARAMETERS, MapEvaluation, OrbitError, ShootingMap, segment_table
+from sim_bench.model.modes import CK1, CK2, NC, STICK
 
 PARAMETER_SCALES = {"period": 1e-3, "duty": 1e-2, "force": 1e-4}
 """Unit of each parameter in the scaled coordinates [s, -, N]."""
@@ -31,6 +31,8 @@ BOUNDARY_NEAR = 1e-9
 """distance from a grazing surface [m] within which a stalled march tries to cross it"""
 BOUNDARY_LEVELS = (1e-11, 1e-10, 1e-9, 1e-8)
 """penetrations [m] of the first orbits across a grazing surface"""
+CROSSING_HISTORY = 20
+"""points back along the branch searched for the side a stalled march came from"""
 GUARD_STEPS = 10
 """steps after a crossing that must stay on the new side of the surface"""
 
@@ -235,7 +237,7 @@ class Continuation:
                 )
                 if ds > control.minimum and (turn > control.max_turn or change > control.max_relative_change):
                     ok = False
-                if guard is not None and np.sign(self.boundary_values(ev)[guard[0]]) != guard[1]:
+                if guard is not None and np.sign(self.boundary_values(ev).get(guard[0], np.nan)) != guard[1]:
                     ok = False
             if not ok:
                 if ds <= control.minimum:
@@ -270,8 +272,31 @@ class Continuation:
         return points
 
     def boundary_values(self, ev: MapEvaluation) -> dict[str, float]:
-        """Signed distances [m] of the orbit from grazing k1 (max Xr - G1) and k2 (min Xr + G2)."""
-        return {"k1": ev.xr_max - self.map.params.gap1, "k2": ev.xr_min + self.map.params.gap2}
+        """Signed distances [m] of the orbit from grazing k1 and k2.
+
+        'k1', 'k2': of the global extremes (max Xr - G1, min Xr + G2); 'k1 local',
+        'k2 local': of the contact episode or free extremum nearest to the surface
+        (a second contact grazing while another contact persists).
+        """
+        params = self.map.params
+        out = {"k1": ev.xr_max - params.gap1, "k2": ev.xr_min + params.gap2}
+        rows = segment_table(ev, self.map)
+        for name, contact in (("k1", CK1), ("k2", CK2)):
+
+            def distance(row):
+                return row[3] - params.gap1 if contact == CK1 else row[2] + params.gap2
+
+            candidates = []
+            for i, row in enumerate(rows):
+                if row[0] // 6 == contact:
+                    candidates.append(distance(row))
+                elif row[0] // 6 == NC:
+                    neighbours = (rows[i - 1][0] // 6, rows[(i + 1) % len(rows)][0] // 6)
+                    if contact not in neighbours:
+                        candidates.append(distance(row))
+            if candidates:
+                out[name + " local"] = min(candidates, key=abs)
+        return out
 
     def cross_boundary(self, points: list[BranchPoint]):
         """Continue a branch through a grazing point where it has a corner.
@@ -289,7 +314,7 @@ class Continuation:
         for name, g0 in sorted(values.items(), key=lambda kv: abs(kv[1])):
             if abs(g0) > BOUNDARY_NEAR:
                 continue
-            far = [self.boundary_values(p.evaluation)[name] for p in points[:-1]]
+            far = [self.boundary_values(p.evaluation).get(name, np.nan) for p in points[-CROSSING_HISTORY:-1]]
             far = [g for g in far if abs(g) > BOUNDARY_NEAR]
             if not far:
                 continue
@@ -328,7 +353,7 @@ class Continuation:
                 h = 1e-9
                 yp = y.copy()
                 yp[j] += h
-                grad[j] = (self.boundary_values(self.evaluate(yp))[name] - target - g) / h
+                grad[j] = (self.boundary_values(self.evaluate(yp)).get(name, np.nan) - target - g) / h
             step = np.linalg.solve(np.vstack([jac, grad]), -np.append(res, g))
             y = y + step
         ev = self.evaluate(y)
