@@ -146,33 +146,33 @@ def test_period_two_branch_from_each_period_doubling(result):
             assert p.evaluation.residual_norm < 1e-10
 
 
-def test_grazing_curve_passes_through_one_parameter_grazing_point(result):
-    graze = [sp for _, sp in result.special_points if sp.kind == "grazing" and abs(sp.value - 32.0298e-3) < 0.01e-3]
-    assert graze
-    target = graze[0].value
+def test_grazing_curve_passes_through_one_parameter_grazing_points(result):
+    """The k2 grazing curve in (T, D), started off the line D = 0.8, meets it at the T-continuation's grazings."""
+    from scipy.optimize import brentq
+
     sm = ShootingMap(PARAMS)
     seed = orbit_from_steady_state(sm, np.array([32.5e-3, 0.78, FORCE]))
     problem = CurveProblem(sm, "grazing_k2", 0.0, FORCE)
-    y, ev = problem.start(seed)
-    points = problem.march(y, ev, 1.0, ((0.030, 0.034), (0.77, 0.82)), max_points=40)
-    points += problem.march(y, ev, -1.0, ((0.030, 0.034), (0.77, 0.82)), max_points=40)
-    points = sorted([ev] + points, key=lambda e: e.parameters[1])
-    duties = np.array([e.parameters[1] for e in points])
-    assert duties.min() < 0.8 < duties.max()
-    i = int(np.searchsorted(duties, 0.8))
-    a, b = points[i - 1], points[i]
-    chord = problem.to_y(b) - problem.to_y(a)
-    theta = (0.8 - a.parameters[1]) / (b.parameters[1] - a.parameters[1])
-    from scipy.optimize import brentq
+    curve = problem.follow(seed, ((0.020, 0.050), (0.70, 0.90)))
+    crossings = []
+    for a, b in zip(curve.points, curve.points[1:]):
+        if (a.parameters[1] - 0.8) * (b.parameters[1] - 0.8) < 0:
+            ya, yb = problem.to_y(a), problem.to_y(b)
+            chord = yb - ya
+            normal = chord / np.linalg.norm(chord)
 
-    def duty_gap(th):
-        return problem.correct(problem.to_y(a) + th * chord, chord / np.linalg.norm(chord))[1].parameters[1] - 0.8
+            def duty_gap(theta):
+                return problem.correct(ya + theta * chord, normal)[1].parameters[1] - 0.8
 
-    th = brentq(duty_gap, 0.0, 1.0, xtol=1e-13)
-    on_curve = problem.correct(problem.to_y(a) + th * chord, chord / np.linalg.norm(chord))[1]
-    assert abs(on_curve.xr_min + PARAMS.gap2) < 1e-10
-    assert on_curve.parameters[0] == pytest.approx(target, rel=1e-6)
-    assert theta == pytest.approx(th, abs=0.5)
+            theta = brentq(duty_gap, 0.0, 1.0, xtol=1e-14)
+            on_line = problem.correct(ya + theta * chord, normal)[1]
+            assert abs(on_line.xr_min + PARAMS.gap2) < 1e-10
+            crossings.append(on_line.parameters[0])
+    grazing = [sp.value for br in result.branches if br.multiplicity == 1 for sp in br.special
+               if sp.kind == "grazing" and sp.constraint == "k2" and sp.point.evaluation.xr_min + PARAMS.gap2 > -1e-9]
+    assert len(crossings) == 3
+    for period in crossings:
+        assert min(abs(g - period) for g in grazing) < 1e-6 * period
 
 
 def _cli(*args):
