@@ -19,6 +19,7 @@ from rig.instruments.errors import (CommandRejected, GarbledReply, InstrumentErr
                                     SettingOutOfRange, VersionMismatch)
 from rig.instruments.properties import Instrument, control
 from rig.instruments.pwm_source import PwmSource, PwmStatus, check_drive
+from rig.instruments.safety import switch_off_on_error
 from rig.instruments.transport import SerialTransport
 
 LEVEL_RANGE_V = (-10.0, 10.0)
@@ -29,6 +30,10 @@ def _on_off(reply: str) -> bool:
     if word not in ("1", "0", "ON", "OFF"):
         raise ValueError("expected ON/OFF or 1/0")
     return word in ("1", "ON")
+
+
+def _on_off_word(on: bool) -> str:
+    return "ON" if on else "OFF"
 
 
 def _integer(reply: str) -> int:
@@ -129,13 +134,7 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
     # -- safety --------------------------------------------------------------------------
 
     def _safely(self, action, *args):
-        try:
-            return action(*args)
-        except SettingOutOfRange:
-            raise
-        except BaseException:
-            self._off_quietly()
-            raise
+        return switch_off_on_error(self._off_quietly, action, *args)
 
     def _off_quietly(self) -> None:
         self._cancel_timer()
@@ -247,7 +246,31 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
             self.transport.close()
 
 
-class Keysight33500B(ScpiFunctionGenerator):
+def _standard_scpi_channel1(root: str, max_burst_cycles: int) -> type[ScpiFunctionGenerator]:
+    """A base class declaring channel 1's settings in the standard SCPI command tree.
+
+    ``root`` prefixes every command (``""`` or ``":"``); ``max_burst_cycles`` is the
+    largest burst the instrument takes [periods].
+    """
+
+    class StandardScpiChannel1(ScpiFunctionGenerator):
+        frequency = control(f"{root}SOUR1:FREQ?", f"{root}SOUR1:FREQ %.12g", "Square-wave frequency [Hz].",
+                            verify=1e-6)
+        duty_percent = control(f"{root}SOUR1:FUNC:SQU:DCYC?", f"{root}SOUR1:FUNC:SQU:DCYC %.6g", "Duty [%].",
+                               values=(0.01, 99.99), verify=1e-3)
+        high_level = control(f"{root}SOUR1:VOLT:HIGH?", f"{root}SOUR1:VOLT:HIGH %.6g",
+                             "High level into high-Z [V].", verify=1e-4)
+        low_level = control(f"{root}SOUR1:VOLT:LOW?", f"{root}SOUR1:VOLT:LOW %.6g",
+                            "Low level into high-Z [V].", verify=1e-4)
+        burst_cycles = control(f"{root}SOUR1:BURS:NCYC?", f"{root}SOUR1:BURS:NCYC %d", "Periods per burst.",
+                               values=(1, max_burst_cycles), get_process=_integer, verify=0)
+        output_enabled = control(f"{root}OUTP1?", f"{root}OUTP1 %s", "Channel 1 output on (bool).",
+                                 get_process=_on_off, set_process=_on_off_word, verify=0)
+
+    return StandardScpiChannel1
+
+
+class Keysight33500B(_standard_scpi_channel1(root="", max_burst_cycles=100_000_000)):
     """Keysight (Agilent) 33500B series, SCPI over LAN (``socket://host:5025``) or USB."""
 
     name = "keysight_33500b"
@@ -256,18 +279,8 @@ class Keysight33500B(ScpiFunctionGenerator):
     BURST_ON, BURST_OFF, TRIGGER = "SOUR1:BURS:STAT ON", "SOUR1:BURS:STAT OFF", "*TRG"
     OUTPUT_OFF = "OUTP1 OFF"
 
-    frequency = control("SOUR1:FREQ?", "SOUR1:FREQ %.12g", "Square-wave frequency [Hz].", verify=1e-6)
-    duty_percent = control("SOUR1:FUNC:SQU:DCYC?", "SOUR1:FUNC:SQU:DCYC %.6g", "Duty [%].",
-                           values=(0.01, 99.99), verify=1e-3)
-    high_level = control("SOUR1:VOLT:HIGH?", "SOUR1:VOLT:HIGH %.6g", "High level into high-Z [V].", verify=1e-4)
-    low_level = control("SOUR1:VOLT:LOW?", "SOUR1:VOLT:LOW %.6g", "Low level into high-Z [V].", verify=1e-4)
-    burst_cycles = control("SOUR1:BURS:NCYC?", "SOUR1:BURS:NCYC %d", "Periods per burst.",
-                           values=(1, 100_000_000), get_process=_integer, verify=0)
-    output_enabled = control("OUTP1?", "OUTP1 %s", "Channel 1 output on (bool).", get_process=_on_off,
-                             set_process=lambda on: "ON" if on else "OFF", verify=0)
 
-
-class RigolDG1000Z(ScpiFunctionGenerator):
+class RigolDG1000Z(_standard_scpi_channel1(root=":", max_burst_cycles=1_000_000)):
     """Rigol DG1000Z series, SCPI over LAN (``socket://host:5555``) or USB."""
 
     name = "rigol_dg1000z"
@@ -276,16 +289,6 @@ class RigolDG1000Z(ScpiFunctionGenerator):
              ":SOUR1:BURS:IDLE BOTTOM")
     BURST_ON, BURST_OFF, TRIGGER = ":SOUR1:BURS ON", ":SOUR1:BURS OFF", ":SOUR1:BURS:TRIG"
     OUTPUT_OFF = ":OUTP1 OFF"
-
-    frequency = control(":SOUR1:FREQ?", ":SOUR1:FREQ %.12g", "Square-wave frequency [Hz].", verify=1e-6)
-    duty_percent = control(":SOUR1:FUNC:SQU:DCYC?", ":SOUR1:FUNC:SQU:DCYC %.6g", "Duty [%].",
-                           values=(0.01, 99.99), verify=1e-3)
-    high_level = control(":SOUR1:VOLT:HIGH?", ":SOUR1:VOLT:HIGH %.6g", "High level into high-Z [V].", verify=1e-4)
-    low_level = control(":SOUR1:VOLT:LOW?", ":SOUR1:VOLT:LOW %.6g", "Low level into high-Z [V].", verify=1e-4)
-    burst_cycles = control(":SOUR1:BURS:NCYC?", ":SOUR1:BURS:NCYC %d", "Periods per burst.",
-                           values=(1, 1_000_000), get_process=_integer, verify=0)
-    output_enabled = control(":OUTP1?", ":OUTP1 %s", "Channel 1 output on (bool).", get_process=_on_off,
-                             set_process=lambda on: "ON" if on else "OFF", verify=0)
 
 
 class SiglentSDG1000X(ScpiFunctionGenerator):
@@ -310,7 +313,7 @@ class SiglentSDG1000X(ScpiFunctionGenerator):
     burst_cycles = control("C1:BTWV?", "C1:BTWV TIME,%d", "Periods per burst.", values=(1, 1_000_000),
                            get_process=lambda reply: int(_siglent_field("TIME")(reply)), verify=0)
     output_enabled = control("C1:OUTP?", "C1:OUTP %s", "Channel 1 output on (bool).", get_process=_on_off,
-                             set_process=lambda on: "ON" if on else "OFF", verify=0)
+                             set_process=_on_off_word, verify=0)
 
 
 DIALECTS: dict[str, type[ScpiFunctionGenerator]] = {

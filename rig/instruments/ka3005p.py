@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from rig.instruments.errors import GarbledReply, InstrumentError
 from rig.instruments.properties import Instrument, control, measurement
+from rig.instruments.safety import switch_off_on_error
 from rig.instruments.transport import SerialTransport
 
 BAUDRATE = 9600
@@ -114,13 +115,7 @@ class Ka3005pSupply(Instrument):
     # -- operations ---------------------------------------------------------------------
 
     def _safely(self, action, *args):
-        try:
-            return action(*args)
-        except ValueError:
-            raise
-        except BaseException:
-            self._switch_off_quietly()
-            raise
+        return switch_off_on_error(self._switch_off_quietly, action, *args)
 
     def _switch_off_quietly(self) -> None:
         """Switch the output off, verified if the supply answers; never raises."""

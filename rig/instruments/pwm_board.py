@@ -17,6 +17,7 @@ import threading
 from rig.instruments.errors import (CommandRejected, GarbledReply, InstrumentError, PortError, ReplyTimeout,
                                     SettingOutOfRange, VersionMismatch)
 from rig.instruments.pwm_source import PwmSource, PwmStatus, check_drive
+from rig.instruments.safety import switch_off_on_error
 from rig.instruments.transport import SerialTransport
 
 FIRMWARE = "capsule-pwm"
@@ -190,14 +191,7 @@ class PwmBoard(PwmSource):
             self._closing.wait(self.heartbeat_s)
 
     def _safely(self, action, *args):
-        """Run ``action``; on any error, try to stop the output before re-raising."""
-        try:
-            return action(*args)
-        except SettingOutOfRange:
-            raise
-        except BaseException:
-            self._stop_quietly()
-            raise
+        return switch_off_on_error(self._stop_quietly, action, *args)
 
     def _stop_quietly(self) -> None:
         try:
