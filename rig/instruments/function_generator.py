@@ -91,13 +91,17 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
             if not re.search(self.IDENTITY_PATTERN, self.identity):
                 raise VersionMismatch(f"{self.name}: instrument at {url!r} identifies as {self.identity!r}, "
                                       f"not a {type(self).__name__}")
-            self.output_enabled = False
-            for command in self.SETUP:
-                self.write(command)
-            self._check_errors("setup")
+            self._safely(self._set_up)
         except BaseException:
             self.transport.close()
             raise
+
+    def _set_up(self) -> None:
+        """Output off, then the dialect's fixed settings (square wave, high-Z load, triggered burst)."""
+        self.output_enabled = False
+        for command in self.SETUP:
+            self.write(command)
+        self._check_errors("setup")
 
     # -- bytes ---------------------------------------------------------------------------
 

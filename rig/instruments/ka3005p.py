@@ -70,9 +70,10 @@ class Ka3005pSupply(Instrument):
         self.timeout_s = timeout_s
         self._closed = False
         try:
-            self.identity = self.identify()
             if switch_off_on_connect:
-                self.output_enabled = False
+                self.identity = self._safely(self._identify_and_switch_off)
+            else:
+                self.identity = self.identify()
         except BaseException:
             self.transport.close()
             raise
@@ -102,6 +103,11 @@ class Ka3005pSupply(Instrument):
             return reply.decode("ascii")
         except UnicodeDecodeError as error:
             raise GarbledReply(f"{self.name}: reply {reply!r} to {command!r} is not ASCII") from error
+
+    def _identify_and_switch_off(self) -> str:
+        identity = self.identify()
+        self.output_enabled = False
+        return identity
 
     def identify(self) -> str:
         """The ``*IDN?`` string (variable length, ended by silence)."""

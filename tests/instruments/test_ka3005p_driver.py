@@ -94,3 +94,14 @@ def test_missing_reply_times_out_and_switches_the_output_off(supply_sim):
 def test_missing_port_is_a_port_error():
     with pytest.raises(PortError):
         Ka3005pSupply("/dev/does-not-exist-supply")
+
+
+def test_connect_that_fails_still_switches_off_an_output_left_on(supply_sim):
+    abandoned = Ka3005pSupply(supply_sim.path)
+    abandoned.set_voltage(5.0)
+    abandoned.output_on()
+    abandoned.transport.close()
+    supply_sim.faults.drop_replies = 1
+    with pytest.raises(ReplyTimeout):
+        Ka3005pSupply(supply_sim.path, timeout_s=0.2)
+    assert not supply_sim.state.output_on
