@@ -27,6 +27,8 @@ MAX_LINE = 256
 
 
 class _Pending:
+    """A request waiting for its reply: ``done`` is set once ``reply`` or ``error`` is."""
+
     def __init__(self) -> None:
         self.done = threading.Event()
         self.reply: dict | None = None
@@ -64,7 +66,6 @@ class PwmBoard(PwmSource):
         self._dead: PortError | None = None
         self._closing = threading.Event()
         self._heartbeat_wake = threading.Event()
-        self._config: tuple[float, float] | None = None
         self._transport = SerialTransport(url, BAUDRATE, timeout_s, name=self.name)
         self._reader = threading.Thread(target=self._read_loop, name="pwm-board-reader", daemon=True)
         self._reader.start()
@@ -146,6 +147,11 @@ class PwmBoard(PwmSource):
             self._emit("stopped", None, "port")
 
     def _dispatch(self, line: bytes) -> None:
+        """Route one received line: an event to the listeners, a reply to its request.
+
+        A reply without ``id`` (the board's fault report) and a garbled line go to the
+        oldest waiting request, the garbled one as ``GarbledReply``.
+        """
         try:
             message = json.loads(line)
         except ValueError:
@@ -153,20 +159,19 @@ class PwmBoard(PwmSource):
         if isinstance(message, dict) and isinstance(message.get("evt"), str):
             self._on_event(message)
             return
-        well_formed = isinstance(message, dict) and "ok" in message and (
+        is_reply = isinstance(message, dict) and "ok" in message and (
             message.get("id") is None or isinstance(message.get("id"), int))
         with self._lock:
-            if well_formed and message.get("id") is not None:
+            if is_reply and message.get("id") is not None:
                 slot = self._pending.get(message["id"])
             else:
                 slot = self._pending[min(self._pending)] if self._pending else None
-                message = message if well_formed else None
         if slot is None:
             return
-        if message is None or "ok" not in message:
-            slot.error = GarbledReply(f"{self.name}: garbled reply {line[:80]!r}")
-        else:
+        if is_reply:
             slot.reply = message
+        else:
+            slot.error = GarbledReply(f"{self.name}: garbled reply {line[:80]!r}")
         slot.done.set()
 
     def _on_event(self, message: dict) -> None:
@@ -213,8 +218,7 @@ class PwmBoard(PwmSource):
             period_cycles, high_cycles = int(reply["period_cycles"]), int(reply["high_cycles"])
         except (KeyError, TypeError, ValueError) as error:
             raise GarbledReply(f"{self.name}: configure reply lacks the cycle counts: {reply!r}") from error
-        self._config = (period_cycles / self.clock_hz, high_cycles / period_cycles)
-        return self._config
+        return period_cycles / self.clock_hz, high_cycles / period_cycles
 
     def start(self) -> None:
         self._safely(self._request, "start")

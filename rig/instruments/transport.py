@@ -78,21 +78,23 @@ class SerialTransport:
         return data
 
     def read_exact(self, size: int, timeout_s: float | None = None, what: str = "reply") -> bytes:
-        """Exactly ``size`` bytes, or ``ReplyTimeout`` naming how many came."""
-        deadline = time.monotonic() + (self.timeout_s if timeout_s is None else timeout_s)
+        """Exactly ``size`` bytes within ``timeout_s`` [s] (default: the port's), or
+        ``ReplyTimeout`` naming how many came."""
+        limit_s = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + limit_s
         data = bytearray()
         while len(data) < size:
             self._set_timeout(max(0.0, deadline - time.monotonic()))
             chunk = self._read(size - len(data))
             if not chunk and time.monotonic() >= deadline:
                 raise ReplyTimeout(f"{self.name}: {what}: got {len(data)} of {size} bytes "
-                                   f"({bytes(data)!r}) within {self.timeout_s if timeout_s is None else timeout_s} s")
+                                   f"({bytes(data)!r}) within {limit_s} s")
             data += chunk
         return bytes(data)
 
     def read_line(self, timeout_s: float | None = None, max_bytes: int = 4096,
                   terminator: bytes = b"\n") -> bytes | None:
-        """One line without its terminator, None if none completes within ``timeout_s``.
+        """One line without its terminator, None if none completes within ``timeout_s`` [s].
 
         A partial line is kept for the next call; a line reaching ``max_bytes`` without
         terminator is returned as it is (the caller sees it is not valid).
@@ -111,7 +113,7 @@ class SerialTransport:
         return line[: -len(terminator)] if line.endswith(terminator) else line
 
     def read_available(self, quiet_s: float) -> bytes:
-        """All bytes that arrive until the line has been quiet for ``quiet_s``."""
+        """All bytes that arrive until the line has been quiet for ``quiet_s`` [s]."""
         data = bytearray()
         self._set_timeout(quiet_s)
         while True:
