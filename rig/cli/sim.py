@@ -9,8 +9,7 @@ import sys
 import threading
 
 from rig.cli.groups import subgroup
-
-GENERATOR_DIALECTS = ("keysight-33500b", "rigol-dg1000z", "siglent-sdg1000x")
+from sim_bench.devices.function_generator import IDENTITIES as GENERATOR_IDENTITIES
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -22,7 +21,7 @@ def register(commands: argparse._SubParsersAction) -> None:
                     "'python -m serial.tools.miniterm PATH'.")
     devices.add_argument("--json", action="store_true",
                          help='print {"pwm_board": PATH, "supply": PATH, "function_generator": URL} as the first line')
-    devices.add_argument("--generator-dialect", choices=GENERATOR_DIALECTS, default="keysight-33500b",
+    devices.add_argument("--generator-dialect", choices=sorted(GENERATOR_IDENTITIES), default="keysight-33500b",
                          help="command set of the simulated function generator (default keysight-33500b)")
     devices.set_defaults(handler=run_devices)
 

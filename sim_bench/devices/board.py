@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 from sim_bench.devices import fake_hw
 from sim_bench.devices.pty_port import PtyPort
+from sim_bench.devices.served_device import ServedDevice
 
 WATCHDOG_CHECK_S = 0.01
 
@@ -114,8 +115,9 @@ class _FirmwareOutput:
         return len(data)
 
 
-class SimulatedBoard:
-    """The PWM board on a pty; use as a context manager or call ``close()``."""
+class SimulatedBoard(ServedDevice):
+    """The PWM board on a pty; use as a context manager or call ``close()`` (the firmware
+    stops, its output goes low, the pty closes)."""
 
     def __init__(self) -> None:
         fake_hw.install()
@@ -132,26 +134,10 @@ class SimulatedBoard:
         self._requests: list[tuple[float, dict]] = []
         self._commands: dict[int, str] = {}
         self.crashes: list[tuple[float, str]] = []
-        self._closing = threading.Event()
         self._hung = threading.Event()
-        self._firmware = threading.Thread(target=self._firmware_main, name="sim-board-firmware", daemon=True)
-        self._supervisor = threading.Thread(target=self._supervise, name="sim-board-watchdog", daemon=True)
-        self._firmware.start()
-        self._supervisor.start()
+        self._serve(("sim-board-firmware", self._firmware_main), ("sim-board-watchdog", self._supervise))
 
-    def __enter__(self) -> "SimulatedBoard":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def close(self) -> None:
-        """Stop the firmware (its output goes low) and close the pty."""
-        if self._closing.is_set():
-            return
-        self._closing.set()
-        self._firmware.join(timeout=5)
-        self._supervisor.join(timeout=5)
+    def _release(self) -> None:
         self.port.close()
 
     def hang_firmware(self) -> None:

@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 
 from sim_bench.devices.pty_port import PtyPort
+from sim_bench.devices.served_device import ServedDevice
 
 IDENTITIES = {
     "keysight-33500b": "Keysight Technologies,33522B,MY52300000,4.00-1.19-2.00-58-00",
@@ -75,7 +76,7 @@ def _number(text: str) -> float:
     return value
 
 
-class SimulatedFunctionGenerator:
+class SimulatedFunctionGenerator(ServedDevice):
     """A function generator of ``dialect``; use as a context manager or call ``close()``."""
 
     def __init__(self, dialect: str = "keysight-33500b"):
@@ -87,29 +88,14 @@ class SimulatedFunctionGenerator:
         self._errors: list[str] = []
         self._runs: list[dict] = []
         self._lock = threading.RLock()
-        self._closing = threading.Event()
         self._server = socket.create_server(("127.0.0.1", 0))
         self._server.settimeout(0.1)
         self.url = f"socket://127.0.0.1:{self._server.getsockname()[1]}"
         self.port = PtyPort()
         self.path = self.port.path
-        self._threads = [threading.Thread(target=self._serve_socket, name="sim-fgen-socket", daemon=True),
-                         threading.Thread(target=self._serve_pty, name="sim-fgen-pty", daemon=True)]
-        for thread in self._threads:
-            thread.start()
+        self._serve(("sim-fgen-socket", self._serve_socket), ("sim-fgen-pty", self._serve_pty))
 
-    def __enter__(self) -> "SimulatedFunctionGenerator":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def close(self) -> None:
-        if self._closing.is_set():
-            return
-        self._closing.set()
-        for thread in self._threads:
-            thread.join(timeout=5)
+    def _release(self) -> None:
         self._server.close()
         self.port.close()
 

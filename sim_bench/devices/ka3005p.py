@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass
 
 from sim_bench.devices.pty_port import PtyPort
+from sim_bench.devices.served_device import ServedDevice
 
 IDENTITY = b"KORAD KA3005P V5.8 SN:03379314"
 VOLTAGE_MAX_V = 31.0
@@ -52,7 +53,7 @@ class SupplyFaults:
     current_readback_offset_A: float = 0.0
 
 
-class SimulatedKa3005p:
+class SimulatedKa3005p(ServedDevice):
     """The supply on ``path``; use as a context manager or call ``close()``."""
 
     def __init__(self, load_ohm: float = 8.0, merge_window_s: float = 0.03, reply_delay_s: float = 0.002,
@@ -67,21 +68,10 @@ class SimulatedKa3005p:
         self._lock = threading.Lock()
         self._history = [SupplyState(time.monotonic(), 0.0, 0.0, False)]
         self._ignored: list[tuple[float, bytes]] = []
-        self._closing = threading.Event()
-        self._thread = threading.Thread(target=self._serve, name="sim-ka3005p", daemon=True)
-        self._thread.start()
+        self._serve(("sim-ka3005p", self._serve_port))
 
-    def __enter__(self) -> "SimulatedKa3005p":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def close(self) -> None:
-        if not self._closing.is_set():
-            self._closing.set()
-            self._thread.join(timeout=5)
-            self.port.close()
+    def _release(self) -> None:
+        self.port.close()
 
     # -- recorded output -------------------------------------------------------------------
 
@@ -114,7 +104,7 @@ class SimulatedKa3005p:
 
     # -- protocol ----------------------------------------------------------------------------
 
-    def _serve(self) -> None:
+    def _serve_port(self) -> None:
         buffer, last_rx = bytearray(), 0.0
         while not self._closing.is_set():
             wait = self.merge_window_s - (time.monotonic() - last_rx) if buffer else 0.05

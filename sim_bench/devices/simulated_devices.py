@@ -10,6 +10,8 @@
 
 from __future__ import annotations
 
+from contextlib import ExitStack
+
 from sim_bench.devices.board import SimulatedBoard
 from sim_bench.devices.function_generator import SimulatedFunctionGenerator
 from sim_bench.devices.ka3005p import SimulatedKa3005p
@@ -19,17 +21,11 @@ class SimulatedDevices:
     """The PWM board, the KA3005P supply and a function generator of ``generator_dialect``."""
 
     def __init__(self, generator_dialect: str = "keysight-33500b", supply_load_ohm: float = 8.0):
-        self.board = SimulatedBoard()
-        try:
-            self.supply = SimulatedKa3005p(load_ohm=supply_load_ohm)
-            try:
-                self.function_generator = SimulatedFunctionGenerator(generator_dialect)
-            except BaseException:
-                self.supply.close()
-                raise
-        except BaseException:
-            self.board.close()
-            raise
+        with ExitStack() as started:
+            self.board = started.enter_context(SimulatedBoard())
+            self.supply = started.enter_context(SimulatedKa3005p(load_ohm=supply_load_ohm))
+            self.function_generator = started.enter_context(SimulatedFunctionGenerator(generator_dialect))
+            started.pop_all()
 
     @property
     def paths(self) -> dict[str, str]:
