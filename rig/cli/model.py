@@ -149,8 +149,7 @@ def run_point(args, parser) -> int:
     return 0
 
 
-SWEEP_COLUMNS = (
-    "branch",
+STATE_COLUMNS = (
     "period_ms",
     "duty",
     "force_mN",
@@ -160,10 +159,10 @@ SWEEP_COLUMNS = (
     "touches_k1",
     "touches_k2",
     "capsule_sticks",
-    "converged",
-    "xr_min_mm",
-    "xr_max_mm",
 )
+"""The columns every sweep and map row starts with (see ``_state_cells``)."""
+SWEEP_COLUMNS = ("branch", *STATE_COLUMNS, "converged", "xr_min_mm", "xr_max_mm")
+MAP_COLUMNS = (*STATE_COLUMNS, "impacting", "converged")
 # SI parameter name -> (user-edge name, factor from SI, axis label)
 USER_UNITS = {
     "period": ("period_ms", 1e3, "period T [ms]"),
@@ -180,6 +179,21 @@ def _write_csv(path: str, columns, rows) -> None:
             writer.writerow(_bool(v) if isinstance(v, (bool, np.bool_)) else v for v in row)
 
 
+def _state_cells(period_s: float, duty: float, force_N: float, table, index) -> tuple:
+    """The STATE_COLUMNS cells of point ``index`` of a solution ``table``, in user units."""
+    return (
+        repr(round(float(period_s) * 1e3, 12)),
+        repr(round(float(duty), 12)),
+        repr(round(float(force_N) * 1e3, 12)),
+        repr(float(table.velocity[index] * 1e3)),
+        repr(float(table.max_force[index] * 1e3)),
+        int(table.multiplicity[index]),
+        bool(table.touches_k1[index]),
+        bool(table.touches_k2[index]),
+        bool(table.capsule_sticks[index]),
+    )
+
+
 def sweep_rows(result):
     """CSV rows (SWEEP_COLUMNS order) of a sweep, per branch and point."""
     for branch, table in result.branches.items():
@@ -187,15 +201,7 @@ def sweep_rows(result):
             ex = result.excitation(i)
             yield (
                 branch,
-                repr(round(ex.period * 1e3, 12)),
-                repr(round(ex.duty, 12)),
-                repr(round(ex.force * 1e3, 12)),
-                repr(float(table.velocity[i] * 1e3)),
-                repr(float(table.max_force[i] * 1e3)),
-                int(table.multiplicity[i]),
-                bool(table.touches_k1[i]),
-                bool(table.touches_k2[i]),
-                bool(table.capsule_sticks[i]),
+                *_state_cells(ex.period, ex.duty, ex.force, table, i),
                 bool(table.converged[i]),
                 repr(float(table.xr_min[i] * 1e3)),
                 repr(float(table.xr_max[i] * 1e3)),
@@ -274,36 +280,13 @@ def run_sweep(args, parser) -> int:
     return 0
 
 
-MAP_COLUMNS = (
-    "period_ms",
-    "duty",
-    "force_mN",
-    "velocity_mm_s",
-    "max_force_mN",
-    "period_multiplicity",
-    "touches_k1",
-    "touches_k2",
-    "capsule_sticks",
-    "impacting",
-    "converged",
-)
-
-
 def map_rows(result):
     """CSV rows (MAP_COLUMNS order), duty-major."""
     t = result.table
     for i, duty in enumerate(result.duties):
         for j, period in enumerate(result.periods):
             yield (
-                repr(round(period * 1e3, 12)),
-                repr(round(float(duty), 12)),
-                repr(round(result.force * 1e3, 12)),
-                repr(float(t.velocity[i, j] * 1e3)),
-                repr(float(t.max_force[i, j] * 1e3)),
-                int(t.multiplicity[i, j]),
-                bool(t.touches_k1[i, j]),
-                bool(t.touches_k2[i, j]),
-                bool(t.capsule_sticks[i, j]),
+                *_state_cells(period, duty, result.force, t, (i, j)),
                 bool(t.impacting[i, j]),
                 bool(t.converged[i, j]),
             )

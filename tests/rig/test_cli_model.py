@@ -124,5 +124,6 @@ def test_map_on_a_dask_scheduler(tmp_path):
         )
     assert r.returncode == 0, r.stderr
     rows = list(csv.DictReader(out.open()))
+    assert [row["period_ms"] for row in rows] == ["26.839", "32.4958"]
     assert [round(float(row["velocity_mm_s"]), 2) for row in rows] == [5.00, 5.00]
     assert [round(float(row["max_force_mN"]), 1) for row in rows] == [64.7, 11.5]
