@@ -58,11 +58,12 @@ def check_excitation(name: str, values: np.ndarray) -> None:
             raise ArgumentError(f"--force-mN: {v:g} must be >= 0 mN")
 
 
-def excitation_values(args, allow_range: bool) -> dict[str, np.ndarray]:
-    """Validated period_ms, duty, force_mN arrays from the arguments."""
+def excitation_values(args, ranges: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Validated period_ms, duty, force_mN arrays from the arguments; only those named
+    in ``ranges`` may be a start:stop:step range."""
     values = {}
     for option, attr in (("--period-ms", "period_ms"), ("--duty", "duty"), ("--force-mN", "force_mN")):
-        arr = parse_values(getattr(args, attr), option, allow_range)
+        arr = parse_values(getattr(args, attr), option, allow_range=attr in ranges)
         check_excitation(option, arr)
         values[attr] = arr
     return values
@@ -130,7 +131,7 @@ def run_point(args, parser) -> int:
     from sim_bench.model import steady_state
     from sim_bench.params import Excitation
 
-    values = excitation_values(args, allow_range=False)
+    values = excitation_values(args, ranges=())
     params = load_params(args.params)
     period_ms, duty, force_mN = (float(values[k][0]) for k in ("period_ms", "duty", "force_mN"))
     state = steady_state(params, Excitation(period=period_ms * 1e-3, duty=duty, force=force_mN * 1e-3))
@@ -244,7 +245,7 @@ def run_sweep(args, parser) -> int:
     """``model sweep``: one swept excitation parameter, three branches."""
     from sim_bench.model import sweep
 
-    values = excitation_values(args, allow_range=True)
+    values = excitation_values(args, ranges=("period_ms", "duty", "force_mN"))
     ranged = [k for k, v in values.items() if v.size > 1 or ":" in getattr(args, k)]
     if len(ranged) != 1:
         raise ArgumentError(
@@ -339,12 +340,8 @@ def run_map(args, parser) -> int:
     """``model map``: steady states over a (period, duty) grid."""
     from sim_bench.model import map as model_map
 
-    periods = parse_values(args.period_ms, "--period-ms")
-    check_excitation("--period-ms", periods)
-    duties = parse_values(args.duty, "--duty")
-    check_excitation("--duty", duties)
-    force = parse_values(args.force_mN, "--force-mN", allow_range=False)
-    check_excitation("--force-mN", force)
+    values = excitation_values(args, ranges=("period_ms", "duty"))
+    periods, duties, force = values["period_ms"], values["duty"], values["force_mN"]
     workers = None
     if args.workers is not None:
         if not args.workers.isdigit() or int(args.workers) < 1:
