@@ -1,25 +1,9 @@
 import pytest
+from manual_clock import ManualClock
 
 from sim_bench.devices import fake_hw
 
 fake_hw.install()
-
-
-class RecordingClock:
-    """Tick functions under the test's control [ms, µs]."""
-
-    def __init__(self):
-        self.us = 0
-
-    def ticks_ms(self):
-        return self.us // 1000
-
-    def ticks_us(self):
-        return self.us
-
-    @staticmethod
-    def ticks_diff(a, b):
-        return a - b
 
 
 @pytest.fixture
@@ -31,4 +15,4 @@ def chip():
 
 @pytest.fixture
 def clock():
-    return RecordingClock()
+    return ManualClock()

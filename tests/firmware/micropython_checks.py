@@ -7,6 +7,7 @@ import sys
 from firmware import protocol
 from firmware.controller import Controller
 from firmware.timing import plan_drive
+from manual_clock import ManualClock
 
 CLOCK_HZ = 125000000
 checks = []
@@ -17,20 +18,6 @@ def check(name):
         checks.append((name, function))
         return function
     return register
-
-
-class Clock:
-    def __init__(self):
-        self.us = 0
-
-    def ticks_ms(self):
-        return self.us // 1000
-
-    def ticks_us(self):
-        return self.us
-
-    def ticks_diff(self, a, b):
-        return a - b
 
 
 class Output:
@@ -93,7 +80,7 @@ def refused():
 
 @check("hello and configure replies")
 def hello_configure():
-    controller = Controller(Output(), Clock())
+    controller = Controller(Output(), ManualClock())
     hello = send(controller, {"id": 1, "cmd": "hello"})[0]
     assert hello["ok"] and hello["protocol"] == protocol.PROTOCOL and hello["clock_hz"] == CLOCK_HZ
     reply = send(controller, {"id": 2, "cmd": "configure", "period_us": 35000, "duty": 0.8, "cycles": 100})[0]
@@ -104,7 +91,7 @@ def hello_configure():
 @check("malformed lines are refused and change nothing")
 def malformed():
     output = Output()
-    controller = Controller(output, Clock())
+    controller = Controller(output, ManualClock())
     for line, code in ((b"garbage", "bad_json"), (b"\xff\xfe", "bad_json"), (b"[1]", "bad_request"),
                        (b'{"id": 1, "cmd": "fly"}', "unknown_cmd"), (None, "too_long"),
                        (b'{"id": 2, "cmd": "start"}', "not_configured"),
@@ -124,7 +111,7 @@ def line_reader():
 
 @check("start, done and stop events")
 def run_cycle():
-    output, clock = Output(), Clock()
+    output, clock = Output(), ManualClock()
     controller = Controller(output, clock)
     send(controller, {"id": 1, "cmd": "configure", "period_us": 5000, "duty": 0.5, "cycles": 3})
     messages = send(controller, {"id": 2, "cmd": "start"})
@@ -138,7 +125,7 @@ def run_cycle():
 
 @check("host silence stops the run (watchdog)")
 def watchdog():
-    output, clock = Output(), Clock()
+    output, clock = Output(), ManualClock()
     controller = Controller(output, clock)
     send(controller, {"id": 1, "cmd": "configure", "period_us": 5000, "duty": 0.5, "cycles": 0, "watchdog_ms": 200})
     send(controller, {"id": 2, "cmd": "start"})
@@ -153,7 +140,7 @@ def watchdog():
 
 @check("on-time limit stops the run")
 def limit():
-    output, clock = Output(), Clock()
+    output, clock = Output(), ManualClock()
     controller = Controller(output, clock)
     send(controller, {"id": 1, "cmd": "configure", "period_us": 5000, "duty": 0.5, "cycles": 0,
                       "watchdog_ms": 60000, "limit_ms": 500})
@@ -165,7 +152,7 @@ def limit():
 
 @check("host stop")
 def host_stop():
-    output, clock = Output(), Clock()
+    output, clock = Output(), ManualClock()
     controller = Controller(output, clock)
     send(controller, {"id": 1, "cmd": "configure", "period_us": 5000, "duty": 0.5, "cycles": 0})
     send(controller, {"id": 2, "cmd": "start"})

@@ -1,10 +1,11 @@
-// Runs a check script under the WebAssembly MicroPython with the firmware on its path.
-// usage: node micropython_runner.mjs MICROPYTHON_MJS FIRMWARE_DIR SCRIPT
+// Runs a check script under the WebAssembly MicroPython with the firmware package and any
+// helper MODULE files on its path.
+// usage: node micropython_runner.mjs MICROPYTHON_MJS FIRMWARE_DIR SCRIPT [MODULE...]
 import { readFileSync, readdirSync } from "node:fs";
-import { join } from "node:path";
+import { basename, join } from "node:path";
 import { pathToFileURL } from "node:url";
 
-const [moduleFile, firmwareDir, scriptFile] = process.argv.slice(2);
+const [moduleFile, firmwareDir, scriptFile, ...helperFiles] = process.argv.slice(2);
 const { loadMicroPython } = await import(pathToFileURL(moduleFile).href);
 const mp = await loadMicroPython({
   stdout: (line) => process.stdout.write(line + "\n"),
@@ -14,6 +15,9 @@ mp.FS.mkdir("/lib");
 mp.FS.mkdir("/lib/firmware");
 for (const name of readdirSync(firmwareDir).filter((n) => n.endsWith(".py"))) {
   mp.FS.writeFile("/lib/firmware/" + name, readFileSync(join(firmwareDir, name)));
+}
+for (const file of helperFiles) {
+  mp.FS.writeFile("/lib/" + basename(file), readFileSync(file));
 }
 try {
   mp.runPython("import sys\nsys.path.insert(0, '/lib')\n" + readFileSync(scriptFile, "utf8"));
