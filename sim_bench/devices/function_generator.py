@@ -145,27 +145,26 @@ class SimulatedFunctionGenerator(ServedDevice):
                         break
                     if not data:
                         break
-                    buffer += data
-                    *lines, buffer = buffer.split(b"\n")
-                    for line in lines:
-                        reply = self._handle(line)
-                        if reply is not None:
-                            try:
-                                client.sendall(reply)
-                            except OSError:
-                                break
+                    replies, buffer = self._answer(buffer + data)
+                    try:
+                        client.sendall(b"".join(replies))
+                    except OSError:
+                        break
 
     def _serve_pty(self) -> None:
         buffer = b""
         while not self._closing.is_set():
             if not self.port.wait_readable(0.1):
                 continue
-            buffer += self.port.read()
-            *lines, buffer = buffer.split(b"\n")
-            for line in lines:
-                reply = self._handle(line)
-                if reply is not None:
-                    self.port.write(reply)
+            replies, buffer = self._answer(buffer + self.port.read())
+            for reply in replies:
+                self.port.write(reply)
+
+    def _answer(self, received: bytes) -> tuple[list[bytes], bytes]:
+        """Execute every complete line in ``received``: the replies, and the incomplete rest."""
+        *lines, rest = received.split(b"\n")
+        replies = [self._handle(line) for line in lines]
+        return [reply for reply in replies if reply is not None], rest
 
     def _handle(self, line: bytes) -> bytes | None:
         text = line.decode("ascii", "replace").strip()
