@@ -52,10 +52,14 @@ class PwmBoard(PwmSource):
             raise SettingOutOfRange("watchdog_s", watchdog_s, 0.05, 60, "s")
         if not 0.1 <= limit_s <= 3600:
             raise SettingOutOfRange("limit_s", limit_s, 0.1, 3600, "s")
+        heartbeat_s = heartbeat_s if heartbeat_s is not None else watchdog_s / 4
+        if not 0 < heartbeat_s < watchdog_s:
+            raise SettingOutOfRange("heartbeat_s", heartbeat_s, 0, watchdog_s, "s (exclusive: pings must come "
+                                    "more often than the watchdog interval)")
         self.url = url
         self.timeout_s = timeout_s
         self.watchdog_s = watchdog_s
-        self.heartbeat_s = heartbeat_s if heartbeat_s is not None else watchdog_s / 4
+        self.heartbeat_s = heartbeat_s
         self.limit_s = limit_s
         self.clock_hz: int | None = None
         self.identity: dict = {}

@@ -37,6 +37,13 @@ def test_configure_out_of_range_is_refused_before_sending(board):
     assert not [r for _, r in board.requests() if r.get("cmd") == "configure"]
 
 
+def test_heartbeat_not_faster_than_the_watchdog_is_refused_before_connecting():
+    with pytest.raises(SettingOutOfRange, match=r"heartbeat_s=2.0 .*0..2.0 s"):
+        PwmBoard("/dev/does-not-exist-pwm", watchdog_s=2.0, heartbeat_s=2.0)
+    with pytest.raises(SettingOutOfRange, match=r"heartbeat_s=0 "):
+        PwmBoard("/dev/does-not-exist-pwm", heartbeat_s=0)
+
+
 def test_board_refusal_raises_command_rejected_with_its_code(board):
     with PwmBoard(board.path) as pwm:
         with pytest.raises(CommandRejected) as refused:
