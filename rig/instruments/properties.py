@@ -40,7 +40,7 @@ def _parse(instrument: Instrument, command: str, reply: str, process: Callable[[
 class Control:
     """A readable and writable setting (see the module docstring)."""
 
-    def __init__(self, get_command: str | None, set_command: str | None, doc: str, *,
+    def __init__(self, get_command: str, set_command: str | None, doc: str, *,
                  values: tuple[float, float] | None = None, unit: str = "",
                  get_process: Callable[[str], Any] = float, set_process: Callable[[Any], Any] = lambda v: v,
                  verify: float | None = None):
@@ -60,8 +60,6 @@ class Control:
     def __get__(self, instrument: Instrument | None, owner: type | None = None) -> Any:
         if instrument is None:
             return self
-        if self.get_command is None:
-            raise AttributeError(f"{self.name} cannot be read")
         return _parse(instrument, self.get_command, instrument.ask(self.get_command), self.get_process)
 
     def __set__(self, instrument: Instrument, value: Any) -> None:
@@ -75,8 +73,9 @@ class Control:
         if self.verify is not None:
             actual = self.__get__(instrument)
             if abs(actual - value) > self.verify:
-                raise ReadbackMismatch(f"{instrument.name}: {self.name} set to {value} {self.unit} "
-                                       f"but reads back {actual} {self.unit}".replace("  ", " "))
+                unit = f" {self.unit}" if self.unit else ""
+                raise ReadbackMismatch(f"{instrument.name}: {self.name} set to {value}{unit} "
+                                       f"but reads back {actual}{unit}")
 
 
 def control(get_command: str, set_command: str, doc: str, **options: Any) -> Control:
@@ -87,8 +86,3 @@ def control(get_command: str, set_command: str, doc: str, **options: Any) -> Con
 def measurement(get_command: str, doc: str, **options: Any) -> Control:
     """A read-only value."""
     return Control(get_command, None, doc, **options)
-
-
-def setting(set_command: str, doc: str, **options: Any) -> Control:
-    """A write-only setting."""
-    return Control(None, set_command, doc, **options)

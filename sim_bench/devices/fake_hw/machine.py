@@ -1,4 +1,4 @@
-"""Fake ``machine`` module: ``Pin``, ``WDT``, ``freq``, ``reset`` on the current ``Chip``."""
+"""Fake ``machine`` module: ``Pin``, ``WDT`` and ``freq`` on the current ``Chip``."""
 
 from __future__ import annotations
 
@@ -34,12 +34,6 @@ class Pin:
         self._chip.drive(self.id, int(bool(level)), time.monotonic(), "sio")
         return None
 
-    def on(self) -> None:
-        self.value(1)
-
-    def off(self) -> None:
-        self.value(0)
-
 
 class WDT:
     """Hardware watchdog: the chip resets unless ``feed`` comes within ``timeout`` ms."""
@@ -57,7 +51,3 @@ class WDT:
 def freq() -> int:
     """System clock [Hz]."""
     return current_chip().clock_hz
-
-
-def reset() -> None:
-    current_chip().reset(time.monotonic())
