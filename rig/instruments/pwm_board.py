@@ -237,12 +237,17 @@ class PwmBoard(PwmSource):
 
     def status(self) -> PwmStatus:
         reply = self._safely(self._request, "status")
-        config = reply.get("config") or {}
-        period = config.get("period_cycles")
-        high = config.get("high_cycles")
-        return PwmStatus(state=reply.get("state"), cycles=reply.get("cycles"),
-                         period_s=period / self.clock_hz if period else None,
-                         duty=high / period if period and high else None)
+        return self._safely(self._status_from, reply)
+
+    def _status_from(self, reply: dict) -> PwmStatus:
+        try:
+            config = reply.get("config") or {}
+            period, high = config.get("period_cycles"), config.get("high_cycles")
+            return PwmStatus(state=reply.get("state"), cycles=reply.get("cycles"),
+                             period_s=period / self.clock_hz if period else None,
+                             duty=high / period if period and high else None)
+        except (AttributeError, TypeError) as error:
+            raise GarbledReply(f"{self.name}: status reply has no valid config cycle counts: {reply!r}") from error
 
     def close(self) -> None:
         """Stop the output (best effort), then close the port."""

@@ -83,6 +83,16 @@ def test_garbled_reply_raises_and_stops_the_output(board):
         assert pwm.status().state == "idle"
 
 
+def test_status_with_unreadable_cycle_counts_raises_and_stops_the_output(board):
+    with PwmBoard(board.path) as pwm:
+        pwm.configure(20e-3, 0.5, 0)
+        pwm.start()
+        board.faults.reply_overrides["status"] = {"config": {"period_cycles": "many", "high_cycles": 1}}
+        with pytest.raises(GarbledReply, match="period_cycles"):
+            pwm.status()
+        assert board.output_runs()[-1].reason == "host"
+
+
 def test_missing_reply_times_out_and_stops_the_output(board):
     with PwmBoard(board.path, timeout_s=0.3) as pwm:
         pwm.configure(20e-3, 0.5, 0)
