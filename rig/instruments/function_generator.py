@@ -240,7 +240,6 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
         """Switch the output off, then release the port."""
         if self._closed:
             return
-        self._cancel_timer()
         try:
             self.stop()
         except InstrumentError:

@@ -35,10 +35,6 @@ def _decimal(pattern: str):
     return parse
 
 
-def _status_output(reply: str) -> bool:
-    return bool(ord(reply) & STATUS_OUTPUT)
-
-
 @dataclass(frozen=True)
 class SupplyStatus:
     """Decoded ``STATUS?`` byte: output on, constant-voltage (else constant-current) mode."""
@@ -46,6 +42,16 @@ class SupplyStatus:
     output_on: bool
     constant_voltage: bool
     raw: int
+
+    @classmethod
+    def decode(cls, reply: str) -> "SupplyStatus":
+        """The status of a one-character ``STATUS?`` reply."""
+        raw = ord(reply)
+        return cls(output_on=bool(raw & STATUS_OUTPUT), constant_voltage=bool(raw & STATUS_CV), raw=raw)
+
+
+def _status_output(reply: str) -> bool:
+    return SupplyStatus.decode(reply).output_on
 
 
 class Ka3005pSupply(Instrument):
@@ -150,8 +156,7 @@ class Ka3005pSupply(Instrument):
         self._safely(setattr, self, "output_enabled", False)
 
     def status(self) -> SupplyStatus:
-        raw = ord(self._safely(self.ask, "STATUS?"))
-        return SupplyStatus(output_on=bool(raw & STATUS_OUTPUT), constant_voltage=bool(raw & STATUS_CV), raw=raw)
+        return SupplyStatus.decode(self._safely(self.ask, "STATUS?"))
 
     def measure(self) -> tuple[float, float]:
         """Measured (voltage [V], current [A])."""
