@@ -81,10 +81,10 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
         self.low_V = low_V
         self._lock = threading.RLock()
         self._closed = False
-        self._run: tuple[float, float, int] | None = None
+        self._run: tuple[float, float, int] | None = None  # (monotonic start [s], period [s], cycles) while on
         self._done_timer: threading.Timer | None = None
-        self._config: tuple[float, float, int] | None = None
-        self._last_cycles = 0
+        self._config: tuple[float, float, int] | None = None  # (period [s], duty, cycles) as read back
+        self._last_cycles = 0  # periods emitted by the last finished run
         self.transport = SerialTransport(url, baudrate, timeout_s, name=self.name)
         try:
             self.identity = self.ask("*IDN?")
