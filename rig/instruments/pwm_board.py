@@ -17,6 +17,7 @@ import threading
 from rig.instruments.errors import (CommandRejected, GarbledReply, InstrumentError, PortError, ReplyTimeout,
                                     SettingOutOfRange, VersionMismatch)
 from rig.instruments.pwm_source import PwmSource, PwmStatus, check_drive
+from rig.instruments.safety import switch_off_on_error
 from rig.instruments.transport import SerialTransport
 
 FIRMWARE = "capsule-pwm"
@@ -26,6 +27,8 @@ MAX_LINE = 256
 
 
 class _Pending:
+    """A request waiting for its reply: ``done`` is set once ``reply`` or ``error`` is."""
+
     def __init__(self) -> None:
         self.done = threading.Event()
         self.reply: dict | None = None
@@ -49,10 +52,14 @@ class PwmBoard(PwmSource):
             raise SettingOutOfRange("watchdog_s", watchdog_s, 0.05, 60, "s")
         if not 0.1 <= limit_s <= 3600:
             raise SettingOutOfRange("limit_s", limit_s, 0.1, 3600, "s")
+        heartbeat_s = heartbeat_s if heartbeat_s is not None else watchdog_s / 4
+        if not 0 < heartbeat_s < watchdog_s:
+            raise SettingOutOfRange("heartbeat_s", heartbeat_s, 0, watchdog_s, "s (exclusive: pings must come "
+                                    "more often than the watchdog interval)")
         self.url = url
         self.timeout_s = timeout_s
         self.watchdog_s = watchdog_s
-        self.heartbeat_s = heartbeat_s if heartbeat_s is not None else watchdog_s / 4
+        self.heartbeat_s = heartbeat_s
         self.limit_s = limit_s
         self.clock_hz: int | None = None
         self.identity: dict = {}
@@ -63,7 +70,6 @@ class PwmBoard(PwmSource):
         self._dead: PortError | None = None
         self._closing = threading.Event()
         self._heartbeat_wake = threading.Event()
-        self._config: tuple[float, float] | None = None
         self._transport = SerialTransport(url, BAUDRATE, timeout_s, name=self.name)
         self._reader = threading.Thread(target=self._read_loop, name="pwm-board-reader", daemon=True)
         self._reader.start()
@@ -145,6 +151,11 @@ class PwmBoard(PwmSource):
             self._emit("stopped", None, "port")
 
     def _dispatch(self, line: bytes) -> None:
+        """Route one received line: an event to the listeners, a reply to its request.
+
+        A reply without ``id`` (the board's fault report) and a garbled line go to the
+        oldest waiting request, the garbled one as ``GarbledReply``.
+        """
         try:
             message = json.loads(line)
         except ValueError:
@@ -152,20 +163,19 @@ class PwmBoard(PwmSource):
         if isinstance(message, dict) and isinstance(message.get("evt"), str):
             self._on_event(message)
             return
-        well_formed = isinstance(message, dict) and "ok" in message and (
+        is_reply = isinstance(message, dict) and "ok" in message and (
             message.get("id") is None or isinstance(message.get("id"), int))
         with self._lock:
-            if well_formed and message.get("id") is not None:
+            if is_reply and message.get("id") is not None:
                 slot = self._pending.get(message["id"])
             else:
                 slot = self._pending[min(self._pending)] if self._pending else None
-                message = message if well_formed else None
         if slot is None:
             return
-        if message is None or "ok" not in message:
-            slot.error = GarbledReply(f"{self.name}: garbled reply {line[:80]!r}")
-        else:
+        if is_reply:
             slot.reply = message
+        else:
+            slot.error = GarbledReply(f"{self.name}: garbled reply {line[:80]!r}")
         slot.done.set()
 
     def _on_event(self, message: dict) -> None:
@@ -190,14 +200,7 @@ class PwmBoard(PwmSource):
             self._closing.wait(self.heartbeat_s)
 
     def _safely(self, action, *args):
-        """Run ``action``; on any error, try to stop the output before re-raising."""
-        try:
-            return action(*args)
-        except SettingOutOfRange:
-            raise
-        except BaseException:
-            self._stop_quietly()
-            raise
+        return switch_off_on_error(self._stop_quietly, action, *args)
 
     def _stop_quietly(self) -> None:
         try:
@@ -219,8 +222,7 @@ class PwmBoard(PwmSource):
             period_cycles, high_cycles = int(reply["period_cycles"]), int(reply["high_cycles"])
         except (KeyError, TypeError, ValueError) as error:
             raise GarbledReply(f"{self.name}: configure reply lacks the cycle counts: {reply!r}") from error
-        self._config = (period_cycles / self.clock_hz, high_cycles / period_cycles)
-        return self._config
+        return period_cycles / self.clock_hz, high_cycles / period_cycles
 
     def start(self) -> None:
         self._safely(self._request, "start")
@@ -235,12 +237,17 @@ class PwmBoard(PwmSource):
 
     def status(self) -> PwmStatus:
         reply = self._safely(self._request, "status")
-        config = reply.get("config") or {}
-        period = config.get("period_cycles")
-        high = config.get("high_cycles")
-        return PwmStatus(state=reply.get("state"), cycles=reply.get("cycles"),
-                         period_s=period / self.clock_hz if period else None,
-                         duty=high / period if period and high else None)
+        return self._safely(self._status_from, reply)
+
+    def _status_from(self, reply: dict) -> PwmStatus:
+        try:
+            config = reply.get("config") or {}
+            period, high = config.get("period_cycles"), config.get("high_cycles")
+            return PwmStatus(state=reply.get("state"), cycles=reply.get("cycles"),
+                             period_s=period / self.clock_hz if period else None,
+                             duty=high / period if period and high else None)
+        except (AttributeError, TypeError) as error:
+            raise GarbledReply(f"{self.name}: status reply has no valid config cycle counts: {reply!r}") from error
 
     def close(self) -> None:
         """Stop the output (best effort), then close the port."""
