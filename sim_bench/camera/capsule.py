@@ -10,8 +10,11 @@ import cv2
 import numpy as np
 
 from .config import CameraConfig
-from .scene import _BAND_BGR, _DOME_BGR, _SHELL_BGR, axis_vectors
+from .scene import axis_vectors
 
+_SHELL_BGR = np.array([0.88, 0.90, 0.91], np.float32)
+_BAND_BGR = np.array([0.30, 0.32, 0.36], np.float32)
+_DOME_BGR = np.array([0.80, 0.74, 0.62], np.float32)
 _LIGHT = np.array([-0.35, -0.45, 0.82])
 _SHADOW_OFFSET_MM = np.array([0.9, 1.3])
 _SHADOW_SOFTNESS_MM = 1.6

@@ -44,6 +44,23 @@ class Trajectory:
         obj._position_fn = position
         return obj
 
+    def extend(self, t_s, xc_m, sync=None) -> None:
+        """Append later samples (a world that steps and hands over what it computed).
+
+        ``sync`` is required (same length) when the trajectory was made with a sync array.
+        """
+        if self._position_fn is not None:
+            raise ValueError("a live trajectory made from functions cannot be extended with samples")
+        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
+        x = np.atleast_1d(np.asarray(xc_m, dtype=np.float64))
+        if t.shape != x.shape or np.any(np.diff(np.concatenate([self.t_s[-1:], t])) <= 0):
+            raise ValueError("extend needs t_s and xc_m of equal length, strictly after the last sample")
+        if self._sync is not None:
+            if sync is None or np.shape(sync) != t.shape:
+                raise ValueError(f"sync must have the shape of t_s {t.shape}")
+            self._sync = np.concatenate([self._sync, np.asarray(sync, dtype=bool)])
+        self.t_s, self.xc_m = np.concatenate([self.t_s, t]), np.concatenate([self.xc_m, x])
+
     @property
     def t_end(self) -> float | None:
         """Last sample time [s], None for a live trajectory."""

@@ -117,3 +117,14 @@ def test_bad_settings_are_refused(tmp_path):
         SyntheticCamera(CameraConfig(**SMALL, marker_dictionary="DICT_NOPE"))
     with pytest.raises(ValueError, match="duration_s"):
         next(SyntheticCamera(CameraConfig(**SMALL)).frames(Trajectory.from_functions(lambda t: 0 * t)))
+
+
+def test_trajectory_extended_while_filming():
+    cam = SyntheticCamera(CameraConfig(**SMALL, exposure_s=0.0))
+    trajectory = Trajectory([0.0, 0.1], [0.0, 1e-3], sync=[False, True])
+    trajectory.extend([0.2, 0.3], [2e-3, 3e-3], sync=[True, True])
+    _, truth = cam.render(0.25, trajectory)
+    assert truth.xc_m == pytest.approx(2.5e-3)
+    assert truth.sync_fraction == 1.0
+    with pytest.raises(ValueError, match="strictly after"):
+        trajectory.extend([0.3], [0.0], sync=[True])

@@ -100,3 +100,15 @@ def test_camera_model_file_is_checked(tmp_path):
         load_camera_model(bad)
     with pytest.raises(TrackingError, match="does not exist"):
         load_camera_model(tmp_path / "none.json")
+
+
+def test_frame_count_checked_against_the_container(films_dir, tmp_path):
+    t, x = ramp(5e-3, 0.0)
+    f = film(films_dir, "to_truncate", CameraConfig(**SMALL), t, x, 0.0, 1.0)
+    data = f.path.read_bytes()
+    cut = tmp_path / "truncated.avi"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    r = track_video(cut, marker_mm=8.0)
+    assert 20 < r.frames < 60
+    assert any("container says 60 frames" in w for w in r.warnings)
+    assert r.fps == pytest.approx(60.0)
