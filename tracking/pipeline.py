@@ -18,6 +18,10 @@ from .sync import LedRecorder
 from .video import frame_source
 
 METHOD = "inverse-compositional Lucas-Kanade (translation, affine lighting), coarse-to-fine, NCC re-acquisition"
+# Floor of the per-frame position uncertainty: systematic errors the residual does not
+# see (interpolation, light changing over the capsule as it moves), RMS measured on
+# rendered films of known truth.
+_SYSTEMATIC_PX = 0.03
 _SPIKE_K = 8.0
 _SPIKE_FLOOR_PX = 2.0
 
@@ -238,7 +242,8 @@ def _finish(times, xs, ys, sx, sy, conf, geometry: PlaneGeometry, start, leds, b
     origin = geometry.to_mm(start[None, :])[0]
     x_mm, y_mm = bench[:, 0] - origin[0], bench[:, 1] - origin[1]
     sigma_lk = geometry.axis_sigma_mm(np.stack([xs, ys], axis=1), np.stack([sx, sy], axis=1))
-    sigma_x = np.hypot(sigma_lk, _scatter_sigma(x_mm))
+    systematic = _SYSTEMATIC_PX * geometry.mm_per_px_at(start)
+    sigma_x = np.sqrt(sigma_lk**2 + _scatter_sigma(x_mm) ** 2 + systematic**2)
     sigma_x[0] = 0.0
     exposure = exposure_s if exposure_s is not None else 1.0 / frame_rate
     sync_time = None

@@ -23,7 +23,9 @@ class TrackResult:
     seen (``sync_time_s`` on the video clock), else the first frame. ``x_mm`` is the
     capsule displacement along the coil axis from its first tracked position (forward
     positive), ``y_mm`` across it; both NaN in lost frames. ``x_px, y_px`` are image
-    positions of the tracked reference point.
+    positions of the tracked reference point. ``sigma_x_mm`` is the standard
+    uncertainty of ``x_mm``: the registration's residual-based part, the frame-to-frame
+    scatter and a 0.03 px floor for systematic effects.
     """
 
     t_s: np.ndarray
