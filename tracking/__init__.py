@@ -5,6 +5,7 @@ a :class:`TrackResult` of plain arrays out). Stands alone: needs only NumPy, Sci
 OpenCV.
 """
 
+from .calibrate import CameraModel, calibrate_camera
 from .errors import TrackingError
 from .kinematics import average_velocity, velocity
 from .geometry import PlaneGeometry, load_camera_model
@@ -13,6 +14,8 @@ from .pipeline import build_geometry, track_video
 from .result import TrackResult
 
 __all__ = [
+    "CameraModel",
+    "calibrate_camera",
     "PlaneGeometry",
     "TrackResult",
     "TrackingError",

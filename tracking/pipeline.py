@@ -7,6 +7,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from .calibrate import board_homography
 from .detect import CapsuleOutline, find_capsule
 from .errors import TrackingError
 from .geometry import PlaneGeometry
@@ -67,6 +68,24 @@ def build_geometry(markers: dict[int, np.ndarray], marker_mm: float, mm_per_px: 
                                     source=f"{len(flat)} markers")
 
 
+def _target_geometry(gray: np.ndarray, target, axis_deg: float | None, camera_matrix, dist_coeffs) -> PlaneGeometry:
+    """Homography from a chessboard on the bench; its corner order is ambiguous, so the
+    forward direction is the board's column direction closest to ``axis_deg`` (image +x
+    by default)."""
+    try:
+        cols, rows, square_mm = target
+    except (TypeError, ValueError):
+        raise TrackingError(f"target={target!r} must be (cols, rows, square_mm)") from None
+    probe = PlaneGeometry(np.eye(3), 0.0, camera_matrix, dist_coeffs)
+    h, rms_mm = board_homography(gray, (int(cols), int(rows)), float(square_mm), probe.undistort)
+    ends = cv2.perspectiveTransform(np.array([[[0.0, 0.0]], [[1.0, 0.0]]]), np.linalg.inv(h)).reshape(2, 2)
+    a = np.deg2rad(axis_deg or 0.0)
+    if np.dot(ends[1] - ends[0], [np.cos(a), -np.sin(a)]) < 0:
+        h = np.diag([-1.0, -1.0, 1.0]) @ h
+    rel = rms_mm / (float(square_mm) * np.sqrt(int(cols) * int(rows)))
+    return PlaneGeometry(h, rel, camera_matrix, dist_coeffs, source=f"{int(cols)}x{int(rows)} chessboard")
+
+
 def _template(first: np.ndarray, outline: CapsuleOutline | None, roi) -> tuple[TemplateTracker, tuple[int, int, int, int]]:
     gray = cv2.cvtColor(first, cv2.COLOR_BGR2GRAY).astype(np.float32)
     h, w = gray.shape
@@ -122,6 +141,7 @@ def track_video(
     perspective: bool = True,
     camera_matrix=None,
     dist_coeffs=None,
+    target: tuple[int, int, float] | None = None,
     roi: tuple[int, int, int, int] | None = None,
     window: tuple[float, float] | None = None,
     sync: bool = True,
@@ -161,9 +181,13 @@ def track_video(
         raise TrackingError("the video has no frames") from None
     if first is None or first.ndim != 3 or first.shape[2] != 3:
         raise TrackingError("frames must be BGR images of shape (h, w, 3)")
-    markers = detect_markers(cv2.cvtColor(first, cv2.COLOR_BGR2GRAY), dictionary)
-    geometry = build_geometry(markers, marker_mm, mm_per_px, known_length, axis_deg, perspective,
-                              camera_matrix, dist_coeffs, dictionary)
+    first_gray = cv2.cvtColor(first, cv2.COLOR_BGR2GRAY)
+    markers = detect_markers(first_gray, dictionary)
+    if target is not None:
+        geometry = _target_geometry(first_gray, target, axis_deg, camera_matrix, dist_coeffs)
+    else:
+        geometry = build_geometry(markers, marker_mm, mm_per_px, known_length, axis_deg, perspective,
+                                  camera_matrix, dist_coeffs, dictionary)
     outline = find_capsule(first, list(markers.values())) if roi is None else _outline_in(first, markers, roi)
     tracker, box = _template(first, outline, roi)
     follower = _Follower(tracker, np.array([box[0] + tracker.ref[0], box[1] + tracker.ref[1]]), min_confidence,

@@ -29,6 +29,18 @@ def _window(text: str) -> tuple[float, float]:
     return t0, t1
 
 
+def _target(text: str) -> tuple[int, int, float]:
+    try:
+        grid, square = text.split(":")
+        cols, rows = (int(v) for v in grid.lower().split("x"))
+        square_mm = float(square)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--target {text!r} must be COLSxROWS:SQUARE_MM, e.g. 9x6:5") from None
+    if cols < 2 or rows < 2 or not square_mm > 0:
+        raise argparse.ArgumentTypeError(f"--target {text!r}: at least 2x2 inner corners and a square > 0 mm")
+    return cols, rows, square_mm
+
+
 def _positive(name: str):
     def parse(text: str) -> float:
         try:
@@ -56,6 +68,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--mm-per-px", type=_positive("--mm-per-px"), help="known scale [mm/px] instead of markers")
     p.add_argument("--axis-deg", type=float, help="coil axis direction, counter-clockwise from image +x [deg] (default: from the markers)")
     p.add_argument("--no-perspective", action="store_true", help="uniform scale even with four markers (no homography)")
+    p.add_argument("--target", type=_target, help="chessboard on the bench in the first frame, COLSxROWS:SQUARE_MM (inner corners), for the plane homography")
     p.add_argument("--camera-model", help="JSON with camera_matrix and dist_coeffs (OpenCV calibration) to undo lens distortion")
     p.add_argument("--roi", type=_box, help="capsule box in the first frame x,y,w,h [px] (default: found automatically)")
     p.add_argument("--window", type=_window, help="v_avg window t0:t1 [s from the first sync pulse]")
@@ -85,7 +98,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             raise TrackingError(f"--min-confidence {args.min_confidence} must be in (0, 1)")
         camera_matrix, dist_coeffs = load_camera_model(args.camera_model) if args.camera_model else (None, None)
         result = track_video(
-            args.video, camera_matrix=camera_matrix, dist_coeffs=dist_coeffs, marker_mm=args.marker_mm, dictionary=args.dictionary, mm_per_px=args.mm_per_px,
+            args.video, camera_matrix=camera_matrix, dist_coeffs=dist_coeffs, target=args.target, marker_mm=args.marker_mm, dictionary=args.dictionary, mm_per_px=args.mm_per_px,
             axis_deg=args.axis_deg, perspective=not args.no_perspective, roi=args.roi, window=args.window,
             velocity_method=args.velocity, min_confidence=args.min_confidence, progress=progress,
         )

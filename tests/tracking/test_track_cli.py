@@ -47,6 +47,8 @@ def test_track_text_output(small_film, tmp_path):
     ((), "cannot be opened"),
     (("--roi", "1,2,3"), "--roi"),
     (("--window", "2:1"), "--window"),
+    (("--target", "9x6"), "--target"),
+    (("--marker-mm", "-3"), "--marker-mm"),
 ])
 def test_track_bad_input_is_one_line_exit_2(tmp_path, extra, message):
     bad = tmp_path / "bad.avi"
