@@ -49,6 +49,7 @@ def test_track_text_output(small_film, tmp_path):
     (("--window", "2:1"), "--window"),
     (("--target", "9x6"), "--target"),
     (("--marker-mm", "-3"), "--marker-mm"),
+    (("--min-confidence", "1.5"), "--min-confidence"),
 ])
 def test_track_bad_input_is_one_line_exit_2(tmp_path, extra, message):
     bad = tmp_path / "bad.avi"
@@ -56,6 +57,4 @@ def test_track_bad_input_is_one_line_exit_2(tmp_path, extra, message):
     proc = _run(bad, "--out", tmp_path / "o.csv", *extra)
     assert proc.returncode == 2
     lines = [line for line in proc.stderr.strip().splitlines() if line]
-    assert message in lines[-1]
-    if not extra:
-        assert len(lines) == 1
+    assert len(lines) == 1 and message in lines[0]
