@@ -166,7 +166,13 @@ def track_video(
     a frame's exposure, default ``1/fps``, is centred on its timestamp), else the first
     frame. A frame whose match has normalised correlation below ``min_confidence``, or
     whose position is an isolated spike, is reported lost rather than guessed.
+    ``max_step_px`` widens the per-frame search for fast capsules (default: 12 px
+    beyond the predicted step). ``velocity_method`` (``savgol`` or ``central``) and
+    ``velocity_window_frames`` choose the per-frame velocity estimator; v_avg itself
+    uses positions only. ``fps`` overrides the container's frame rate (for iterators
+    it defaults to the median timestamp step).
     ``progress(frames_done, frames_total_or_None)`` is called as frames are read.
+    Raises :class:`TrackingError` with the reason for unusable input.
     """
     if not 0.0 < min_confidence < 1.0:
         raise TrackingError(f"min_confidence={min_confidence} must be in (0, 1)")
