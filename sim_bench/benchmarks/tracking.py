@@ -1,6 +1,6 @@
 """Video tracking speed: decoding only versus decoding plus tracking, 1280x720 at 60 fps.
 
-Renders a clip with the synthetic camera (noise, blur, flicker; capsule moving at
+Renders a clip with the synthetic camera (its rendering rate is printed too) (noise, blur, flicker; capsule moving at
 5 mm/s), writes it with each codec, then in the same run times OpenCV decoding alone
 and ``tracking.track_video`` (decoding + markers + detection + tracking + kinematics)
 on the same file. Prints frames per second (wall clock, best run), the tracking overhead over decoding
@@ -51,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     t = np.linspace(0.0, args.seconds + 1.0, 2001)
     trajectory = Trajectory(t, np.where(t > 0.5, 5e-3 * (t - 0.5), 0.0), sync=t >= 0.5)
     print(f"1280x720 @ {fps:.0f} fps, {args.seconds:.1f} s clip, OpenCV {cv2.__version__}, 1 OpenCV thread, best of {args.repeats} interleaved runs")
+    start = time.perf_counter()
+    rendered = sum(1 for _ in camera.frames(trajectory, duration_s=1.0))
+    print(f"synthetic camera renders {rendered / (time.perf_counter() - start):.1f} frames/s (noise, blur, flicker)")
     with tempfile.TemporaryDirectory() as tmp:
         for codec in args.codecs.split(","):
             path = Path(tmp) / f"clip_{codec}.avi"

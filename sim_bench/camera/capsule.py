@@ -26,6 +26,26 @@ def _box(lo: np.ndarray | float, hi: np.ndarray | float, x: np.ndarray, px_mm: f
     return np.clip((x - lo) / px_mm + 0.5, 0.0, 1.0) * np.clip((hi - x) / px_mm + 0.5, 0.0, 1.0)
 
 
+def _lanczos_taps(fraction: float) -> np.ndarray:
+    """8 Lanczos-4 weights giving a value at ``n - fraction`` from samples n-4 .. n+3."""
+    t = fraction + np.arange(-4, 4)
+    taps = np.sinc(t) * np.sinc(t / 4.0)
+    return (taps / taps.sum()).astype(np.float32)
+
+
+def shift_image(image: np.ndarray, shift: np.ndarray, size: tuple[int, int], border: float) -> np.ndarray:
+    """``image`` moved by a sub-pixel ``shift`` (x, y) [px] into an array of ``size``
+    (w, h): an exact integer move, then separable Lanczos-4 for the fraction (the
+    windowed-sinc shift of a band-limited picture, without bias)."""
+    whole = np.floor(shift)
+    frac = shift - whole
+    m = np.array([[1.0, 0.0, whole[0]], [0.0, 1.0, whole[1]]])
+    moved = cv2.warpAffine(image, m, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                           borderValue=(border,) * 4)
+    return cv2.sepFilter2D(moved, -1, _lanczos_taps(frac[0]), _lanczos_taps(frac[1]), anchor=(4, 4),
+                           borderType=cv2.BORDER_REPLICATE)
+
+
 def _blur_kernel(offsets_px: np.ndarray) -> np.ndarray:
     """Correlation kernel averaging copies shifted by ``offsets_px`` (N, 2), bilinear splats."""
     reach = int(np.ceil(np.abs(offsets_px).max())) + 1
@@ -119,15 +139,16 @@ class CapsuleSprite:
         averaged over the exposure samples ``centers_px`` (N, 2); ``illumination`` of the
         same window lights the capsule.
 
-        The area-filtered sprite is moved to each sub-pixel position by Lanczos
-        interpolation, which shifts a band-limited picture without bias.
+        The area-filtered sprite is moved to the mean sub-pixel position by a
+        separable Lanczos-4 shift; the spread of positions over the exposure is a
+        correlation kernel.
         """
         y_sl, x_sl = window
         size = (x_sl.stop - x_sl.start, y_sl.stop - y_sl.start)
         mean = centers_px.mean(axis=0)
         shift = mean - self.sprite_center - [x_sl.start, y_sl.start]
+        sprite = shift_image(self.sprite, shift, size, 0.0)
         m = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]]])
-        sprite = cv2.warpAffine(self.sprite, m, size, flags=cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_CONSTANT)
         shade = cv2.warpAffine(self.shadow, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
         if len(centers_px) > 1:
             kernel = _blur_kernel(centers_px - mean)

@@ -50,7 +50,9 @@ class SyntheticCamera:
         self._rng = np.random.default_rng(self.config.seed + 1)
         self._noise = self._noise_bank() if self.config.noise_sigma > 0 else None
 
-    def _noise_bank(self) -> list[np.ndarray]:
+    def _noise_bank(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Gaussian noise fields split into their positive and negative parts (uint8),
+        so adding noise is two saturating uint8 operations."""
         h, w = self.config.height + _NOISE_MARGIN, self.config.width + _NOISE_MARGIN
         bank = []
         for _ in range(_NOISE_BANK):
@@ -58,7 +60,7 @@ class SyntheticCamera:
             cv2.setRNGSeed(int(self._rng.integers(2**31)))
             sigma = float(self.config.noise_sigma)
             cv2.randn(field, (0.0, 0.0, 0.0), (sigma, sigma, sigma))
-            bank.append(field)
+            bank.append((np.clip(field, 0, 255).astype(np.uint8), np.clip(-field, 0, 255).astype(np.uint8)))
         return bank
 
     def plane_position_px(self, xc_m: np.ndarray) -> np.ndarray:
@@ -102,9 +104,10 @@ class SyntheticCamera:
             gain = 1.0 + cfg.flicker_amplitude * float(np.mean(np.sin(2 * np.pi * cfg.flicker_hz * sync_times)))
             frame = cv2.convertScaleAbs(frame, alpha=gain)
         if self._noise is not None:
-            field = self._noise[int(self._rng.integers(_NOISE_BANK))]
+            brighter, darker = self._noise[int(self._rng.integers(_NOISE_BANK))]
             dy, dx = self._rng.integers(0, _NOISE_MARGIN, 2)
-            frame = cv2.add(frame, field[dy:dy + cfg.height, dx:dx + cfg.width], dtype=cv2.CV_8U)
+            window = (slice(dy, dy + cfg.height), slice(dx, dx + cfg.width))
+            frame = cv2.subtract(cv2.add(frame, brighter[window]), darker[window])
         if cfg.jpeg_quality is not None:
             ok, data = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
             frame = cv2.imdecode(data, cv2.IMREAD_COLOR)
