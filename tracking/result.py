@@ -3,12 +3,25 @@
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 CSV_COLUMNS = ("t", "x", "y", "confidence", "sigma_x", "lost")
+FRAME_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "t_s": {"type": "number", "description": "time from the first sync pulse [s]"},
+        "x_mm": {"type": ["number", "null"], "description": "displacement along the coil axis [mm]"},
+        "y_mm": {"type": ["number", "null"], "description": "position across the axis [mm]"},
+        "sigma_x_mm": {"type": ["number", "null"], "description": "standard uncertainty of x_mm [mm]"},
+        "confidence": {"type": "number", "description": "normalised correlation of the match (0..1)"},
+        "lost": {"type": "boolean", "description": "no trusted position in this frame"},
+    },
+    "required": ["t_s", "x_mm", "y_mm", "sigma_x_mm", "confidence", "lost"],
+}
 
 
 def _fmt(value: float) -> str:
@@ -99,6 +112,37 @@ class TrackResult:
             out.writerow(CSV_COLUMNS)
             for t, x, y, c, s, lost in zip(self.t_s, self.x_mm, self.y_mm, self.confidence, self.sigma_x_mm, self.lost):
                 out.writerow([f"{t:.6f}", _fmt(x), _fmt(y), f"{c:.4f}", _fmt(s), int(lost)])
+        return path
+
+    def frame_records(self):
+        """One JSON-ready dict per frame: t_s, x_mm, y_mm, sigma_x_mm, confidence, lost
+        (positions None when lost) — what a recorder publishes on ``/tracking/capsule``."""
+        for t, x, y, s, c, lost in zip(self.t_s, self.x_mm, self.y_mm, self.sigma_x_mm, self.confidence, self.lost):
+            yield {
+                "t_s": float(t),
+                "x_mm": float(x) if np.isfinite(x) else None,
+                "y_mm": float(y) if np.isfinite(y) else None,
+                "sigma_x_mm": float(s) if np.isfinite(s) else None,
+                "confidence": float(c),
+                "lost": bool(lost),
+            }
+
+    def to_mcap(self, path: str | Path, topic: str = "/tracking/capsule", start_time_ns: int = 0) -> Path:
+        """Write the per-frame records as JSON messages (jsonschema) to an MCAP file;
+        log times are ``start_time_ns`` plus the frame times on the video clock."""
+        from mcap.writer import Writer
+
+        path = Path(path)
+        with path.open("wb") as fh:
+            writer = Writer(fh)
+            writer.start(profile="", library="capsule-rig tracking")
+            schema = writer.register_schema(name="capsule_rig.TrackedCapsule", encoding="jsonschema",
+                                            data=json.dumps(FRAME_SCHEMA).encode())
+            channel = writer.register_channel(topic=topic, message_encoding="json", schema_id=schema)
+            for record, t in zip(self.frame_records(), self.frame_time_s):
+                stamp = start_time_ns + int(round(float(t) * 1e9))
+                writer.add_message(channel, log_time=stamp, data=json.dumps(record).encode(), publish_time=stamp)
+            writer.finish()
         return path
 
     def plot(self, path: str | Path) -> Path:

@@ -186,5 +186,5 @@ class StaticScene:
         if lit_fraction <= 0.0:
             mixed = base * (1 - off_core) + off_core * _LED_OFF_BGR
         else:
-            mixed = base * (1 - core) + core * colour + core * (1 - core) * lit_fraction * 0.5
+            mixed = base * (1 - core) + core * colour
         plane_u8[window] = np.round(np.clip(mixed, 0.0, 1.0) * 255.0).astype(np.uint8)

@@ -112,3 +112,18 @@ def test_frame_count_checked_against_the_container(films_dir, tmp_path):
     assert 20 < r.frames < 60
     assert any("container says 60 frames" in w for w in r.warnings)
     assert r.fps == pytest.approx(60.0)
+
+
+def test_mcap_export_reads_back(tmp_path):
+    from mcap.reader import make_reader
+    import json
+
+    cam = SyntheticCamera(CameraConfig(**SMALL))
+    t, x = ramp(4e-3, 0.0)
+    r = track_video(cam.frames(Trajectory(t, x), duration_s=0.3), mm_per_px=0.2, axis_deg=0.0, sync=False)
+    path = r.to_mcap(tmp_path / "track.mcap")
+    with path.open("rb") as fh:
+        messages = [(ch.topic, json.loads(msg.data)) for _, ch, msg in make_reader(fh).iter_messages()]
+    assert len(messages) == r.frames and {topic for topic, _ in messages} == {"/tracking/capsule"}
+    assert messages[-1][1]["x_mm"] == pytest.approx(r.x_mm[-1])
+    assert messages[0][1]["lost"] is False
