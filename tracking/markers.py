@@ -117,8 +117,9 @@ def similarity_fit(markers: dict[int, np.ndarray], marker_mm: float) -> MarkerFi
     spread = float(sides.std(ddof=1)) if sides.size > 1 else float(sides.mean()) * 0.01
     rel = spread / float(sides.mean()) / np.sqrt(sides.size)
     ideal = _square(marker_mm)
-    misfit = [np.linalg.norm(_procrustes(_apply(h, c), ideal)[1], axis=1) for c in markers.values()]
-    residual = float(np.sqrt(np.mean(np.concatenate(misfit) ** 2))) * px_per_mm
+    stacked = np.stack(list(markers.values()))
+    misfit = _procrustes(_apply(h, stacked.reshape(-1, 2)).reshape(stacked.shape), ideal)[1]
+    residual = float(np.sqrt(np.mean(np.sum(misfit**2, axis=-1)))) * px_per_mm
     return MarkerFit(h, rel, residual, False, tuple(sorted(markers)))
 
 
@@ -131,14 +132,15 @@ def _apply(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return cv2.perspectiveTransform(pts.reshape(-1, 1, 2), h).reshape(-1, 2)
 
 
-def _procrustes(points: np.ndarray, ideal: np.ndarray) -> tuple[float, np.ndarray]:
-    """Best rotation of ``ideal`` onto ``points`` (same scale); angle and residuals."""
-    p = points - points.mean(axis=0)
-    cross = np.sum(ideal[:, 0] * p[:, 1] - ideal[:, 1] * p[:, 0])
-    dot = np.sum(ideal * p)
-    theta = float(np.arctan2(cross, dot))
-    c, s = np.cos(theta), np.sin(theta)
-    fitted = ideal @ np.array([[c, s], [-s, c]])
+def _procrustes(points: np.ndarray, ideal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Best rotation of ``ideal`` (4, 2) onto each of ``points`` (..., 4, 2), same scale:
+    angles (...) and residuals (..., 4, 2)."""
+    p = points - points.mean(axis=-2, keepdims=True)
+    cross = np.sum(ideal[:, 0] * p[..., 1] - ideal[:, 1] * p[..., 0], axis=-1)
+    dot = np.sum(ideal * p, axis=(-2, -1))
+    theta = np.arctan2(cross, dot)
+    c, s = np.cos(theta)[..., None], np.sin(theta)[..., None]
+    fitted = np.stack([ideal[:, 0] * c - ideal[:, 1] * s, ideal[:, 0] * s + ideal[:, 1] * c], axis=-1)
     return theta, p - fitted
 
 
@@ -153,10 +155,11 @@ def perspective_fit(markers: dict[int, np.ndarray], marker_mm: float) -> MarkerF
         raise TrackingError(f"perspective correction needs at least 4 markers, found {len(markers)}")
     ideal = _square(marker_mm)
     ids = sorted(markers)
-    corners = [markers[i] for i in ids]
+    corners = np.stack([markers[i] for i in ids])
+    flat = corners.reshape(-1, 2)
     h0 = cv2.getPerspectiveTransform(corners[0].astype(np.float32), ideal.astype(np.float32))
     scale = np.sqrt(abs(np.linalg.det(h0[:2, :2])))
-    center = np.mean(np.concatenate(corners), axis=0)
+    center = flat.mean(axis=0)
     norm = np.array([[1 / 100.0, 0, -center[0] / 100.0], [0, 1 / 100.0, -center[1] / 100.0], [0, 0, 1]])
     g0 = h0 @ np.linalg.inv(norm)
     g0 = g0 / g0[2, 2]
@@ -164,11 +167,11 @@ def perspective_fit(markers: dict[int, np.ndarray], marker_mm: float) -> MarkerF
     def residuals(p: np.ndarray) -> np.ndarray:
         g = np.append(p, 1.0).reshape(3, 3)
         h = g @ norm
-        return np.concatenate([_procrustes(_apply(h, c), ideal)[1].ravel() for c in corners])
+        return _procrustes(_apply(h, flat).reshape(corners.shape), ideal)[1].ravel()
 
     sol = least_squares(residuals, g0.ravel()[:8], method="lm", x_scale="jac")
     h = np.append(sol.x, 1.0).reshape(3, 3) @ norm
-    angles = [_procrustes(_apply(h, c), ideal)[0] for c in corners]
+    angles = _procrustes(_apply(h, flat).reshape(corners.shape), ideal)[0]
     angle = float(np.arctan2(np.mean(np.sin(angles)), np.mean(np.cos(angles))))
     ca, sa = np.cos(angle), np.sin(angle)
     h = np.array([[ca, sa, 0.0], [-sa, ca, 0.0], [0.0, 0.0, 1.0]]) @ h

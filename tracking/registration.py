@@ -85,17 +85,23 @@ class _Level:
         return (sampled - d) / gain - self.values
 
     def iterate(self, image: np.ndarray, x: float, y: float, max_iter: int) -> tuple[float, float, np.ndarray, bool]:
+        """Gauss–Newton steps from (x, y) until a step is below ``_STOP_PX``.
+
+        Returns the position, the values sampled at the last evaluated position (at
+        most ``_STOP_PX`` from the returned one, close enough for confidence and
+        residual), and whether it converged."""
         step = np.zeros(2)
+        sampled = self.sample(image, x, y)
         for _ in range(max_iter):
-            sampled = self.sample(image, x, y)
             residual = self.residual(sampled)
             if residual is None:
                 return x, y, sampled, False
             step = self.hessian_inv @ (self.jac.T @ residual)
             x, y = x - step[0], y - step[1]
             if abs(step[0]) < _STOP_PX and abs(step[1]) < _STOP_PX:
-                return x, y, self.sample(image, x, y), True
-        return x, y, self.sample(image, x, y), bool(np.hypot(*step) < 0.05)
+                return x, y, sampled, True
+            sampled = self.sample(image, x, y)
+        return x, y, sampled, bool(np.hypot(*step) < 0.05)
 
 
 class TemplateTracker:
