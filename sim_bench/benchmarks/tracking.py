@@ -41,7 +41,7 @@ def _track(path: Path) -> tuple[int, float, float]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim_bench.benchmarks tracking", description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=6.0, help="clip length [s] (default 6)")
-    parser.add_argument("--repeats", type=int, default=3, help="timing repeats, best kept (default 3)")
+    parser.add_argument("--repeats", type=int, default=5, help="timing repeats, best kept (default 5)")
     parser.add_argument("--codecs", default="MJPG,MP4V", help="comma-separated FourCCs (default MJPG,MP4V)")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
