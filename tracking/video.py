@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import queue
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -10,6 +12,8 @@ import cv2
 import numpy as np
 
 from .errors import TrackingError
+
+_PREFETCH = 8
 
 
 @dataclass
@@ -48,23 +52,46 @@ class VideoFile:
         self.info = VideoInfo(str(self.path), fps, count if count > 0 else None,
                               int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
 
-    def __iter__(self) -> Iterator[tuple[np.ndarray, float]]:
-        cap, fps = self._cap, self.info.fps
-        k = 0
-        worst = 0.0
+    def _decode(self, out: queue.Queue, stop: threading.Event) -> None:
+        """Reader thread: (frame, container time) pairs into ``out``, then None."""
+        cap = self._cap
         try:
-            while True:
+            while not stop.is_set():
                 ok, frame = cap.read()
                 if not ok:
                     break
-                t = k / fps
                 pos = cap.get(cv2.CAP_PROP_POS_MSEC) / 1e3
+                while not stop.is_set():
+                    try:
+                        out.put((frame, pos), timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+        finally:
+            cap.release()
+            out.put(None)
+
+    def __iter__(self) -> Iterator[tuple[np.ndarray, float]]:
+        """Frames in order with timestamps ``k / fps``; decoding runs ahead in a thread
+        (OpenCV releases the GIL), so decoding and tracking overlap."""
+        fps = self.info.fps
+        frames: queue.Queue = queue.Queue(maxsize=_PREFETCH)
+        stop = threading.Event()
+        reader = threading.Thread(target=self._decode, args=(frames, stop), daemon=True)
+        reader.start()
+        k = 0
+        worst = 0.0
+        try:
+            while (item := frames.get()) is not None:
+                frame, pos = item
+                t = k / fps
                 if k > 0 and pos > 0:
                     worst = max(worst, abs(pos - t))
                 yield frame, t
                 k += 1
         finally:
-            cap.release()
+            stop.set()
+            reader.join()
         if k == 0:
             raise TrackingError(f"video {self.info.source!r} contains no decodable frame")
         if self.info.frame_count is not None and self.info.frame_count != k:
