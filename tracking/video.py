@@ -52,24 +52,28 @@ class VideoFile:
         self.info = VideoInfo(str(self.path), fps, count if count > 0 else None,
                               int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
 
+    @staticmethod
+    def _put(out: queue.Queue, item, stop: threading.Event) -> bool:
+        while not stop.is_set():
+            try:
+                out.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
     def _decode(self, out: queue.Queue, stop: threading.Event) -> None:
-        """Reader thread: (frame, container time) pairs into ``out``, then None."""
+        """Reader thread: (frame, container time) pairs into ``out``, then None; quits
+        as soon as ``stop`` is set (the consumer went away)."""
         cap = self._cap
         try:
             while not stop.is_set():
                 ok, frame = cap.read()
-                if not ok:
+                if not ok or not self._put(out, (frame, cap.get(cv2.CAP_PROP_POS_MSEC) / 1e3), stop):
                     break
-                pos = cap.get(cv2.CAP_PROP_POS_MSEC) / 1e3
-                while not stop.is_set():
-                    try:
-                        out.put((frame, pos), timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
         finally:
             cap.release()
-            out.put(None)
+            self._put(out, None, stop)
 
     def __iter__(self) -> Iterator[tuple[np.ndarray, float]]:
         """Frames in order with timestamps ``k / fps``; decoding runs ahead in a thread

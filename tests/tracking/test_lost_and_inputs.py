@@ -127,3 +127,15 @@ def test_mcap_export_reads_back(tmp_path):
     assert len(messages) == r.frames and {topic for topic, _ in messages} == {"/tracking/capsule"}
     assert messages[-1][1]["x_mm"] == pytest.approx(r.x_mm[-1])
     assert messages[0][1]["lost"] is False
+
+
+def test_reading_can_stop_early(films_dir):
+    from tracking.video import VideoFile
+
+    t, x = ramp(5e-3, 0.0)
+    f = film(films_dir, "early_stop", CameraConfig(**SMALL), t, x, 0.0, 0.5)
+    video = VideoFile(f.path)
+    frames = iter(video)
+    first = [next(frames) for _ in range(3)]
+    frames.close()
+    assert [round(ts * 60) for _, ts in first] == [0, 1, 2]
