@@ -11,6 +11,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "rig.cli.sim",
     "rig.cli.sim_data",
     "rig.cli.track",
+    "rig.cli.run",
     "rig.cli.calibrate",
 )
 
