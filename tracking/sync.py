@@ -6,7 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_STRIDE = 16
+# Sampling grid of the LED search [px]: rows cost memory traffic, columns within a row
+# are nearly free, so the grid is denser across; an LED spot of >= 15 px is seen.
+_ROW_STRIDE = 12
+_COL_STRIDE = 6
 _MIN_STEP = 60.0
 _SEARCH_FRAMES = 36000
 
@@ -40,13 +43,15 @@ class LedRecorder:
             x, y, w, h = self.roi
             self.samples.append(np.array([frame[y:y + h, x:x + w].mean()], np.float32))
         else:
-            self.samples.append(frame[_STRIDE // 2::_STRIDE, _STRIDE // 2::_STRIDE, 1].copy())
+            self.samples.append(frame[_ROW_STRIDE // 2::_ROW_STRIDE, _COL_STRIDE // 2::_COL_STRIDE, 1].copy())
 
     def first_pulse(self, times_s: np.ndarray, exposure_s: float, capsule_boxes_px: list[tuple[float, float, float, float]]) -> SyncEvent | None:
         """Time the LED first lit, or None when no LED lights up in the recording.
 
         A frame integrates the LED over its exposure centred on its timestamp, so the
-        fraction of the step reached in the first lit frame places the onset inside it.
+        fraction of the step reached in the first lit frame places the onset inside it;
+        an onset that fell between two exposures (short shutter) is put midway between
+        the last dark and the first lit exposure.
         """
         if len(self.samples) < 3:
             return None
@@ -70,6 +75,9 @@ class LedRecorder:
         fraction = np.clip((signal - off) / (on - off), 0.0, 1.0)
         j = k - 1 if k > 0 and fraction[k - 1] > 0.05 else k
         t_on = times_s[j] + exposure_s / 2.0 - float(fraction[j]) * exposure_s
+        if fraction[j] > 0.95 and j > 0:
+            dark_end = times_s[j - 1] + exposure_s / 2.0
+            t_on = 0.5 * (dark_end + t_on) if dark_end < t_on else t_on
         return SyncEvent(float(t_on), int(j), (float(where[0]), float(where[1])))
 
     def _led_signal(self, stack: np.ndarray, boxes) -> tuple[np.ndarray | None, tuple[float, float]]:
@@ -77,15 +85,16 @@ class LedRecorder:
         base = np.median(stack[: max(2, min(5, n // 4))], axis=0)
         rise = stack.max(axis=0) - base
         for x, y, w, h in boxes:
-            c0, c1 = int((x - _STRIDE) // _STRIDE), int((x + w + _STRIDE) // _STRIDE) + 1
-            r0, r1 = int((y - _STRIDE) // _STRIDE), int((y + h + _STRIDE) // _STRIDE) + 1
+            c0, c1 = int((x - _COL_STRIDE) // _COL_STRIDE), int((x + w + _COL_STRIDE) // _COL_STRIDE) + 1
+            r0, r1 = int((y - _ROW_STRIDE) // _ROW_STRIDE), int((y + h + _ROW_STRIDE) // _ROW_STRIDE) + 1
             rise[max(r0, 0):max(r1, 0), max(c0, 0):max(c1, 0)] = 0
         if rise.max() < _MIN_STEP:
             return None, (0.0, 0.0)
         r, c = np.unravel_index(int(np.argmax(rise)), rise.shape)
         patch = np.zeros_like(rise, dtype=bool)
-        patch[max(r - 3, 0):r + 4, max(c - 3, 0):c + 4] = True
+        patch[max(r - 3, 0):r + 4, max(c - 6, 0):c + 7] = True
         cells = patch & (rise > 0.5 * rise[r, c])
         signal = stack[:, cells].mean(axis=1)
         rows, cols = np.nonzero(cells)
-        return signal, (float(cols.mean() * _STRIDE + _STRIDE // 2), float(rows.mean() * _STRIDE + _STRIDE // 2))
+        return signal, (float(cols.mean() * _COL_STRIDE + _COL_STRIDE // 2),
+                        float(rows.mean() * _ROW_STRIDE + _ROW_STRIDE // 2))

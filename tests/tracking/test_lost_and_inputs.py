@@ -139,3 +139,13 @@ def test_reading_can_stop_early(films_dir):
     first = [next(frames) for _ in range(3)]
     frames.close()
     assert [round(ts * 60) for _, ts in first] == [0, 1, 2]
+
+
+def test_sync_onset_between_short_exposures_is_bracketed():
+    cfg = CameraConfig(width=640, height=360, fps=30.0, px_per_mm=3.0, marker_mm=12.0, exposure_s=0.004, noise_sigma=2.0)
+    cam = SyntheticCamera(cfg)
+    trajectory = Trajectory.from_functions(lambda t: 5e-3 * np.clip(t - 0.5, 0, None), lambda t: t >= 0.5123)
+    r = track_video(list(cam.frames(trajectory, duration_s=1.2)), marker_mm=12.0, exposure_s=0.004)
+    dark_end, lit_start = 0.5 + 0.002, 16 / 30 - 0.002
+    assert dark_end < r.sync_time_s < lit_start
+    assert r.sync_time_s == pytest.approx((dark_end + lit_start) / 2)
