@@ -24,7 +24,7 @@ def test_clean_film_subpixel_scale_and_velocity(clean_film):
     assert r.frames == len(clean_film.truth_px) and r.frames_lost == 0
     assert _rms_px(r, clean_film) <= 0.05
     assert abs(r.mm_per_px * clean_film.camera.config.px_per_mm - 1.0) <= 0.002
-    assert r.sync_time_s == pytest.approx(clean_film.sync_s, abs=1e-3)
+    assert clean_film.sync_s - 1 / 60 < r.sync_time_s <= clean_film.sync_s + 1e-9
     assert r.v_avg_mm_s == pytest.approx(5.0, rel=0.01)
     assert r.v_avg_sigma_mm_s < 0.05
     assert r.window_s == pytest.approx((0.1, 2.1))

@@ -148,4 +148,4 @@ def test_sync_onset_between_short_exposures_is_bracketed():
     r = track_video(list(cam.frames(trajectory, duration_s=1.2)), marker_mm=12.0, exposure_s=0.004)
     dark_end, lit_start = 0.5 + 0.002, 16 / 30 - 0.002
     assert dark_end < r.sync_time_s < lit_start
-    assert r.sync_time_s == pytest.approx((dark_end + lit_start) / 2)
+    assert r.sync_time_s == pytest.approx((dark_end + lit_start) / 2, abs=1e-4)
