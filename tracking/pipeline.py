@@ -7,6 +7,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from .calibrate import board_homography
 from .detect import CapsuleOutline, find_capsule
 from .errors import TrackingError
 from .geometry import PlaneGeometry
@@ -18,6 +19,10 @@ from .sync import LedRecorder
 from .video import frame_source
 
 METHOD = "inverse-compositional Lucas-Kanade (translation, affine lighting), coarse-to-fine, NCC re-acquisition"
+# Floor of the per-frame position uncertainty: systematic errors the residual does not
+# see (interpolation, light changing over the capsule as it moves), RMS measured on
+# rendered films of known truth.
+_SYSTEMATIC_PX = 0.03
 _SPIKE_K = 8.0
 _SPIKE_FLOOR_PX = 2.0
 
@@ -61,6 +66,24 @@ def build_geometry(markers: dict[int, np.ndarray], marker_mm: float, mm_per_px: 
     angle = axis_deg if axis_deg is not None else _marker_axis_deg(flat)
     return PlaneGeometry.similarity(mm, angle, fit.scale_rel_sigma, camera_matrix, dist_coeffs,
                                     source=f"{len(flat)} markers")
+
+
+def _target_geometry(gray: np.ndarray, target, axis_deg: float | None, camera_matrix, dist_coeffs) -> PlaneGeometry:
+    """Homography from a chessboard on the bench; its corner order is ambiguous, so the
+    forward direction is the board's column direction closest to ``axis_deg`` (image +x
+    by default)."""
+    try:
+        cols, rows, square_mm = target
+    except (TypeError, ValueError):
+        raise TrackingError(f"target={target!r} must be (cols, rows, square_mm)") from None
+    probe = PlaneGeometry(np.eye(3), 0.0, camera_matrix, dist_coeffs)
+    h, rms_mm = board_homography(gray, (int(cols), int(rows)), float(square_mm), probe.undistort)
+    ends = cv2.perspectiveTransform(np.array([[[0.0, 0.0]], [[1.0, 0.0]]]), np.linalg.inv(h)).reshape(2, 2)
+    a = np.deg2rad(axis_deg or 0.0)
+    if np.dot(ends[1] - ends[0], [np.cos(a), -np.sin(a)]) < 0:
+        h = np.diag([-1.0, -1.0, 1.0]) @ h
+    rel = rms_mm / (float(square_mm) * np.sqrt(int(cols) * int(rows)))
+    return PlaneGeometry(h, rel, camera_matrix, dist_coeffs, source=f"{int(cols)}x{int(rows)} chessboard")
 
 
 def _template(first: np.ndarray, outline: CapsuleOutline | None, roi) -> tuple[TemplateTracker, tuple[int, int, int, int]]:
@@ -118,6 +141,7 @@ def track_video(
     perspective: bool = True,
     camera_matrix=None,
     dist_coeffs=None,
+    target: tuple[int, int, float] | None = None,
     roi: tuple[int, int, int, int] | None = None,
     window: tuple[float, float] | None = None,
     sync: bool = True,
@@ -142,7 +166,13 @@ def track_video(
     a frame's exposure, default ``1/fps``, is centred on its timestamp), else the first
     frame. A frame whose match has normalised correlation below ``min_confidence``, or
     whose position is an isolated spike, is reported lost rather than guessed.
+    ``max_step_px`` widens the per-frame search for fast capsules (default: 12 px
+    beyond the predicted step). ``velocity_method`` (``savgol`` or ``central``) and
+    ``velocity_window_frames`` choose the per-frame velocity estimator; v_avg itself
+    uses positions only. ``fps`` overrides the container's frame rate (for iterators
+    it defaults to the median timestamp step).
     ``progress(frames_done, frames_total_or_None)`` is called as frames are read.
+    Raises :class:`TrackingError` with the reason for unusable input.
     """
     if not 0.0 < min_confidence < 1.0:
         raise TrackingError(f"min_confidence={min_confidence} must be in (0, 1)")
@@ -157,9 +187,13 @@ def track_video(
         raise TrackingError("the video has no frames") from None
     if first is None or first.ndim != 3 or first.shape[2] != 3:
         raise TrackingError("frames must be BGR images of shape (h, w, 3)")
-    markers = detect_markers(cv2.cvtColor(first, cv2.COLOR_BGR2GRAY), dictionary)
-    geometry = build_geometry(markers, marker_mm, mm_per_px, known_length, axis_deg, perspective,
-                              camera_matrix, dist_coeffs, dictionary)
+    first_gray = cv2.cvtColor(first, cv2.COLOR_BGR2GRAY)
+    markers = detect_markers(first_gray, dictionary)
+    if target is not None:
+        geometry = _target_geometry(first_gray, target, axis_deg, camera_matrix, dist_coeffs)
+    else:
+        geometry = build_geometry(markers, marker_mm, mm_per_px, known_length, axis_deg, perspective,
+                                  camera_matrix, dist_coeffs, dictionary)
     outline = find_capsule(first, list(markers.values())) if roi is None else _outline_in(first, markers, roi)
     tracker, box = _template(first, outline, roi)
     follower = _Follower(tracker, np.array([box[0] + tracker.ref[0], box[1] + tracker.ref[1]]), min_confidence,
@@ -238,7 +272,8 @@ def _finish(times, xs, ys, sx, sy, conf, geometry: PlaneGeometry, start, leds, b
     origin = geometry.to_mm(start[None, :])[0]
     x_mm, y_mm = bench[:, 0] - origin[0], bench[:, 1] - origin[1]
     sigma_lk = geometry.axis_sigma_mm(np.stack([xs, ys], axis=1), np.stack([sx, sy], axis=1))
-    sigma_x = np.hypot(sigma_lk, _scatter_sigma(x_mm))
+    systematic = _SYSTEMATIC_PX * geometry.mm_per_px_at(start)
+    sigma_x = np.sqrt(sigma_lk**2 + _scatter_sigma(x_mm) ** 2 + systematic**2)
     sigma_x[0] = 0.0
     exposure = exposure_s if exposure_s is not None else 1.0 / frame_rate
     sync_time = None

@@ -18,9 +18,6 @@ _TUBE_BGR = np.array([0.07, 0.07, 0.08], np.float32)
 _TABLE_BGR = np.array([0.16, 0.15, 0.15], np.float32)
 _CARD_BGR = np.array([0.93, 0.93, 0.92], np.float32)
 _INK_BGR = np.array([0.05, 0.05, 0.05], np.float32)
-_SHELL_BGR = np.array([0.88, 0.90, 0.91], np.float32)
-_BAND_BGR = np.array([0.30, 0.32, 0.36], np.float32)
-_DOME_BGR = np.array([0.80, 0.74, 0.62], np.float32)
 _LED_OFF_BGR = np.array([0.10, 0.10, 0.22], np.float32)
 _LED_ON_BGR = np.array([0.75, 0.90, 1.00], np.float32)
 _SUPERSAMPLE = 8
@@ -189,5 +186,5 @@ class StaticScene:
         if lit_fraction <= 0.0:
             mixed = base * (1 - off_core) + off_core * _LED_OFF_BGR
         else:
-            mixed = base * (1 - core) + core * colour + core * (1 - core) * lit_fraction * 0.5
+            mixed = base * (1 - core) + core * colour
         plane_u8[window] = np.round(np.clip(mixed, 0.0, 1.0) * 255.0).astype(np.uint8)
