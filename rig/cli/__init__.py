@@ -8,6 +8,7 @@ import sys
 
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "rig.cli.model",
+    "rig.cli.model_continuation",
     "rig.cli.sim",
     "rig.cli.sim_data",
     "rig.cli.track",

@@ -58,11 +58,12 @@ def check_excitation(name: str, values: np.ndarray) -> None:
             raise ArgumentError(f"--force-mN: {v:g} must be >= 0 mN")
 
 
-def excitation_values(args, allow_range: bool) -> dict[str, np.ndarray]:
-    """Validated period_ms, duty, force_mN arrays from the arguments."""
+def excitation_values(args, ranges: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Validated period_ms, duty, force_mN arrays from the arguments; only those named
+    in ``ranges`` may be a start:stop:step range."""
     values = {}
     for option, attr in (("--period-ms", "period_ms"), ("--duty", "duty"), ("--force-mN", "force_mN")):
-        arr = parse_values(getattr(args, attr), option, allow_range)
+        arr = parse_values(getattr(args, attr), option, allow_range=attr in ranges)
         check_excitation(option, arr)
         values[attr] = arr
     return values
@@ -130,7 +131,7 @@ def run_point(args, parser) -> int:
     from sim_bench.model import steady_state
     from sim_bench.params import Excitation
 
-    values = excitation_values(args, allow_range=False)
+    values = excitation_values(args, ranges=())
     params = load_params(args.params)
     period_ms, duty, force_mN = (float(values[k][0]) for k in ("period_ms", "duty", "force_mN"))
     state = steady_state(params, Excitation(period=period_ms * 1e-3, duty=duty, force=force_mN * 1e-3))
@@ -149,8 +150,7 @@ def run_point(args, parser) -> int:
     return 0
 
 
-SWEEP_COLUMNS = (
-    "branch",
+STATE_COLUMNS = (
     "period_ms",
     "duty",
     "force_mN",
@@ -160,10 +160,10 @@ SWEEP_COLUMNS = (
     "touches_k1",
     "touches_k2",
     "capsule_sticks",
-    "converged",
-    "xr_min_mm",
-    "xr_max_mm",
 )
+"""The columns every sweep and map row starts with (see ``_state_cells``)."""
+SWEEP_COLUMNS = ("branch", *STATE_COLUMNS, "converged", "xr_min_mm", "xr_max_mm")
+MAP_COLUMNS = (*STATE_COLUMNS, "impacting", "converged")
 # SI parameter name -> (user-edge name, factor from SI, axis label)
 USER_UNITS = {
     "period": ("period_ms", 1e3, "period T [ms]"),
@@ -180,6 +180,21 @@ def _write_csv(path: str, columns, rows) -> None:
             writer.writerow(_bool(v) if isinstance(v, (bool, np.bool_)) else v for v in row)
 
 
+def _state_cells(period_s: float, duty: float, force_N: float, table, index) -> tuple:
+    """The STATE_COLUMNS cells of point ``index`` of a solution ``table``, in user units."""
+    return (
+        repr(round(float(period_s) * 1e3, 12)),
+        repr(round(float(duty), 12)),
+        repr(round(float(force_N) * 1e3, 12)),
+        repr(float(table.velocity[index] * 1e3)),
+        repr(float(table.max_force[index] * 1e3)),
+        int(table.multiplicity[index]),
+        bool(table.touches_k1[index]),
+        bool(table.touches_k2[index]),
+        bool(table.capsule_sticks[index]),
+    )
+
+
 def sweep_rows(result):
     """CSV rows (SWEEP_COLUMNS order) of a sweep, per branch and point."""
     for branch, table in result.branches.items():
@@ -187,15 +202,7 @@ def sweep_rows(result):
             ex = result.excitation(i)
             yield (
                 branch,
-                repr(round(ex.period * 1e3, 12)),
-                repr(round(ex.duty, 12)),
-                repr(round(ex.force * 1e3, 12)),
-                repr(float(table.velocity[i] * 1e3)),
-                repr(float(table.max_force[i] * 1e3)),
-                int(table.multiplicity[i]),
-                bool(table.touches_k1[i]),
-                bool(table.touches_k2[i]),
-                bool(table.capsule_sticks[i]),
+                *_state_cells(ex.period, ex.duty, ex.force, table, i),
                 bool(table.converged[i]),
                 repr(float(table.xr_min[i] * 1e3)),
                 repr(float(table.xr_max[i] * 1e3)),
@@ -238,7 +245,7 @@ def run_sweep(args, parser) -> int:
     """``model sweep``: one swept excitation parameter, three branches."""
     from sim_bench.model import sweep
 
-    values = excitation_values(args, allow_range=True)
+    values = excitation_values(args, ranges=("period_ms", "duty", "force_mN"))
     ranged = [k for k, v in values.items() if v.size > 1 or ":" in getattr(args, k)]
     if len(ranged) != 1:
         raise ArgumentError(
@@ -274,36 +281,13 @@ def run_sweep(args, parser) -> int:
     return 0
 
 
-MAP_COLUMNS = (
-    "period_ms",
-    "duty",
-    "force_mN",
-    "velocity_mm_s",
-    "max_force_mN",
-    "period_multiplicity",
-    "touches_k1",
-    "touches_k2",
-    "capsule_sticks",
-    "impacting",
-    "converged",
-)
-
-
 def map_rows(result):
     """CSV rows (MAP_COLUMNS order), duty-major."""
     t = result.table
     for i, duty in enumerate(result.duties):
         for j, period in enumerate(result.periods):
             yield (
-                repr(round(period * 1e3, 12)),
-                repr(round(float(duty), 12)),
-                repr(round(result.force * 1e3, 12)),
-                repr(float(t.velocity[i, j] * 1e3)),
-                repr(float(t.max_force[i, j] * 1e3)),
-                int(t.multiplicity[i, j]),
-                bool(t.touches_k1[i, j]),
-                bool(t.touches_k2[i, j]),
-                bool(t.capsule_sticks[i, j]),
+                *_state_cells(period, duty, result.force, t, (i, j)),
                 bool(t.impacting[i, j]),
                 bool(t.converged[i, j]),
             )
@@ -356,12 +340,8 @@ def run_map(args, parser) -> int:
     """``model map``: steady states over a (period, duty) grid."""
     from sim_bench.model import map as model_map
 
-    periods = parse_values(args.period_ms, "--period-ms")
-    check_excitation("--period-ms", periods)
-    duties = parse_values(args.duty, "--duty")
-    check_excitation("--duty", duties)
-    force = parse_values(args.force_mN, "--force-mN", allow_range=False)
-    check_excitation("--force-mN", force)
+    values = excitation_values(args, ranges=("period_ms", "duty"))
+    periods, duties, force = values["period_ms"], values["duty"], values["force_mN"]
     workers = None
     if args.workers is not None:
         if not args.workers.isdigit() or int(args.workers) < 1:

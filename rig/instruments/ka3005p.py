@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from rig.instruments.errors import GarbledReply, InstrumentError
 from rig.instruments.properties import Instrument, control, measurement
+from rig.instruments.safety import switch_off_on_error
 from rig.instruments.transport import SerialTransport
 
 BAUDRATE = 9600
@@ -34,10 +35,6 @@ def _decimal(pattern: str):
     return parse
 
 
-def _status_output(reply: str) -> bool:
-    return bool(ord(reply) & STATUS_OUTPUT)
-
-
 @dataclass(frozen=True)
 class SupplyStatus:
     """Decoded ``STATUS?`` byte: output on, constant-voltage (else constant-current) mode."""
@@ -45,6 +42,16 @@ class SupplyStatus:
     output_on: bool
     constant_voltage: bool
     raw: int
+
+    @classmethod
+    def decode(cls, reply: str) -> "SupplyStatus":
+        """The status of a one-character ``STATUS?`` reply."""
+        raw = ord(reply)
+        return cls(output_on=bool(raw & STATUS_OUTPUT), constant_voltage=bool(raw & STATUS_CV), raw=raw)
+
+
+def _status_output(reply: str) -> bool:
+    return SupplyStatus.decode(reply).output_on
 
 
 class Ka3005pSupply(Instrument):
@@ -69,9 +76,10 @@ class Ka3005pSupply(Instrument):
         self.timeout_s = timeout_s
         self._closed = False
         try:
-            self.identity = self.identify()
             if switch_off_on_connect:
-                self.output_enabled = False
+                self.identity = self._safely(self._identify_and_switch_off)
+            else:
+                self.identity = self.identify()
         except BaseException:
             self.transport.close()
             raise
@@ -102,6 +110,11 @@ class Ka3005pSupply(Instrument):
         except UnicodeDecodeError as error:
             raise GarbledReply(f"{self.name}: reply {reply!r} to {command!r} is not ASCII") from error
 
+    def _identify_and_switch_off(self) -> str:
+        identity = self.identify()
+        self.output_enabled = False
+        return identity
+
     def identify(self) -> str:
         """The ``*IDN?`` string (variable length, ended by silence)."""
         self.write("*IDN?")
@@ -114,13 +127,7 @@ class Ka3005pSupply(Instrument):
     # -- operations ---------------------------------------------------------------------
 
     def _safely(self, action, *args):
-        try:
-            return action(*args)
-        except ValueError:
-            raise
-        except BaseException:
-            self._switch_off_quietly()
-            raise
+        return switch_off_on_error(self._switch_off_quietly, action, *args)
 
     def _switch_off_quietly(self) -> None:
         """Switch the output off, verified if the supply answers; never raises."""
@@ -149,8 +156,7 @@ class Ka3005pSupply(Instrument):
         self._safely(setattr, self, "output_enabled", False)
 
     def status(self) -> SupplyStatus:
-        raw = ord(self._safely(self.ask, "STATUS?"))
-        return SupplyStatus(output_on=bool(raw & STATUS_OUTPUT), constant_voltage=bool(raw & STATUS_CV), raw=raw)
+        return SupplyStatus.decode(self._safely(self.ask, "STATUS?"))
 
     def measure(self) -> tuple[float, float]:
         """Measured (voltage [V], current [A])."""

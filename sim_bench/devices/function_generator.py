@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 
 from sim_bench.devices.pty_port import PtyPort
+from sim_bench.devices.served_device import ServedDevice
 
 IDENTITIES = {
     "keysight-33500b": "Keysight Technologies,33522B,MY52300000,4.00-1.19-2.00-58-00",
@@ -75,7 +76,7 @@ def _number(text: str) -> float:
     return value
 
 
-class SimulatedFunctionGenerator:
+class SimulatedFunctionGenerator(ServedDevice):
     """A function generator of ``dialect``; use as a context manager or call ``close()``."""
 
     def __init__(self, dialect: str = "keysight-33500b"):
@@ -87,29 +88,14 @@ class SimulatedFunctionGenerator:
         self._errors: list[str] = []
         self._runs: list[dict] = []
         self._lock = threading.RLock()
-        self._closing = threading.Event()
         self._server = socket.create_server(("127.0.0.1", 0))
         self._server.settimeout(0.1)
         self.url = f"socket://127.0.0.1:{self._server.getsockname()[1]}"
         self.port = PtyPort()
         self.path = self.port.path
-        self._threads = [threading.Thread(target=self._serve_socket, name="sim-fgen-socket", daemon=True),
-                         threading.Thread(target=self._serve_pty, name="sim-fgen-pty", daemon=True)]
-        for thread in self._threads:
-            thread.start()
+        self._serve(("sim-fgen-socket", self._serve_socket), ("sim-fgen-pty", self._serve_pty))
 
-    def __enter__(self) -> "SimulatedFunctionGenerator":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def close(self) -> None:
-        if self._closing.is_set():
-            return
-        self._closing.set()
-        for thread in self._threads:
-            thread.join(timeout=5)
+    def _release(self) -> None:
         self._server.close()
         self.port.close()
 
@@ -159,27 +145,26 @@ class SimulatedFunctionGenerator:
                         break
                     if not data:
                         break
-                    buffer += data
-                    *lines, buffer = buffer.split(b"\n")
-                    for line in lines:
-                        reply = self._handle(line)
-                        if reply is not None:
-                            try:
-                                client.sendall(reply)
-                            except OSError:
-                                break
+                    replies, buffer = self._answer(buffer + data)
+                    try:
+                        client.sendall(b"".join(replies))
+                    except OSError:
+                        break
 
     def _serve_pty(self) -> None:
         buffer = b""
         while not self._closing.is_set():
             if not self.port.wait_readable(0.1):
                 continue
-            buffer += self.port.read()
-            *lines, buffer = buffer.split(b"\n")
-            for line in lines:
-                reply = self._handle(line)
-                if reply is not None:
-                    self.port.write(reply)
+            replies, buffer = self._answer(buffer + self.port.read())
+            for reply in replies:
+                self.port.write(reply)
+
+    def _answer(self, received: bytes) -> tuple[list[bytes], bytes]:
+        """Execute every complete line in ``received``: the replies, and the incomplete rest."""
+        *lines, rest = received.split(b"\n")
+        replies = [self._handle(line) for line in lines]
+        return [reply for reply in replies if reply is not None], rest
 
     def _handle(self, line: bytes) -> bytes | None:
         text = line.decode("ascii", "replace").strip()

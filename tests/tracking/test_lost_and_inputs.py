@@ -100,3 +100,52 @@ def test_camera_model_file_is_checked(tmp_path):
         load_camera_model(bad)
     with pytest.raises(TrackingError, match="does not exist"):
         load_camera_model(tmp_path / "none.json")
+
+
+def test_frame_count_checked_against_the_container(films_dir, tmp_path):
+    t, x = ramp(5e-3, 0.0)
+    f = film(films_dir, "to_truncate", CameraConfig(**SMALL), t, x, 0.0, 1.0)
+    data = f.path.read_bytes()
+    cut = tmp_path / "truncated.avi"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    r = track_video(cut, marker_mm=8.0)
+    assert 20 < r.frames < 60
+    assert any("container says 60 frames" in w for w in r.warnings)
+    assert r.fps == pytest.approx(60.0)
+
+
+def test_mcap_export_reads_back(tmp_path):
+    from mcap.reader import make_reader
+    import json
+
+    cam = SyntheticCamera(CameraConfig(**SMALL))
+    t, x = ramp(4e-3, 0.0)
+    r = track_video(cam.frames(Trajectory(t, x), duration_s=0.3), mm_per_px=0.2, axis_deg=0.0, sync=False)
+    path = r.to_mcap(tmp_path / "track.mcap")
+    with path.open("rb") as fh:
+        messages = [(ch.topic, json.loads(msg.data)) for _, ch, msg in make_reader(fh).iter_messages()]
+    assert len(messages) == r.frames and {topic for topic, _ in messages} == {"/tracking/capsule"}
+    assert messages[-1][1]["x_mm"] == pytest.approx(r.x_mm[-1])
+    assert messages[0][1]["lost"] is False
+
+
+def test_reading_can_stop_early(films_dir):
+    from tracking.video import VideoFile
+
+    t, x = ramp(5e-3, 0.0)
+    f = film(films_dir, "early_stop", CameraConfig(**SMALL), t, x, 0.0, 0.5)
+    video = VideoFile(f.path)
+    frames = iter(video)
+    first = [next(frames) for _ in range(3)]
+    frames.close()
+    assert [round(ts * 60) for _, ts in first] == [0, 1, 2]
+
+
+def test_sync_onset_between_short_exposures_is_bracketed():
+    cfg = CameraConfig(width=640, height=360, fps=30.0, px_per_mm=3.0, marker_mm=12.0, exposure_s=0.004, noise_sigma=2.0)
+    cam = SyntheticCamera(cfg)
+    trajectory = Trajectory.from_functions(lambda t: 5e-3 * np.clip(t - 0.5, 0, None), lambda t: t >= 0.5123)
+    r = track_video(list(cam.frames(trajectory, duration_s=1.2)), marker_mm=12.0, exposure_s=0.004)
+    dark_end, lit_start = 0.5 + 0.002, 16 / 30 - 0.002
+    assert dark_end < r.sync_time_s < lit_start
+    assert r.sync_time_s == pytest.approx((dark_end + lit_start) / 2, abs=1e-4)
