@@ -444,7 +444,7 @@ class CampaignEngine:
         if rig.before_trial is not None:
             rig.before_trial()
         retried(rig.supply.output_on)
-        self._readback(recorder, trial, drive.voltage, check=True)
+        self._readback(recorder, trial, drive.voltage, check_voltage=True)
         with self._lock:
             self._pwm_events = []
         rig.camera.start()
@@ -497,7 +497,10 @@ class CampaignEngine:
             started = [e.t_s for e in self._pwm_events if e.kind == "started"]
         return frames, (started[0] if started else t_start)
 
-    def _readback(self, recorder: CampaignRecorder, trial: TrialSpec, set_voltage: float, check: bool = False) -> None:
+    def _readback(self, recorder: CampaignRecorder, trial: TrialSpec, set_voltage: float, check_voltage: bool = False) -> None:
+        """Record the supply's measured output; a trial fails when the output is off (a driver
+        switches it off on any error, even one a retry then got past), or with
+        ``check_voltage`` when the voltage is not the one set."""
         supply = self.rig.supply
         volts, amps = retried(supply.measure)
         on = bool(retried(supply.status).output_on)
@@ -505,7 +508,8 @@ class CampaignEngine:
                    "set_voltage_V": set_voltage}
         recorder.write("/supply/readback", message)
         self._publish("supply_readback", **message)
-        if check and (not on or abs(volts - set_voltage) > READBACK_TOLERANCE_V + 0.02 * set_voltage):
+        self._check_emergency()
+        if not on or (check_voltage and abs(volts - set_voltage) > READBACK_TOLERANCE_V + 0.02 * set_voltage):
             raise TrialFailed(f"supply readback {volts:.3f} V, output {'on' if on else 'off'}; set {set_voltage:.3f} V, output on")
 
     def _pwm_message(self, trial: TrialSpec, event: str, period_ms=None, duty=None, cycles=None, reason=None) -> dict:

@@ -148,3 +148,15 @@ def test_kernels_are_compiled_before_anything_is_energised_and_no_trial_compiles
         assert all(k.targetoptions["nogil"] for k in kernels), "the serving threads must run while a kernel does"
         session.engine.warm_up()
         assert len(seen) == 1
+
+
+def test_a_lost_supply_reply_mid_trial_fails_the_trial_rather_than_record_an_unpowered_one(session):
+    session.engine.submit(plan("lost", [30, 40], duration_s=3.0))
+    board, supply = session.rig.twin["board"], session.rig.twin["supply"]
+    assert wait_for(lambda: board.output_runs() and board.output_runs()[-1].t_stop_s is None)
+    supply.faults.drop_replies = 1
+    assert session.engine.wait(30)
+    status = session.engine.status()
+    assert status.state == "failed" and status.trials_done == 1
+    assert status.results[0]["status"] == "failed" and "output off" in status.results[0]["message"]
+    assert coil_is_safe(session.rig)
