@@ -1,0 +1,58 @@
+"""The operator API's application factory."""
+
+from __future__ import annotations
+
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+
+from rig.api.auth import ApiToken
+from rig.api.errors import ErrorBody, install_error_handlers
+from rig.api.routers import console, events, health
+from rig.api.routers.console import STATIC_DIR
+from rig.api.service import RigService, software_version
+
+DESCRIPTION = """
+Drive the capsule bench (or its digital twin) over HTTP.
+
+* **Read-only** endpoints (`GET`) are open to clients on the loopback interface.
+* Endpoints that **move hardware or change state** need the rig's bearer token: press
+  *Authorize* and paste the token from `CAPSULE_RIG_TOKEN` or from the token file whose
+  path `capsule-rig serve` prints. `POST /rig/stop` (emergency stop) is always accepted
+  from loopback, with or without a token.
+* Units are in the names: `period_ms`, `force_mN`, `velocity_mm_s`, `voltage_V`.
+* Errors are JSON: `error` (a code), `message`, and for invalid input `errors`, each with
+  the `field`, the `value` given and the `allowed` range.
+"""
+
+ERROR_RESPONSES = {
+    401: {"model": ErrorBody, "description": "no bearer token"},
+    403: {"model": ErrorBody, "description": "wrong bearer token"},
+}
+
+
+def create_app(service: RigService, token: ApiToken) -> FastAPI:
+    """A FastAPI app over ``service``, guarded by ``token``; the service is closed on shutdown."""
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        try:
+            yield
+        finally:
+            service.close()
+
+    app = FastAPI(
+        title="capsule-rig operator API",
+        version=software_version(),
+        description=DESCRIPTION,
+        lifespan=lifespan,
+        responses={422: {"model": ErrorBody, "description": "invalid input"}},
+    )
+    app.state.service = service
+    app.state.token = token
+    install_error_handlers(app)
+    for module in (health, events, console):
+        app.include_router(module.router, responses=ERROR_RESPONSES)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    return app

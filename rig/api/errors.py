@@ -1,0 +1,146 @@
+"""Errors as JSON: what went wrong, with the field, the value and the allowed range."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import FastAPI, Request, status
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+_BOUNDS = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
+_LOCATIONS = {"body", "query", "path", "header", "cookie", "form", "file"}
+
+
+class FieldError(BaseModel):
+    """One rejected input."""
+
+    field: str
+    value: Any = None
+    allowed: str | None = None
+    message: str
+    location: str | None = None
+
+
+class ErrorBody(BaseModel):
+    """The body of every error response."""
+
+    error: str
+    message: str
+    errors: list[FieldError] = []
+    running_campaign_id: str | None = None
+    running_campaign_url: str | None = None
+
+
+class ApiError(Exception):
+    """An error the API reports with a status code and a machine-readable ``error`` code."""
+
+    def __init__(self, status_code: int, error: str, message: str, **extra: Any) -> None:
+        super().__init__(message)
+        self.status_code = status_code
+        self.error = error
+        self.message = message
+        self.extra = extra
+
+
+class NotFound(ApiError):
+    def __init__(self, what: str, ident: object) -> None:
+        super().__init__(status.HTTP_404_NOT_FOUND, "not_found", f"no {what} with id {ident!r}")
+
+
+class Conflict(ApiError):
+    def __init__(self, error: str, message: str, **extra: Any) -> None:
+        super().__init__(status.HTTP_409_CONFLICT, error, message, **extra)
+
+
+class InvalidInput(ApiError):
+    """422 with a list of field errors, for checks done past pydantic (plans, CSV files)."""
+
+    def __init__(self, message: str, errors: list[FieldError]) -> None:
+        super().__init__(status.HTTP_422_UNPROCESSABLE_CONTENT, "invalid_input", message, errors=errors)
+
+
+def allowed_range(error_type: str, ctx: dict[str, Any] | None) -> str | None:
+    """A readable statement of what the input may be, from a pydantic error's context."""
+    ctx = ctx or {}
+    bounds = [f"{_BOUNDS[key]} {ctx[key]}" for key in ("gt", "ge", "lt", "le") if key in ctx]
+    if bounds:
+        return " and ".join(bounds)
+    if "pattern" in ctx:
+        return f"matches {ctx['pattern']}"
+    if "expected" in ctx:
+        return f"one of {ctx['expected']}"
+    if "max_length" in ctx:
+        return f"at most {ctx['max_length']} characters"
+    if "min_length" in ctx:
+        return f"at least {ctx['min_length']} characters"
+    if error_type == "missing":
+        return "required"
+    if error_type.endswith("_parsing") or error_type.endswith("_type"):
+        return error_type.split("_")[0]
+    if error_type == "extra_forbidden":
+        return "no such field"
+    return None
+
+
+def field_errors(errors: list[dict[str, Any]]) -> list[FieldError]:
+    """Pydantic's error list as FieldErrors, location split from the field's dotted path."""
+    result = []
+    for err in errors:
+        loc = [str(part) for part in err.get("loc", ())]
+        location = loc[0] if loc and loc[0] in _LOCATIONS else None
+        path = loc[1:] if location else loc
+        result.append(
+            FieldError(
+                field=".".join(path) or (location or ""),
+                value=jsonable_encoder(err.get("input"), custom_encoder={bytes: lambda b: b.decode("utf-8", "replace")}),
+                allowed=allowed_range(err.get("type", ""), err.get("ctx")),
+                message=str(err.get("msg", "")),
+                location=location,
+            )
+        )
+    return result
+
+
+def _response(status_code: int, body: ErrorBody, headers: dict[str, str] | None = None) -> JSONResponse:
+    return JSONResponse(body.model_dump(exclude_none=True), status_code=status_code, headers=headers)
+
+
+def _summary(errors: list[FieldError]) -> str:
+    return "; ".join(
+        f"{e.field}: {e.message}" + (f" (allowed: {e.allowed})" if e.allowed else "") for e in errors[:5]
+    )
+
+
+async def _validation_handler(request: Request, exc: RequestValidationError) -> JSONResponse:
+    errors = field_errors(list(exc.errors()))
+    body = ErrorBody(error="invalid_input", message=_summary(errors), errors=errors)
+    return _response(status.HTTP_422_UNPROCESSABLE_CONTENT, body)
+
+
+async def _pydantic_handler(request: Request, exc: ValidationError) -> JSONResponse:
+    errors = field_errors(exc.errors())
+    body = ErrorBody(error="invalid_input", message=_summary(errors), errors=errors)
+    return _response(status.HTTP_422_UNPROCESSABLE_CONTENT, body)
+
+
+async def _api_error_handler(request: Request, exc: ApiError) -> JSONResponse:
+    body = ErrorBody(error=exc.error, message=exc.message, **exc.extra)
+    return _response(exc.status_code, body)
+
+
+async def _http_handler(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    codes = {401: "unauthorized", 403: "forbidden", 404: "not_found", 405: "method_not_allowed"}
+    body = ErrorBody(error=codes.get(exc.status_code, "http_error"), message=str(exc.detail))
+    return _response(exc.status_code, body, headers=getattr(exc, "headers", None))
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Make every error a JSON ErrorBody."""
+    app.add_exception_handler(RequestValidationError, _validation_handler)
+    app.add_exception_handler(ValidationError, _pydantic_handler)
+    app.add_exception_handler(ApiError, _api_error_handler)
+    app.add_exception_handler(StarletteHTTPException, _http_handler)

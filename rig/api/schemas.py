@@ -1,0 +1,142 @@
+"""Request and response bodies of the operator API (edge units: ms, mN, mm/s, V, A)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+CAMPAIGN_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
+CampaignState = Literal["queued", "running", "pausing", "paused", "completed", "aborted", "failed", "stopped"]
+RigState = Literal["disconnected", "connecting", "idle", "running", "stopped", "fault"]
+
+
+class Health(BaseModel):
+    status: Literal["ok"] = "ok"
+    version: str
+    uptime_s: float
+    backend: Literal["sim", "bench"]
+    rig_state: RigState
+    active_campaign_id: str | None = None
+
+
+class DeviceInfo(BaseModel):
+    role: str = Field(description="pwm_board, supply, camera, function_generator")
+    identity: str = Field(description="what the device says it is")
+    firmware_version: str | None = None
+    port: str | None = Field(None, description="serial port or URL")
+
+
+class SupplyReadback(BaseModel):
+    voltage_V: float | None = None
+    current_A: float | None = None
+    output_on: bool | None = None
+    set_voltage_V: float | None = None
+    time_s: float | None = Field(None, description="when read, seconds since the epoch")
+
+
+class PwmStatus(BaseModel):
+    state: str | None = Field(None, description="idle, running or fault as the board reports it")
+    period_ms: float | None = None
+    duty: float | None = None
+
+
+class StopReport(BaseModel):
+    """What the emergency stop did; sent only once PWM and supply output are off."""
+
+    stopped: bool = True
+    pwm_stopped: bool
+    supply_output_off: bool
+    campaign_id: str | None = Field(None, description="the campaign that was running, now stopped")
+    time_s: float
+    message: str
+
+
+class RigStatus(BaseModel):
+    backend: Literal["sim", "bench"]
+    state: RigState
+    connected: bool
+    devices: list[DeviceInfo] = []
+    safety_limits: dict[str, float] = {}
+    supply: SupplyReadback = SupplyReadback()
+    pwm: PwmStatus = PwmStatus()
+    active_campaign_id: str | None = None
+    last_stop: StopReport | None = None
+    fault: str | None = None
+
+
+class Progress(BaseModel):
+    done: int = Field(ge=0, description="trials finished (any status)")
+    total: int = Field(ge=0)
+    current_trial: int | None = None
+
+
+class Sweep(BaseModel):
+    """The swept parameter of a campaign and the values held fixed, for plotting."""
+
+    parameter: Literal["period_ms", "duty", "force_mN"]
+    start: float
+    stop: float
+    fixed: dict[str, float]
+
+
+class TrialEntry(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    trial: int = Field(ge=0)
+    status: Literal["pending", "running", "ok", "failed", "aborted"]
+    spec: dict[str, Any] = Field(description="the trial as planned: period_ms, duty, force_mN, cycles, ...")
+    result: dict[str, Any] | None = Field(None, description="the /trial/result record once finished")
+
+
+class CampaignAccepted(BaseModel):
+    id: str
+    url: str
+    state: CampaignState
+    trials: int
+
+
+class CampaignSummary(BaseModel):
+    id: str
+    name: str
+    state: CampaignState
+    created_s: float = Field(description="seconds since the epoch")
+    finished_s: float | None = None
+    progress: Progress
+    url: str
+
+
+class CampaignDetail(CampaignSummary):
+    trials: list[TrialEntry]
+    sweep: Sweep | None = None
+    recording_url: str | None = None
+    report_url: str | None = None
+    message: str | None = None
+
+
+class ModelPrediction(BaseModel):
+    period_ms: float
+    duty: float
+    force_mN: float
+    velocity_mm_s: float = Field(description="steady-state average capsule velocity V_avg (eq. 12)")
+    max_force_mN: float = Field(description="A_f: largest interaction force on the capsule (eq. 13)")
+    impacting: bool = Field(description="whether the magnet touches a constraint")
+    period_multiplicity: int = Field(ge=1, description="n of a period-n orbit")
+    converged: bool
+
+
+class ModelSweepResult(BaseModel):
+    parameter: Literal["period_ms", "duty", "force_mN"]
+    points: list[ModelPrediction]
+
+
+class CalibrationState(BaseModel):
+    path: str | None = Field(None, description="the calibration file in force, if any")
+    calibration: dict[str, Any] | None = None
+    model_params: dict[str, float] = Field(description="the model parameters in force, SI")
+
+
+class CalibrationFit(BaseModel):
+    kind: str
+    values: dict[str, Any] = Field(description="fitted quantities with their uncertainties")
+    saved_to: str | None = None

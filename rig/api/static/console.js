@@ -1,0 +1,288 @@
+"use strict";
+// Operator console: polls /rig, follows /events, drives campaigns, draws v_avg against the model.
+
+const $ = (id) => document.getElementById(id);
+const state = { rig: null, campaignId: null, campaign: null, modelKey: null, model: [], frameBusy: false };
+
+function token() { return localStorage.getItem("capsule-rig-token") || ""; }
+$("token").value = token();
+$("token").addEventListener("change", (e) => { localStorage.setItem("capsule-rig-token", e.target.value.trim()); });
+
+function headers(extra) {
+  const h = Object.assign({}, extra || {});
+  if (token()) h["Authorization"] = "Bearer " + token();
+  return h;
+}
+
+function log(text, cls) {
+  const li = document.createElement("li");
+  li.textContent = new Date().toLocaleTimeString() + "  " + text;
+  if (cls) li.className = cls;
+  const list = $("log");
+  list.insertBefore(li, list.firstChild);
+  while (list.children.length > 200) list.removeChild(list.lastChild);
+}
+
+async function api(method, path, body, extraHeaders) {
+  const response = await fetch(path, { method, body, headers: headers(extraHeaders) });
+  let data = null;
+  const type = response.headers.get("content-type") || "";
+  if (type.includes("json")) data = await response.json();
+  if (!response.ok) {
+    const message = data && data.message ? data.message : response.status + " " + response.statusText;
+    throw new Error(message);
+  }
+  return data;
+}
+
+async function act(label, method, path, body, extraHeaders) {
+  try {
+    const data = await api(method, path, body, extraHeaders);
+    log(label + ": ok");
+    return data;
+  } catch (err) {
+    log(label + ": " + err.message, "fault");
+    return null;
+  }
+}
+
+function fmt(value, digits) {
+  return typeof value === "number" && isFinite(value) ? value.toFixed(digits) : "–";
+}
+
+function showRig(rig) {
+  state.rig = rig;
+  const badge = $("rig-state");
+  badge.textContent = rig.state;
+  badge.dataset.state = rig.state;
+  $("backend").textContent = rig.backend;
+  const supply = rig.supply || {};
+  $("supply-output").textContent = supply.output_on === true ? "ON" : supply.output_on === false ? "off" : "–";
+  $("supply-voltage").textContent = fmt(supply.voltage_V, 2);
+  $("supply-current").textContent = fmt(supply.current_A, 3);
+  $("pwm-state").textContent = rig.pwm && rig.pwm.state ? rig.pwm.state : "–";
+  $("devices").textContent = (rig.devices || []).map((d) => d.role + ": " + d.identity).join("; ") || "–";
+  if (rig.active_campaign_id && rig.active_campaign_id !== state.campaignId) followCampaign(rig.active_campaign_id);
+}
+
+async function pollRig() {
+  try { showRig(await api("GET", "/rig")); } catch (err) { $("rig-state").textContent = "unreachable"; }
+}
+
+function followCampaign(id) {
+  state.campaignId = id;
+  state.modelKey = null;
+  state.model = [];
+  refreshCampaign();
+}
+
+async function refreshCampaign() {
+  if (!state.campaignId) return;
+  try {
+    state.campaign = await api("GET", "/campaigns/" + encodeURIComponent(state.campaignId));
+  } catch (err) {
+    log("campaign: " + err.message, "fault");
+    return;
+  }
+  const c = state.campaign;
+  $("campaign-name").textContent = c.name + " (" + c.id + ")";
+  $("campaign-state").textContent = c.state;
+  $("campaign-state").dataset.state = c.state;
+  $("progress").max = Math.max(1, c.progress.total);
+  $("progress").value = c.progress.done;
+  $("progress-text").textContent = c.progress.done + " / " + c.progress.total + " trials";
+  for (const [key, url] of [["report-link", c.report_url], ["recording-link", c.recording_url]]) {
+    $(key).hidden = !url;
+    if (url) $(key).href = url;
+  }
+  await refreshModel(c);
+  drawPlot();
+}
+
+async function refreshModel(c) {
+  const sweep = c.sweep;
+  if (!sweep) return;
+  const key = JSON.stringify(sweep);
+  if (key === state.modelKey) return;
+  state.modelKey = key;
+  const query = new URLSearchParams({ parameter: sweep.parameter, start: sweep.start, stop: sweep.stop, points: 41 });
+  for (const [name, value] of Object.entries(sweep.fixed)) query.set(name, value);
+  try {
+    const data = await api("GET", "/model/sweep?" + query.toString());
+    state.model = data.points.map((p) => [p[sweep.parameter], p.velocity_mm_s]);
+  } catch (err) {
+    log("model curve: " + err.message, "fault");
+  }
+}
+
+const SVG = "http://www.w3.org/2000/svg";
+function el(name, attrs, text) {
+  const node = document.createElementNS(SVG, name);
+  for (const [k, v] of Object.entries(attrs)) node.setAttribute(k, v);
+  if (text !== undefined) node.textContent = text;
+  return node;
+}
+
+function ticks(lo, hi, n) {
+  const step = Math.pow(10, Math.floor(Math.log10((hi - lo) / n || 1)));
+  const nice = [1, 2, 5, 10].map((m) => m * step).find((s) => (hi - lo) / s <= n) || step * 10;
+  const out = [];
+  for (let v = Math.ceil(lo / nice) * nice; v <= hi + nice * 1e-9; v += nice) out.push(+v.toFixed(10));
+  return out;
+}
+
+function drawPlot() {
+  const c = state.campaign;
+  const axes = $("plot-axes"), measured = $("measured"), curve = $("model-curve");
+  axes.replaceChildren(); measured.replaceChildren(); curve.setAttribute("d", "");
+  if (!c || !c.sweep) return;
+  const param = c.sweep.parameter;
+  const points = c.trials.filter((t) => t.result && typeof t.result.velocity_mm_s === "number")
+    .map((t) => [t.spec[param], t.result.velocity_mm_s, t.result.velocity_uncertainty_mm_s || 0]);
+  const xs = [c.sweep.start, c.sweep.stop].concat(points.map((p) => p[0]), state.model.map((p) => p[0]));
+  const ys = [0].concat(points.map((p) => p[1] + p[2]), points.map((p) => p[1] - p[2]), state.model.map((p) => p[1]));
+  let [x0, x1] = [Math.min(...xs), Math.max(...xs)];
+  let [y0, y1] = [Math.min(...ys), Math.max(...ys)];
+  if (x1 === x0) { x0 -= 1; x1 += 1; }
+  if (y1 === y0) { y1 += 1; }
+  const pad = (y1 - y0) * 0.08; y0 -= pad; y1 += pad;
+  const L = 60, R = 620, T = 15, B = 320;
+  const sx = (x) => L + (x - x0) / (x1 - x0) * (R - L);
+  const sy = (y) => B - (y - y0) / (y1 - y0) * (B - T);
+  for (const v of ticks(x0, x1, 8)) {
+    axes.appendChild(el("line", { x1: sx(v), x2: sx(v), y1: T, y2: B, class: "grid" }));
+    axes.appendChild(el("text", { x: sx(v), y: B + 16, "text-anchor": "middle" }, String(v)));
+  }
+  for (const v of ticks(y0, y1, 6)) {
+    axes.appendChild(el("line", { x1: L, x2: R, y1: sy(v), y2: sy(v), class: "grid" }));
+    axes.appendChild(el("text", { x: L - 6, y: sy(v) + 4, "text-anchor": "end" }, String(v)));
+  }
+  axes.appendChild(el("line", { x1: L, x2: R, y1: B, y2: B, class: "axis" }));
+  axes.appendChild(el("line", { x1: L, x2: L, y1: T, y2: B, class: "axis" }));
+  axes.appendChild(el("text", { x: (L + R) / 2, y: 352, "text-anchor": "middle" }, param));
+  axes.appendChild(el("text", { x: 14, y: (T + B) / 2, transform: "rotate(-90 14 " + (T + B) / 2 + ")", "text-anchor": "middle" }, "v_avg [mm/s]"));
+  if (state.model.length) {
+    curve.setAttribute("d", state.model.map((p, i) => (i ? "L" : "M") + sx(p[0]).toFixed(1) + " " + sy(p[1]).toFixed(1)).join(" "));
+  }
+  for (const [x, y, e] of points) {
+    measured.appendChild(el("line", { x1: sx(x), x2: sx(x), y1: sy(y - e), y2: sy(y + e) }));
+    measured.appendChild(el("circle", { cx: sx(x), cy: sy(y), r: 4, class: "point" }));
+  }
+}
+
+async function refreshFrame() {
+  if (state.frameBusy) return;
+  state.frameBusy = true;
+  try {
+    const response = await fetch("/rig/frame.jpg", { headers: headers(), cache: "no-store" });
+    if (response.status === 200) {
+      const url = URL.createObjectURL(await response.blob());
+      const img = $("frame");
+      const old = img.src;
+      img.src = url;
+      if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+    }
+  } catch (err) {
+    // the next refresh tries again
+  } finally {
+    state.frameBusy = false;
+  }
+}
+
+function onEvent(kind, data) {
+  switch (kind) {
+    case "position":
+      $("position").textContent = "x = " + fmt(data.x_mm, 3) + " mm  (t = " + fmt(data.t_s, 2) + " s, confidence " + fmt(data.confidence, 2) + ")";
+      return;
+    case "supply":
+      if (state.rig) showRig(Object.assign({}, state.rig, { supply: data }));
+      return;
+    case "campaign":
+      if (data.id !== state.campaignId) followCampaign(data.id); else refreshCampaign();
+      log("campaign " + data.id + " " + data.state, data.state === "failed" ? "fault" : "");
+      return;
+    case "trial_started":
+      log("trial " + data.trial + " started: T = " + fmt(data.period_ms, 2) + " ms, D = " + fmt(data.duty, 2) + ", P = " + fmt(data.force_mN, 2) + " mN");
+      return;
+    case "trial_finished":
+      log("trial " + data.trial + " " + data.status + ": v_avg = " + fmt(data.velocity_mm_s, 2) + " mm/s (model " + fmt(data.model_velocity_mm_s, 2) + ")", data.status === "failed" ? "fault" : "");
+      refreshCampaign();
+      return;
+    case "progress":
+      $("progress").max = Math.max(1, data.total);
+      $("progress").value = data.done;
+      $("progress-text").textContent = data.done + " / " + data.total + " trials";
+      return;
+    case "fault":
+      log("FAULT: " + data.message, "fault");
+      pollRig();
+      return;
+    case "rig":
+      pollRig();
+      log("rig " + data.state);
+      return;
+    default:
+      log(kind + " " + JSON.stringify(data));
+  }
+}
+
+async function followEvents() {
+  for (;;) {
+    try {
+      const response = await fetch("/events", { headers: headers({ Accept: "text/event-stream" }) });
+      if (!response.ok || !response.body) throw new Error("events: " + response.status);
+      const reader = response.body.pipeThrough(new TextDecoderStream()).getReader();
+      let buffer = "";
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) break;
+        buffer += value;
+        let cut;
+        while ((cut = buffer.indexOf("\n\n")) >= 0) {
+          const block = buffer.slice(0, cut);
+          buffer = buffer.slice(cut + 2);
+          let kind = "message", data = "";
+          for (const line of block.split("\n")) {
+            if (line.startsWith("event:")) kind = line.slice(6).trim();
+            else if (line.startsWith("data:")) data += line.slice(5).trim();
+          }
+          if (data) onEvent(kind, JSON.parse(data));
+        }
+      }
+    } catch (err) {
+      // reconnect below
+    }
+    await new Promise((resolve) => setTimeout(resolve, 1000));
+  }
+}
+
+$("stop").addEventListener("click", async () => {
+  const button = $("stop");
+  button.classList.remove("done");
+  const data = await act("EMERGENCY STOP", "POST", "/rig/stop");
+  if (data) button.classList.add("done");
+  pollRig();
+});
+$("connect").addEventListener("click", async () => { await act("connect", "POST", "/rig/connect"); pollRig(); });
+$("disconnect").addEventListener("click", async () => { await act("disconnect", "POST", "/rig/disconnect"); pollRig(); });
+for (const verb of ["pause", "resume", "abort"]) {
+  $(verb).addEventListener("click", async () => {
+    if (!state.campaignId) return;
+    await act(verb, "POST", "/campaigns/" + encodeURIComponent(state.campaignId) + "/" + verb);
+    refreshCampaign();
+  });
+}
+$("plan-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const file = $("plan-file").files[0];
+  if (!file) { log("choose a plan file first", "fault"); return; }
+  const form = new FormData();
+  form.append("file", file, file.name);
+  const data = await act("submit " + file.name, "POST", "/campaigns", form);
+  if (data) followCampaign(data.id);
+});
+
+pollRig();
+setInterval(pollRig, 1000);
+setInterval(refreshFrame, 500);
+followEvents();
