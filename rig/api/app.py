@@ -9,7 +9,7 @@ from fastapi.staticfiles import StaticFiles
 
 from rig.api.auth import ApiToken
 from rig.api.errors import ErrorBody, install_error_handlers
-from rig.api.routers import console, events, health
+from rig.api.routers import console, events, health, model
 from rig.api.routers.console import STATIC_DIR
 from rig.api.service import RigService, software_version
 
@@ -52,7 +52,7 @@ def create_app(service: RigService, token: ApiToken) -> FastAPI:
     app.state.service = service
     app.state.token = token
     install_error_handlers(app)
-    for module in (health, events, console):
+    for module in (health, events, model, console):
         app.include_router(module.router, responses=ERROR_RESPONSES)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     return app

@@ -12,6 +12,7 @@ from pydantic import BaseModel, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 _BOUNDS = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
+_KINDS = {"float": "a number", "int": "an integer", "bool": "true or false", "string": "a string", "dict": "an object", "list": "an array"}
 _LOCATIONS = {"body", "query", "path", "header", "cookie", "form", "file"}
 
 
@@ -80,14 +81,41 @@ def allowed_range(error_type: str, ctx: dict[str, Any] | None) -> str | None:
     if error_type == "missing":
         return "required"
     if error_type.endswith("_parsing") or error_type.endswith("_type"):
-        return error_type.split("_")[0]
+        kind = error_type.split("_")[0]
+        return _KINDS.get(kind, kind)
     if error_type == "extra_forbidden":
         return "no such field"
     return None
 
 
-def field_errors(errors: list[dict[str, Any]]) -> list[FieldError]:
-    """Pydantic's error list as FieldErrors, location split from the field's dotted path."""
+def _declared_bounds(request: Request) -> dict[tuple[str, str], str]:
+    """The full declared range of every query and path parameter of the matched route."""
+    route = request.scope.get("route")
+    dependant = getattr(route, "dependant", None)
+    if dependant is None:
+        return {}
+    bounds: dict[tuple[str, str], str] = {}
+    stack = [dependant]
+    while stack:
+        current = stack.pop()
+        stack.extend(current.dependencies)
+        for location, params in (("query", current.query_params), ("path", current.path_params)):
+            for param in params:
+                constraints = {}
+                for item in param.field_info.metadata:
+                    constraints.update({key: getattr(item, key) for key in _BOUNDS if hasattr(item, key)})
+                if constraints:
+                    bounds[(location, param.alias)] = allowed_range("", constraints)
+    return bounds
+
+
+def field_errors(errors: list[dict[str, Any]], declared: dict[tuple[str, str], str] | None = None) -> list[FieldError]:
+    """Pydantic's error list as FieldErrors, location split from the field's dotted path.
+
+    ``declared`` gives the full range of parameters whose error context names only the
+    bound that was broken.
+    """
+    declared = declared or {}
     result = []
     for err in errors:
         loc = [str(part) for part in err.get("loc", ())]
@@ -97,7 +125,8 @@ def field_errors(errors: list[dict[str, Any]]) -> list[FieldError]:
             FieldError(
                 field=".".join(path) or (location or ""),
                 value=jsonable_encoder(err.get("input"), custom_encoder={bytes: lambda b: b.decode("utf-8", "replace")}),
-                allowed=allowed_range(err.get("type", ""), err.get("ctx")),
+                allowed=declared.get((location or "", ".".join(path)))
+                or allowed_range(err.get("type", ""), err.get("ctx")),
                 message=str(err.get("msg", "")),
                 location=location,
             )
@@ -116,7 +145,7 @@ def _summary(errors: list[FieldError]) -> str:
 
 
 async def _validation_handler(request: Request, exc: RequestValidationError) -> JSONResponse:
-    errors = field_errors(list(exc.errors()))
+    errors = field_errors(list(exc.errors()), _declared_bounds(request))
     body = ErrorBody(error="invalid_input", message=_summary(errors), errors=errors)
     return _response(status.HTTP_422_UNPROCESSABLE_CONTENT, body)
 

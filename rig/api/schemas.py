@@ -118,11 +118,12 @@ class ModelPrediction(BaseModel):
     period_ms: float
     duty: float
     force_mN: float
-    velocity_mm_s: float = Field(description="steady-state average capsule velocity V_avg (eq. 12)")
-    max_force_mN: float = Field(description="A_f: largest interaction force on the capsule (eq. 13)")
+    velocity_mm_s: float | None = Field(description="steady-state average capsule velocity V_avg (eq. 12); null when not finite")
+    max_force_mN: float | None = Field(description="A_f: largest interaction force on the capsule (eq. 13); null when not finite")
     impacting: bool = Field(description="whether the magnet touches a constraint")
     period_multiplicity: int = Field(ge=1, description="n of a period-n orbit")
     converged: bool
+    message: str = Field("", description="why the orbit did not converge, else empty")
 
 
 class ModelSweepResult(BaseModel):

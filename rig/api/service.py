@@ -13,6 +13,7 @@ from pathlib import Path
 
 from rig.api.events import EventHub
 from rig.api.schemas import Health
+from sim_bench.params import ModelParams
 
 
 def software_version() -> str:
@@ -41,6 +42,10 @@ class RigService:
             backend=self.backend,
             rig_state=self._state,
         )
+
+    def model_params(self) -> ModelParams:
+        """The model parameters in force: the calibration's values over Table 2."""
+        return ModelParams()
 
     def close(self) -> None:
         """Leave the rig de-energised and disconnected."""

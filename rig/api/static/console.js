@@ -109,7 +109,7 @@ async function refreshModel(c) {
   for (const [name, value] of Object.entries(sweep.fixed)) query.set(name, value);
   try {
     const data = await api("GET", "/model/sweep?" + query.toString());
-    state.model = data.points.map((p) => [p[sweep.parameter], p.velocity_mm_s]);
+    state.model = data.points.filter((p) => p.velocity_mm_s !== null).map((p) => [p[sweep.parameter], p.velocity_mm_s]);
   } catch (err) {
     log("model curve: " + err.message, "fault");
   }

@@ -1,0 +1,57 @@
+"""Model predictions in edge units (ms, mN, mm/s), cached per parameter set and excitation."""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from rig.api.schemas import ModelPrediction
+from sim_bench.model import SteadyState, steady_state
+from sim_bench.params import Excitation, ModelParams
+
+SWEPT = ("period_ms", "duty", "force_mN")
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def _edge(result: SteadyState) -> ModelPrediction:
+    excitation = result.excitation
+    return ModelPrediction(
+        period_ms=excitation.period * 1e3,
+        duty=excitation.duty,
+        force_mN=excitation.force * 1e3,
+        velocity_mm_s=_finite(result.velocity * 1e3),
+        max_force_mN=_finite(result.max_force * 1e3),
+        impacting=result.touches_k1 or result.touches_k2,
+        period_multiplicity=result.multiplicity,
+        converged=result.converged,
+        message=result.message,
+    )
+
+
+@lru_cache(maxsize=4096)
+def _solve(params: ModelParams, period: float, duty: float, force: float) -> SteadyState:
+    return steady_state(params, Excitation(period=period, duty=duty, force=force))
+
+
+def predict(params: ModelParams, period_ms: float, duty: float, force_mN: float) -> ModelPrediction:
+    """The steady-state V_avg and A_f for one excitation given in edge units."""
+    return _edge(_solve(params, period_ms * 1e-3, duty, force_mN * 1e-3))
+
+
+def sweep(params: ModelParams, parameter: str, start: float, stop: float, points: int, fixed: dict[str, float]) -> list[ModelPrediction]:
+    """Predictions at ``points`` values of ``parameter`` from ``start`` to ``stop`` (edge units).
+
+    ``fixed`` gives the other two of ``period_ms``, ``duty``, ``force_mN``.
+    """
+    if parameter not in SWEPT:
+        raise ValueError(f"parameter {parameter!r} is not one of {', '.join(SWEPT)}")
+    out = []
+    for value in np.linspace(start, stop, points):
+        setting = {**fixed, parameter: float(value)}
+        out.append(predict(params, setting["period_ms"], setting["duty"], setting["force_mN"]))
+    return out
