@@ -109,6 +109,17 @@ def _declared_bounds(request: Request) -> dict[tuple[str, str], str]:
     return bounds
 
 
+def _allowed(err: dict[str, Any], declared: str | None) -> str | None:
+    """The declared range for a broken bound, the expected kind and range for a parse error."""
+    ctx = err.get("ctx") or {}
+    own = allowed_range(err.get("type", ""), ctx)
+    if declared is None or own is None:
+        return own or declared
+    if any(key in ctx for key in _BOUNDS):
+        return declared
+    return f"{own}, {declared}"
+
+
 def field_errors(errors: list[dict[str, Any]], declared: dict[tuple[str, str], str] | None = None) -> list[FieldError]:
     """Pydantic's error list as FieldErrors, location split from the field's dotted path.
 
@@ -125,8 +136,7 @@ def field_errors(errors: list[dict[str, Any]], declared: dict[tuple[str, str], s
             FieldError(
                 field=".".join(path) or (location or ""),
                 value=jsonable_encoder(err.get("input"), custom_encoder={bytes: lambda b: b.decode("utf-8", "replace")}),
-                allowed=declared.get((location or "", ".".join(path)))
-                or allowed_range(err.get("type", ""), err.get("ctx")),
+                allowed=_allowed(err, declared.get((location or "", ".".join(path)))),
                 message=str(err.get("msg", "")),
                 location=location,
             )

@@ -38,7 +38,7 @@ def test_invalid_query_names_field_value_and_allowed_range(server):
     by_field = {e["field"]: e for e in body["errors"]}
     assert by_field["period_ms"]["value"] == "-5" and by_field["period_ms"]["allowed"] == ">= 1.0 and <= 1000.0"
     assert by_field["duty"]["allowed"] == ">= 0.01 and <= 0.99"
-    assert by_field["force_mN"]["allowed"] == "a number"
+    assert by_field["force_mN"]["allowed"] == "a number, >= 0.0 and <= 100.0"
     assert all(e["location"] == "query" for e in body["errors"])
 
 
