@@ -5,13 +5,16 @@ from __future__ import annotations
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
 from fastapi.staticfiles import StaticFiles
+from pydantic.json_schema import models_json_schema
 
 from rig.api.auth import ApiToken
 from rig.api.errors import ErrorBody, install_error_handlers
-from rig.api.routers import console, events, health, model
+from rig.api.routers import campaigns, console, events, health, model, rig
 from rig.api.routers.console import STATIC_DIR
 from rig.api.service import RigService, software_version
+from rig.plan import Plan
 
 DESCRIPTION = """
 Drive the capsule bench (or its digital twin) over HTTP.
@@ -52,7 +55,20 @@ def create_app(service: RigService, token: ApiToken) -> FastAPI:
     app.state.service = service
     app.state.token = token
     install_error_handlers(app)
-    for module in (health, events, model, console):
+    for module in (health, rig, campaigns, events, model, console):
         app.include_router(module.router, responses=ERROR_RESPONSES)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.openapi = lambda: _openapi_with_plan(app)
     return app
+
+
+def _openapi_with_plan(app: FastAPI) -> dict:
+    """The generated schema plus the plan's schema, which the submission body refers to."""
+    if app.openapi_schema is None:
+        schema = get_openapi(
+            title=app.title, version=app.version, description=app.description, routes=app.routes
+        )
+        _, definitions = models_json_schema([(Plan, "validation")], ref_template="#/components/schemas/{model}")
+        schema.setdefault("components", {}).setdefault("schemas", {}).update(definitions.get("$defs", {}))
+        app.openapi_schema = schema
+    return app.openapi_schema

@@ -7,7 +7,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 CAMPAIGN_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
-CampaignState = Literal["queued", "running", "pausing", "paused", "completed", "aborted", "failed", "stopped"]
+CampaignState = Literal["queued", "running", "paused", "completed", "aborted", "failed", "stopped"]
 RigState = Literal["disconnected", "connecting", "idle", "running", "stopped", "fault"]
 
 
@@ -94,6 +94,15 @@ class CampaignAccepted(BaseModel):
     url: str
     state: CampaignState
     trials: int
+
+
+class ControlAccepted(BaseModel):
+    """A pause, resume or abort request; it takes effect at the next trial boundary."""
+
+    id: str
+    action: Literal["pause", "resume", "abort"]
+    state: CampaignState
+    message: str
 
 
 class CampaignSummary(BaseModel):

@@ -1,19 +1,39 @@
 """The rig as the API sees it: connection, emergency stop, one campaign at a time, live state.
 
-Every method is safe to call from the server's worker threads; nothing here waits on a
-running trial except the emergency stop, which waits only for the coil to be de-energised.
+Every method is safe to call from the server's worker threads. Status reads come from
+memory (the engine's snapshot, the latest readback), never from the instruments, so a
+burst of requests cannot slow a trial; only the emergency stop waits, and only for the
+coil to be de-energised.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
+from rig.api.errors import ApiError, Conflict, FieldError, InvalidInput, NotFound
 from rig.api.events import EventHub
-from rig.api.schemas import Health
+from rig.api.frames import FrameTap
+from rig.api.schemas import DeviceInfo, Health, PwmStatus, RigStatus, StopReport, SupplyReadback
+from rig.campaign import Session, open_session
+from rig.config import ConfigError, RigConfig, load_rig_config
+from rig.events import CampaignEvent
+from rig.plan import Plan, PlanError, TrialSpec, expand
+from rig.runner import CampaignBusy, CampaignEngine
+from rig.safety import PlanRefused
+from rig.store import CampaignRow, RunStore, UnknownCampaign, validate_campaign_id
 from sim_bench.params import ModelParams
+
+IDLE_READBACK_S = 1.0
+STOP_LOCK_WAIT_S = 1.0
+
+
+class ServiceConfigError(ValueError):
+    """The rig configuration cannot be used; the message names the field."""
 
 
 def software_version() -> str:
@@ -24,28 +44,438 @@ def software_version() -> str:
         return "0+unknown"
 
 
-class RigService:
-    """Owns the rig connection, the campaign thread and the event hub of one server."""
+@dataclass(frozen=True)
+class CampaignView:
+    """A campaign as the API reports it: the index row, its planned and recorded trials."""
 
-    def __init__(self, backend: str, data_dir: Path) -> None:
+    row: CampaignRow
+    specs: list[TrialSpec]
+    results: dict[int, dict]
+    running_trial: int | None
+    active: bool
+
+
+class RigService:
+    """Owns the rig session (instruments and engine), the run index and the event hub of one server.
+
+    ``session_factory`` connects the rig and returns a :class:`rig.campaign.Session`; by
+    default it opens the ``backend`` rig with ``config`` over ``data_dir``.
+    """
+
+    def __init__(
+        self,
+        backend: str,
+        data_dir: Path,
+        config: RigConfig | None = None,
+        session_factory: Callable[[], Session] | None = None,
+    ) -> None:
         self.backend = backend
         self.data_dir = Path(data_dir)
+        self.config = config or RigConfig()
+        self.store = RunStore(self.data_dir)
+        self.store.reconcile()
         self.hub = EventHub()
+        self._session_factory = session_factory or (lambda: open_session(backend, self.config, self.data_dir))
         self._lock = threading.RLock()
+        self._device_lock = threading.Lock()
         self._started = time.monotonic()
-        self._state = "disconnected"
+        self._session: Session | None = None
+        self._unsubscribe: Callable[[], None] | None = None
+        self._frames: FrameTap | None = None
+        self._fault: str | None = None
+        self._connecting = False
+        self._last_stop: StopReport | None = None
+        self._supply = SupplyReadback()
+        self._pwm = PwmStatus()
+        self._closing = threading.Event()
+        self._poller: threading.Thread | None = None
+        self._model_params = self.config.model_params()
+
+    @property
+    def _rig(self):
+        session = self._session
+        return None if session is None else session.rig
+
+    @property
+    def _engine(self) -> CampaignEngine | None:
+        session = self._session
+        return None if session is None else session.engine
+
+    @classmethod
+    def from_options(cls, backend: str, config_path: Path | None, data_dir: Path) -> "RigService":
+        """The service for ``capsule-rig serve --rig BACKEND [--config FILE] --data DIR``."""
+        try:
+            config = load_rig_config(config_path)
+            if backend == "bench":
+                config.require_bench()
+        except ConfigError as error:
+            raise ServiceConfigError(str(error)) from None
+        return cls(backend, data_dir, config)
+
+    # -- state -----------------------------------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        return self._rig is not None
+
+    def _active_campaign_id(self) -> str | None:
+        engine = self._engine
+        if engine is None or not engine.busy:
+            return None
+        return engine.status().campaign_id
+
+    def _state(self) -> str:
+        if self._connecting:
+            return "connecting"
+        if self._fault is not None:
+            return "fault"
+        if self._rig is None:
+            return "disconnected"
+        return "running" if self._active_campaign_id() else "idle"
 
     def health(self) -> Health:
         return Health(
             version=software_version(),
             uptime_s=time.monotonic() - self._started,
             backend=self.backend,
-            rig_state=self._state,
+            rig_state=self._state(),
+            active_campaign_id=self._active_campaign_id(),
+        )
+
+    def status(self) -> RigStatus:
+        """The rig's state and latest readbacks, from memory."""
+        rig = self._rig
+        devices: list[DeviceInfo] = []
+        if rig is not None:
+            devices = _devices(rig)
+        return RigStatus(
+            backend=self.backend,
+            state=self._state(),
+            connected=rig is not None,
+            devices=devices,
+            safety_limits=(rig.limits if rig is not None else self.config.limits).model_dump(),
+            supply=self._supply,
+            pwm=self._pwm,
+            active_campaign_id=self._active_campaign_id(),
+            last_stop=self._last_stop,
+            fault=self._fault,
         )
 
     def model_params(self) -> ModelParams:
-        """The model parameters in force: the calibration's values over Table 2."""
-        return ModelParams()
+        """The model parameters in force: the connected rig's, else the configuration's."""
+        rig = self._rig
+        return rig.model_params if rig is not None else self._model_params
+
+    # -- connection ------------------------------------------------------------------------
+
+    def connect(self) -> RigStatus:
+        """Open the instruments (or start the twin); a no-op when connected."""
+        with self._lock:
+            if self._rig is not None:
+                return self.status()
+            self._connecting = True
+            self._publish_rig()
+            try:
+                session = self._session_factory()
+            except Exception as error:
+                self._fault = f"connecting the {self.backend} rig failed: {error}"
+                raise ApiError(503, "rig_unavailable", self._fault) from None
+            finally:
+                self._connecting = False
+            self._frames = FrameTap(session.rig.camera)
+            session.rig.camera = self._frames
+            self._unsubscribe = session.engine.events.subscribe(self._on_engine_event)
+            self._session = session
+            self._fault = None
+            self._closing.clear()
+            self._poller = threading.Thread(target=self._poll_idle, name="api-readback", daemon=True)
+            self._poller.start()
+        self._read_idle()
+        self._publish_rig()
+        return self.status()
+
+    def disconnect(self) -> RigStatus:
+        """De-energise and release the instruments; refused while a campaign runs."""
+        with self._lock:
+            running = self._active_campaign_id()
+            if running:
+                raise Conflict(
+                    "campaign_running",
+                    f"campaign {running} is running; abort it or press the emergency stop first",
+                    running_campaign_id=running,
+                    running_campaign_url=f"/campaigns/{running}",
+                )
+            self._release()
+        self._publish_rig()
+        return self.status()
+
+    def _release(self) -> None:
+        session, self._session, self._frames = self._session, None, None
+        self._closing.set()
+        poller, self._poller = self._poller, None
+        if poller is not None:
+            poller.join(5)
+        if self._unsubscribe is not None:
+            self._unsubscribe()
+            self._unsubscribe = None
+        if session is not None:
+            with self._device_lock:
+                session.close()
+        self._supply = SupplyReadback()
+        self._pwm = PwmStatus()
+        self._fault = None
 
     def close(self) -> None:
-        """Leave the rig de-energised and disconnected."""
+        """At server shutdown: stop any campaign, leave the coil de-energised, release the rig."""
+        with self._lock:
+            engine = self._engine
+            if engine is not None and engine.busy:
+                engine.emergency_stop("the server is shutting down")
+                engine.wait(30)
+            self._release()
+
+    # -- emergency stop ----------------------------------------------------------------------
+
+    def emergency_stop(self) -> StopReport:
+        """Stop the PWM and switch the supply off now; returns once both are done (or failed)."""
+        rig, engine = self._rig, self._engine
+        campaign_id = self._active_campaign_id()
+        if rig is None:
+            report = StopReport(
+                pwm_stopped=True, supply_output_off=True, time_s=time.time(),
+                message="the rig is not connected; it was de-energised when it was released",
+            )
+        else:
+            if engine is not None and campaign_id:
+                failures = engine.emergency_stop("emergency stop from the operator API")
+            else:
+                locked = self._device_lock.acquire(timeout=STOP_LOCK_WAIT_S)
+                try:
+                    failures = rig.deenergise()
+                finally:
+                    if locked:
+                        self._device_lock.release()
+            pwm_failed = any("PWM" in f for f in failures)
+            supply_failed = any("supply" in f for f in failures)
+            if failures:
+                self._fault = "emergency stop incomplete: " + "; ".join(failures)
+            report = StopReport(
+                pwm_stopped=not pwm_failed,
+                supply_output_off=not supply_failed,
+                campaign_id=campaign_id,
+                time_s=time.time(),
+                message="; ".join(failures) if failures else "PWM stopped and supply output off",
+            )
+            self._supply = self._supply.model_copy(update={"output_on": False if not supply_failed else None})
+            self._pwm = self._pwm.model_copy(update={"state": "idle" if not pwm_failed else None})
+        self._last_stop = report
+        self.hub.publish("stop", report.model_dump())
+        if campaign_id is None:
+            self._read_idle()
+        return report
+
+    # -- campaigns ---------------------------------------------------------------------------
+
+    def submit(self, plan: Plan) -> tuple[str, int]:
+        """Start ``plan``; its id and the number of trials. 409 while another runs."""
+        with self._lock:
+            engine = self._engine
+            if engine is None:
+                raise Conflict("rig_not_connected", "the rig is not connected; POST /rig/connect first")
+            running = self._active_campaign_id()
+            if running:
+                raise _busy(running)
+            try:
+                trials = engine.prepare(plan)
+            except PlanError as error:
+                raise InvalidInput(str(error), _plan_field_errors(str(error))) from None
+            except PlanRefused as error:
+                raise InvalidInput(str(error), [_violation_error(v) for v in error.violations]) from None
+            with self._device_lock:
+                try:
+                    campaign_id = engine.submit(plan)
+                except CampaignBusy as error:
+                    raise _busy(error.campaign_id) from None
+            self._last_stop = None
+        return campaign_id, len(trials)
+
+    def _engine_for(self, campaign_id: str) -> CampaignEngine:
+        view = self.campaign(campaign_id)
+        engine = self._engine
+        if not view.active or engine is None:
+            raise Conflict("campaign_not_running", f"campaign {campaign_id} is {view.row.state}, not running")
+        return engine
+
+    def pause(self, campaign_id: str) -> None:
+        self._engine_for(campaign_id).pause()
+
+    def resume(self, campaign_id: str) -> None:
+        self._engine_for(campaign_id).resume()
+
+    def abort(self, campaign_id: str) -> None:
+        self._engine_for(campaign_id).abort()
+
+    def campaigns(self, limit: int) -> list[CampaignRow]:
+        return self.store.campaigns(limit)
+
+    def campaign(self, campaign_id: str) -> CampaignView:
+        """One campaign with its planned trials and the results so far; 404 when unknown."""
+        try:
+            validate_campaign_id(campaign_id)
+            row = self.store.campaign(campaign_id)
+        except (ValueError, UnknownCampaign):
+            raise NotFound("campaign", campaign_id) from None
+        results = {r["trial"]: r for r in self.store.trials(campaign_id)}
+        engine = self._engine
+        running_trial, active = None, False
+        if engine is not None:
+            status = engine.status()
+            if status.campaign_id == campaign_id and engine.busy:
+                active = True
+                running_trial = status.current_trial
+                for result in status.results:
+                    results.setdefault(result["trial"], result)
+        try:
+            specs = expand(Plan.model_validate(row.plan))
+        except (ValueError, PlanError):
+            specs = []
+        return CampaignView(row, specs, results, running_trial, active)
+
+    def campaign_file(self, campaign_id: str, which: str, name: str | None = None) -> Path:
+        """The MCAP recording or a file of the report, inside the data folder; 404 when absent."""
+        row = self.campaign(campaign_id).row
+        root = self.data_dir.resolve()
+        if which == "recording":
+            path = Path(row.mcap_path)
+        else:
+            if not row.report_path:
+                raise NotFound("report for campaign", campaign_id)
+            report = Path(row.report_path)
+            folder = report if report.is_dir() else report.parent
+            path = folder / (name or (report.name if report.is_file() else "index.html"))
+            root = folder.resolve()
+        path = path.resolve()
+        if not path.is_relative_to(root) or not path.is_file():
+            raise NotFound(which if name is None else f"report file {name!r} of campaign", campaign_id)
+        return path
+
+    # -- live data ---------------------------------------------------------------------------
+
+    def latest_frame_jpeg(self) -> bytes | None:
+        """The latest camera frame as JPEG with the tracked position drawn, or None."""
+        frames = self._frames
+        if frames is None:
+            return None
+        position = self.hub.latest("position")
+        return frames.latest_jpeg(position.data if position is not None else None)
+
+    def _publish_rig(self) -> None:
+        self.hub.publish("rig", {"state": self._state(), "backend": self.backend, "fault": self._fault})
+
+    def _poll_idle(self) -> None:
+        while not self._closing.wait(IDLE_READBACK_S):
+            self._read_idle()
+
+    def _read_idle(self) -> None:
+        """Read the supply and the PWM state while no campaign drives the rig."""
+        rig = self._rig
+        if rig is None or self._active_campaign_id():
+            return
+        if not self._device_lock.acquire(timeout=0.1):
+            return
+        try:
+            if self._active_campaign_id():
+                return
+            voltage, current = rig.supply.measure()
+            output_on = bool(rig.supply.status().output_on)
+            pwm_state = rig.pwm.status().state
+        except Exception as error:
+            self.hub.publish("fault", {"message": f"reading the idle rig failed: {error}"})
+            return
+        finally:
+            self._device_lock.release()
+        self._supply = SupplyReadback(voltage_V=voltage, current_A=current, output_on=output_on, time_s=time.time())
+        self._pwm = PwmStatus(state=pwm_state)
+        self.hub.publish("supply", self._supply.model_dump())
+
+    def _on_engine_event(self, event: CampaignEvent) -> None:
+        """Translate the engine's events into the API's (runs on the engine bus's thread)."""
+        data, cid = dict(event.data), event.campaign_id
+        kind = event.kind
+        if kind == "campaign_started":
+            self.hub.publish("campaign", {"id": cid, "state": "running", "name": data.get("name")})
+            self.hub.publish("progress", {"campaign_id": cid, "done": 0, "total": data.get("trials_total", 0)})
+            self._publish_rig()
+        elif kind in ("campaign_paused", "campaign_resumed"):
+            self.hub.publish("campaign", {"id": cid, "state": "paused" if kind == "campaign_paused" else "running"})
+        elif kind == "campaign_finished":
+            self.hub.publish("campaign", {"id": cid, "state": data.get("state"), "message": data.get("message")})
+            self._publish_rig()
+        elif kind == "trial_started":
+            self._pwm = PwmStatus(state="running", period_ms=data.get("period_ms"), duty=data.get("duty"))
+            self.hub.publish("trial_started", {"campaign_id": cid, **data})
+        elif kind == "trial_progress":
+            self.hub.publish("trial_progress", {"campaign_id": cid, **data})
+        elif kind == "trial_finished":
+            self._pwm = PwmStatus(state="idle")
+            self.hub.publish("trial_finished", {"campaign_id": cid, **data})
+            engine = self._engine
+            if engine is not None:
+                status = engine.status()
+                self.hub.publish(
+                    "progress", {"campaign_id": cid, "done": status.trials_done, "total": status.trials_total}
+                )
+        elif kind == "supply_readback":
+            self._supply = SupplyReadback(
+                voltage_V=data.get("voltage_V"), current_A=data.get("current_A"), output_on=data.get("output_on"),
+                set_voltage_V=data.get("set_voltage_V"), time_s=event.t,
+            )
+            self.hub.publish("supply", self._supply.model_dump())
+        elif kind == "tracked_position":
+            self.hub.publish("position", {"campaign_id": cid, **data})
+        elif kind == "fault":
+            self.hub.publish("fault", {"campaign_id": cid, **data})
+        else:
+            self.hub.publish(kind, {"campaign_id": cid, **data})
+
+
+def _busy(campaign_id: str) -> Conflict:
+    return Conflict(
+        "campaign_running",
+        f"campaign {campaign_id} is driving the rig; one campaign at a time",
+        running_campaign_id=campaign_id,
+        running_campaign_url=f"/campaigns/{campaign_id}",
+    )
+
+
+def _devices(rig) -> list[DeviceInfo]:
+    identity = rig.identities()
+    pwm = identity.get("pwm") or {}
+    description = rig.description
+    return [
+        DeviceInfo(
+            role="pwm_source",
+            identity=str(pwm.get("firmware") or pwm.get("identity") or type(rig.pwm).__name__),
+            firmware_version=str(pwm["version"]) if pwm.get("version") is not None else None,
+            port=description.get("pwm_port") or description.get("pwm_url"),
+        ),
+        DeviceInfo(
+            role="supply",
+            identity=str(identity.get("supply") or "unknown"),
+            port=description.get("supply_port") or description.get("supply_url"),
+        ),
+        DeviceInfo(role="camera", identity=type(rig.camera.inner).__name__, port=description.get("camera_source")),
+    ]
+
+
+def _plan_field_errors(message: str) -> list[FieldError]:
+    return [FieldError(field="plan", message=message)]
+
+
+def _violation_error(violation) -> FieldError:
+    return FieldError(
+        field=f"trials[{violation.trial}].{violation.field}",
+        value=violation.value,
+        allowed=violation.allowed,
+        message=str(violation),
+    )

@@ -58,3 +58,106 @@ def serve(service) -> LiveServer:
 @pytest.fixture
 def data_dir(tmp_path: Path) -> Path:
     return tmp_path / "data"
+
+
+def twin_devices(service):
+    """The simulated PWM board and KA3005P behind the connected twin (what the pins and
+    the supply's output really do, independent of the drivers)."""
+    from sim_bench.devices.board import SimulatedBoard
+    from sim_bench.devices.ka3005p import SimulatedKa3005p
+
+    owners = [getattr(closer, "__self__", None) for closer in service._session.rig.closers]
+    board = next(o for o in owners if isinstance(o, SimulatedBoard))
+    supply = next(o for o in owners if isinstance(o, SimulatedKa3005p))
+    return board, supply
+
+
+def coil_deenergised(board, supply) -> bool:
+    """The supply output is off and the drive pin is low with no run in progress."""
+    now = time.monotonic()
+    runs = board.output_runs()
+    running = bool(runs) and runs[-1].t_stop_s is None
+    return not supply.state().output_on and board.drive_level(now) == 0 and not running
+
+
+def wait_until(predicate, timeout_s: float = 60.0, interval_s: float = 0.05):
+    """Poll ``predicate`` until it returns a true value; that value, or AssertionError."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"condition not met within {timeout_s} s")
+        time.sleep(interval_s)
+
+
+def campaign_state(client: httpx.Client, campaign_id: str) -> dict:
+    reply = client.get(f"/campaigns/{campaign_id}")
+    assert reply.status_code == 200, reply.text
+    return reply.json()
+
+
+def wait_for_state(client: httpx.Client, campaign_id: str, states: set[str], timeout_s: float = 90.0) -> dict:
+    return wait_until(
+        lambda: (body := campaign_state(client, campaign_id)) and body["state"] in states and body, timeout_s, 0.1
+    )
+
+
+class EventReader:
+    """Reads /events in a thread and keeps every event as (name, data)."""
+
+    def __init__(self, url: str, token: str | None = None) -> None:
+        import json
+
+        self._json = json
+        self.events: list[tuple[str, dict]] = []
+        self._stop = threading.Event()
+        self._headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._url = url
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self.connected = threading.Event()
+
+    def start(self) -> "EventReader":
+        self._thread.start()
+        assert self.connected.wait(10), "the event stream did not open"
+        return self
+
+    def _read(self) -> None:
+        with httpx.Client(timeout=httpx.Timeout(5.0, read=None)) as client:
+            with client.stream("GET", self._url + "/events", headers=self._headers) as response:
+                assert response.status_code == 200
+                self.content_type = response.headers["content-type"]
+                self.connected.set()
+                name, data = "message", ""
+                for line in response.iter_lines():
+                    if self._stop.is_set():
+                        return
+                    if line.startswith("event:"):
+                        name = line[6:].strip()
+                    elif line.startswith("data:"):
+                        data += line[5:].strip()
+                    elif line == "" and data:
+                        self.events.append((name, self._json.loads(data)))
+                        name, data = "message", ""
+
+    def named(self, name: str) -> list[dict]:
+        return [data for kind, data in list(self.events) if kind == name]
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+@pytest.fixture(scope="session")
+def twin_server(tmp_path_factory):
+    """One server over the connected twin for the module's campaign tests."""
+    from rig.api.service import RigService
+
+    service = RigService("sim", tmp_path_factory.mktemp("api-twin"))
+    live = serve(service)
+    with live.client() as client:
+        reply = client.post("/rig/connect")
+        assert reply.status_code == 200, reply.text
+    live.service = service
+    yield live
+    live.stop()

@@ -1,0 +1,78 @@
+"""The latest camera frame, kept for the operator console as the camera hands frames over."""
+
+from __future__ import annotations
+
+import threading
+
+import cv2
+import numpy as np
+
+JPEG_QUALITY = 80
+MARK_COLOUR = (40, 220, 255)
+
+
+class FrameTap:
+    """Wraps a rig camera: passes every call through and keeps the last frame it delivered.
+
+    The camera hands its frames over when filming stops, so the kept frame is the last one
+    of the latest trial.
+    """
+
+    def __init__(self, camera) -> None:
+        self.inner = camera
+        self._lock = threading.Lock()
+        self._image: np.ndarray | None = None
+
+    def __getattr__(self, name: str):
+        return getattr(self.inner, name)
+
+    def start(self) -> None:
+        self.inner.start()
+
+    def stop(self):
+        frames = self.inner.stop()
+        if frames:
+            last = frames[-1]
+            image = last[0] if isinstance(last, tuple) else last.image
+            with self._lock:
+                self._image = image
+        return frames
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def latest_jpeg(self, position: dict | None = None) -> bytes | None:
+        """The kept frame as JPEG, with the tracked position marked when it is known.
+
+        ``position`` may carry ``x_px``/``y_px`` (drawn as a cross-hair) and ``x_mm``,
+        ``t_s``, ``trial`` (written as a caption).
+        """
+        with self._lock:
+            image = None if self._image is None else self._image.copy()
+        if image is None:
+            return None
+        if image.ndim == 2:
+            image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+        if position:
+            _mark(image, position)
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        return jpeg.tobytes() if ok else None
+
+
+def _mark(image: np.ndarray, position: dict) -> None:
+    x_px, y_px = position.get("x_px"), position.get("y_px")
+    if x_px is not None and y_px is not None:
+        centre = (int(round(x_px)), int(round(y_px)))
+        cv2.drawMarker(image, centre, MARK_COLOUR, cv2.MARKER_CROSS, 28, 2, cv2.LINE_AA)
+        cv2.circle(image, centre, 16, MARK_COLOUR, 2, cv2.LINE_AA)
+    parts = []
+    if position.get("trial") is not None:
+        parts.append(f"trial {position['trial']}")
+    if position.get("x_mm") is not None:
+        parts.append(f"x = {position['x_mm']:.2f} mm")
+    if position.get("t_s") is not None:
+        parts.append(f"t = {position['t_s']:.2f} s")
+    if parts:
+        text = "   ".join(parts)
+        cv2.putText(image, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 4, cv2.LINE_AA)
+        cv2.putText(image, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, MARK_COLOUR, 1, cv2.LINE_AA)

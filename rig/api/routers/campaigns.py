@@ -1,0 +1,276 @@
+"""``/campaigns``: submit a plan, follow it, control it, fetch its recording and report."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from typing import Literal
+
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
+from fastapi.responses import FileResponse, RedirectResponse
+from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+
+from rig.api.auth import allow_read, require_token
+from rig.api.deps import get_service
+from rig.api.errors import ApiError, ErrorBody, FieldError, InvalidInput, field_errors
+from rig.api.schemas import (
+    CampaignAccepted,
+    CampaignDetail,
+    CampaignSummary,
+    ControlAccepted,
+    Progress,
+    Sweep,
+    TrialEntry,
+)
+from rig.api.service import CampaignView, RigService
+from rig.plan import Plan
+from rig.store import CAMPAIGN_ID, CampaignRow
+
+router = APIRouter(prefix="/campaigns", tags=["campaigns"])
+
+MAX_PLAN_BYTES = 1_000_000
+REPORT_FILE = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$"
+SWEEPABLE = ("period_ms", "duty", "force_mN")
+
+CampaignId = Path(description="campaign id as returned on submission", pattern=CAMPAIGN_ID.pattern, max_length=80)
+NOT_FOUND = {404: {"model": ErrorBody, "description": "no campaign with that id"}}
+
+PLAN_BODY = {
+    "required": True,
+    "content": {
+        "application/json": {"schema": {"$ref": "#/components/schemas/Plan"}},
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "properties": {"file": {"type": "string", "format": "binary", "description": "plan file, .toml or .json"}},
+                "required": ["file"],
+            }
+        },
+    },
+}
+
+
+def _parse_plan_text(text: str, filename: str) -> dict:
+    as_json = filename.lower().endswith(".json") or (not filename.lower().endswith(".toml") and text.lstrip().startswith("{"))
+    try:
+        data = json.loads(text) if as_json else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as error:
+        kind = "JSON" if as_json else "TOML"
+        raise InvalidInput(f"{filename}: not valid {kind}: {error}", [FieldError(field="file", value=filename, allowed=f"a {kind} plan", message=str(error))]) from None
+    if not isinstance(data, dict):
+        raise InvalidInput("a plan must be an object at the top level", [FieldError(field="plan", allowed="an object", message="not an object")])
+    return data
+
+
+async def _read_plan(request: Request) -> Plan:
+    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if content_type == "application/json":
+        body = await request.body()
+        if len(body) > MAX_PLAN_BYTES:
+            raise ApiError(413, "too_large", f"a plan may be at most {MAX_PLAN_BYTES} bytes")
+        try:
+            data = _parse_plan_text(body.decode("utf-8"), "body.json")
+        except UnicodeDecodeError:
+            raise InvalidInput("the plan is not UTF-8 text", [FieldError(field="body", allowed="UTF-8 JSON", message="not UTF-8")]) from None
+        location = "body"
+    elif content_type == "multipart/form-data":
+        form = await request.form(max_files=1, max_fields=4)
+        upload = form.get("file")
+        if not isinstance(upload, UploadFile):
+            raise InvalidInput("upload the plan file as the form field 'file'", [FieldError(field="file", allowed="a .toml or .json file", message="missing", location="form")])
+        raw = await upload.read(MAX_PLAN_BYTES + 1)
+        if len(raw) > MAX_PLAN_BYTES:
+            raise ApiError(413, "too_large", f"a plan file may be at most {MAX_PLAN_BYTES} bytes")
+        try:
+            data = _parse_plan_text(raw.decode("utf-8"), upload.filename or "plan")
+        except UnicodeDecodeError:
+            raise InvalidInput("the plan file is not UTF-8 text", [FieldError(field="file", allowed="UTF-8 TOML or JSON", message="not UTF-8", location="form")]) from None
+        location = "file"
+    else:
+        raise ApiError(415, "unsupported_media_type", "send the plan as application/json, or as multipart/form-data with the field 'file'")
+    try:
+        return Plan.model_validate(data)
+    except ValidationError as error:
+        errors = field_errors(error.errors())
+        for item in errors:
+            item.location = location
+        raise InvalidInput("; ".join(f"{e.field}: {e.message}" for e in errors[:5]), errors) from None
+
+
+def _summary(row: CampaignRow, done: int, current: int | None = None) -> CampaignSummary:
+    return CampaignSummary(
+        id=row.id,
+        name=row.name,
+        state=row.state,
+        created_s=row.created_at,
+        finished_s=row.finished_at,
+        progress=Progress(done=done, total=row.trials_planned, current_trial=current),
+        url=f"/campaigns/{row.id}",
+    )
+
+
+def _sweep(view: CampaignView) -> Sweep | None:
+    specs = [spec.to_edge() for spec in view.specs]
+    if not specs:
+        return None
+    distinct = {name: sorted({round(s[name], 9) for s in specs}) for name in SWEEPABLE}
+    parameter = max(SWEEPABLE, key=lambda name: len(distinct[name]))
+    fixed = {}
+    for name in SWEEPABLE:
+        if name != parameter:
+            values = [round(s[name], 9) for s in specs]
+            fixed[name] = max(set(values), key=values.count)
+    return Sweep(parameter=parameter, start=distinct[parameter][0], stop=distinct[parameter][-1], fixed=fixed)
+
+
+def _entry(view: CampaignView, spec) -> TrialEntry:
+    result = view.results.get(spec.index)
+    if result is not None:
+        status = result["status"]
+    elif view.active and view.running_trial == spec.index:
+        status = "running"
+    else:
+        status = "pending"
+    return TrialEntry(trial=spec.index, status=status, spec=spec.to_edge(), result=result)
+
+
+def _detail(view: CampaignView) -> CampaignDetail:
+    row = view.row
+    summary = _summary(row, len(view.results), view.running_trial)
+    return CampaignDetail(
+        **summary.model_dump(),
+        trials=[_entry(view, spec) for spec in view.specs],
+        sweep=_sweep(view),
+        recording_url=f"/campaigns/{row.id}/recording",
+        report_url=f"/campaigns/{row.id}/report" if row.report_path else None,
+        message=row.message or None,
+    )
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=CampaignAccepted,
+    summary="Start a campaign from a plan (JSON body, or a TOML/JSON plan file upload)",
+    description=(
+        "The plan is validated and checked against the rig's safety limits before anything moves; "
+        "a plan that breaks a limit is refused whole (422) with every offending trial and field. "
+        "One campaign drives the rig at a time: 409 names the running campaign."
+    ),
+    openapi_extra={"requestBody": PLAN_BODY},
+    dependencies=[Depends(require_token)],
+    responses={
+        409: {"model": ErrorBody, "description": "another campaign is running, or the rig is not connected"},
+        413: {"model": ErrorBody, "description": "plan too large"},
+        415: {"model": ErrorBody, "description": "neither JSON nor a multipart upload"},
+    },
+)
+async def submit_campaign(request: Request, response: Response, service: RigService = Depends(get_service)) -> CampaignAccepted:
+    plan = await _read_plan(request)
+    campaign_id, trials = await run_in_threadpool(service.submit, plan)
+    url = f"/campaigns/{campaign_id}"
+    response.headers["Location"] = url
+    state = service.campaign(campaign_id).row.state
+    return CampaignAccepted(id=campaign_id, url=url, state=state, trials=trials)
+
+
+@router.get("", response_model=list[CampaignSummary], summary="Recent campaigns, newest first", dependencies=[Depends(allow_read)])
+async def list_campaigns(
+    limit: int = Query(50, ge=1, le=1000, description="at most this many"),
+    service: RigService = Depends(get_service),
+) -> list[CampaignSummary]:
+    rows = await run_in_threadpool(service.campaigns, limit)
+    out = []
+    for row in rows:
+        view = service.campaign(row.id)
+        out.append(_summary(row, len(view.results), view.running_trial))
+    return out
+
+
+@router.get("/{campaign_id}", response_model=CampaignDetail, summary="State, progress and per-trial results", dependencies=[Depends(allow_read)], responses=NOT_FOUND)
+async def get_campaign(campaign_id: str = CampaignId, service: RigService = Depends(get_service)) -> CampaignDetail:
+    return _detail(await run_in_threadpool(service.campaign, campaign_id))
+
+
+@router.get("/{campaign_id}/trials/{trial}", response_model=TrialEntry, summary="One trial: its spec and result", dependencies=[Depends(allow_read)], responses=NOT_FOUND)
+async def get_trial(
+    campaign_id: str = CampaignId,
+    trial: int = Path(ge=0, le=1_000_000, description="trial index in run order"),
+    service: RigService = Depends(get_service),
+) -> TrialEntry:
+    view = await run_in_threadpool(service.campaign, campaign_id)
+    if trial >= len(view.specs):
+        raise ApiError(404, "not_found", f"campaign {campaign_id} has {len(view.specs)} trial(s), numbered 0 to {len(view.specs) - 1}")
+    return _entry(view, view.specs[trial])
+
+
+def _control(action: Literal["pause", "resume", "abort"]):
+    messages = {
+        "pause": "the campaign pauses after the running trial",
+        "resume": "the campaign resumes with the next trial",
+        "abort": "the campaign ends after the running trial",
+    }
+
+    async def control(campaign_id: str = CampaignId, service: RigService = Depends(get_service)) -> ControlAccepted:
+        await run_in_threadpool(getattr(service, action), campaign_id)
+        row = service.campaign(campaign_id).row
+        return ControlAccepted(id=campaign_id, action=action, state=row.state, message=messages[action])
+
+    control.__name__ = f"{action}_campaign"
+    return control
+
+
+for _action in ("pause", "resume", "abort"):
+    router.add_api_route(
+        f"/{{campaign_id}}/{_action}",
+        _control(_action),
+        methods=["POST"],
+        status_code=202,
+        response_model=ControlAccepted,
+        summary=f"{_action.capitalize()} the running campaign at the next trial boundary",
+        dependencies=[Depends(require_token)],
+        responses={**NOT_FOUND, 409: {"model": ErrorBody, "description": "the campaign is not running"}},
+    )
+
+
+@router.get(
+    "/{campaign_id}/recording",
+    summary="The campaign's MCAP recording",
+    dependencies=[Depends(allow_read)],
+    response_class=FileResponse,
+    responses={200: {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}, "description": "MCAP file"}, **NOT_FOUND},
+)
+async def get_recording(campaign_id: str = CampaignId, service: RigService = Depends(get_service)) -> FileResponse:
+    path = await run_in_threadpool(service.campaign_file, campaign_id, "recording")
+    return FileResponse(path, media_type="application/octet-stream", filename=f"{campaign_id}.mcap")
+
+
+@router.get(
+    "/{campaign_id}/report",
+    summary="The comparison report (redirects to its HTML page)",
+    dependencies=[Depends(allow_read)],
+    response_class=RedirectResponse,
+    status_code=307,
+    responses={307: {"description": "to the report's HTML page"}, **NOT_FOUND},
+)
+async def get_report(campaign_id: str = CampaignId, service: RigService = Depends(get_service)) -> RedirectResponse:
+    path = await run_in_threadpool(service.campaign_file, campaign_id, "report")
+    return RedirectResponse(f"/campaigns/{campaign_id}/report/{path.name}", status_code=307)
+
+
+@router.get(
+    "/{campaign_id}/report/{name}",
+    summary="A file of the comparison report (HTML page, figures, CSV)",
+    dependencies=[Depends(allow_read)],
+    response_class=FileResponse,
+    responses={200: {"content": {"text/html": {}, "image/png": {}, "text/csv": {}}, "description": "report file"}, **NOT_FOUND},
+)
+async def get_report_file(
+    campaign_id: str = CampaignId,
+    name: str = Path(pattern=REPORT_FILE, description="file name inside the report folder"),
+    service: RigService = Depends(get_service),
+) -> FileResponse:
+    path = await run_in_threadpool(service.campaign_file, campaign_id, "report", name)
+    return FileResponse(path)
