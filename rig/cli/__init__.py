@@ -6,7 +6,7 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMAND_MODULES: tuple[str, ...] = ("rig.cli.serve",)
+SUBCOMMAND_MODULES: tuple[str, ...] = ("rig.cli.model", "rig.cli.run", "rig.cli.serve")
 
 
 def build_parser() -> argparse.ArgumentParser:
