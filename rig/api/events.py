@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 QUEUE_LENGTH = 256
+CLOSED_KIND = "closed"
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,23 @@ class EventHub:
         self._subscribers: set[_Subscriber] = set()
         self._latest: dict[str, RigEvent] = {}
         self._seq = itertools.count(1)
+        self._closed = False
+
+    def close(self) -> None:
+        """End every subscription (the server is shutting down); later ones end at once."""
+        with self._lock:
+            self._closed = True
+            subscribers = tuple(self._subscribers)
+        closing = RigEvent(0, CLOSED_KIND, {})
+        for subscriber in subscribers:
+            try:
+                subscriber.loop.call_soon_threadsafe(subscriber.offer, closing)
+            except RuntimeError:
+                self._discard(subscriber)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
 
     def publish(self, kind: str, data: dict[str, Any]) -> RigEvent:
         """Send ``data`` as a ``kind`` event to every subscriber; never blocks."""

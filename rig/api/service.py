@@ -88,6 +88,7 @@ class RigService:
         self._supply = SupplyReadback()
         self._pwm = PwmStatus()
         self._closing = threading.Event()
+        self._wake = threading.Event()
         self._poller: threading.Thread | None = None
         self._model_params = self.config.model_params()
 
@@ -212,6 +213,7 @@ class RigService:
     def _release(self) -> None:
         session, self._session, self._frames = self._session, None, None
         self._closing.set()
+        self._wake.set()
         poller, self._poller = self._poller, None
         if poller is not None:
             poller.join(5)
@@ -373,8 +375,11 @@ class RigService:
         self.hub.publish("rig", {"state": self._state(), "backend": self.backend, "fault": self._fault})
 
     def _poll_idle(self) -> None:
-        while not self._closing.wait(IDLE_READBACK_S):
-            self._read_idle()
+        while not self._closing.is_set():
+            self._wake.wait(IDLE_READBACK_S)
+            self._wake.clear()
+            if not self._closing.is_set():
+                self._read_idle()
 
     def _read_idle(self) -> None:
         """Read the supply and the PWM state while no campaign drives the rig."""
@@ -411,6 +416,7 @@ class RigService:
         elif kind == "campaign_finished":
             self.hub.publish("campaign", {"id": cid, "state": data.get("state"), "message": data.get("message")})
             self._publish_rig()
+            self._wake.set()
         elif kind == "trial_started":
             self._pwm = PwmStatus(state="running", period_ms=data.get("period_ms"), duty=data.get("duty"))
             self.hub.publish("trial_started", {"campaign_id": cid, **data})

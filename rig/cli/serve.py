@@ -38,9 +38,8 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    import uvicorn
-
     from rig.api import create_app
+    from rig.api.server import ApiServer
     from rig.api.service import RigService, ServiceConfigError
 
     from rig.campaign import default_data_dir
@@ -61,5 +60,6 @@ def run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if not is_loopback(args.host):
         print(f"capsule-rig serve: listening beyond loopback on {args.host}; every endpoint needs the token from other hosts", flush=True)
     print(f"capsule-rig serve: console http://{host_shown}:{args.port}/  API docs http://{host_shown}:{args.port}/docs", flush=True)
-    uvicorn.run(create_app(service, token), host=args.host, port=args.port, log_level="info", timeout_graceful_shutdown=5)
+    server = ApiServer(create_app(service, token), host=args.host, port=args.port, log_level="info", timeout_graceful_shutdown=5)
+    server.run()
     return 0

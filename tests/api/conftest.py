@@ -10,10 +10,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-import uvicorn
-
 from rig.api import create_app
 from rig.api.auth import ApiToken
+from rig.api.server import ApiServer
 
 TOKEN = "test-token-0123456789"
 
@@ -28,8 +27,7 @@ class LiveServer:
         self._socket.bind(("127.0.0.1", 0))
         self.port = self._socket.getsockname()[1]
         self.url = f"http://127.0.0.1:{self.port}"
-        config = uvicorn.Config(app, log_level="warning", lifespan="on", timeout_graceful_shutdown=2)
-        self._server = uvicorn.Server(config)
+        self._server = ApiServer(app, log_level="warning", lifespan="on", timeout_graceful_shutdown=5)
         self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._socket]}, daemon=True)
 
     def start(self) -> "LiveServer":
@@ -42,7 +40,7 @@ class LiveServer:
         return self
 
     def stop(self) -> None:
-        self._server.should_exit = True
+        self._server.request_exit()
         self._thread.join(10)
         self._socket.close()
 

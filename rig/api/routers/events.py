@@ -10,7 +10,7 @@ from fastapi.responses import StreamingResponse
 
 from rig.api.auth import allow_read
 from rig.api.deps import get_hub
-from rig.api.events import EventHub, RigEvent
+from rig.api.events import CLOSED_KIND, EventHub, RigEvent
 
 router = APIRouter(tags=["events"], dependencies=[Depends(allow_read)])
 
@@ -31,8 +31,10 @@ async def _stream(request: Request, hub: EventHub) -> AsyncIterator[str]:
             latest = hub.latest(kind)
             if latest is not None:
                 yield _frame(latest)
-        while not await request.is_disconnected():
+        while not hub.closed and not await request.is_disconnected():
             event = await subscription.next(KEEPALIVE_S)
+            if event is not None and event.kind == CLOSED_KIND:
+                return
             yield ": keep-alive\n\n" if event is None else _frame(event)
 
 
