@@ -109,6 +109,43 @@ def _declared_bounds(request: Request) -> dict[tuple[str, str], str]:
     return bounds
 
 
+def _field_info(model: type[BaseModel], path: list[str]):
+    """The FieldInfo at a dotted error path through nested models (list indices skipped)."""
+    info = None
+    current: object = model
+    for part in path:
+        if part.isdigit():
+            continue
+        models = [m for m in _models_in(current)]
+        info = next((m.model_fields[part] for m in models if part in m.model_fields), None)
+        if info is None:
+            return None
+        current = info.annotation
+    return info
+
+
+def _models_in(annotation: object) -> list[type[BaseModel]]:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for arg in getattr(annotation, "__args__", ()) for m in _models_in(arg)]
+
+
+def model_bounds(model: type[BaseModel], errors: list[dict[str, Any]]) -> dict[tuple[str, str], str]:
+    """The declared range of every field of ``model`` named in ``errors``, keyed like :func:`field_errors`."""
+    bounds: dict[tuple[str, str], str] = {}
+    for err in errors:
+        path = [str(part) for part in err.get("loc", ())]
+        info = _field_info(model, path)
+        if info is None:
+            continue
+        constraints = {}
+        for item in info.metadata:
+            constraints.update({key: getattr(item, key) for key in _BOUNDS if hasattr(item, key)})
+        if constraints:
+            bounds[("", ".".join(path))] = allowed_range("", constraints)
+    return bounds
+
+
 def _allowed(err: dict[str, Any], declared: str | None) -> str | None:
     """The declared range for a broken bound, the expected kind and range for a parse error."""
     ctx = err.get("ctx") or {}

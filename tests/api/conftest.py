@@ -75,7 +75,7 @@ def coil_deenergised(board, supply) -> bool:
     now = time.monotonic()
     runs = board.output_runs()
     running = bool(runs) and runs[-1].t_stop_s is None
-    return not supply.state().output_on and board.drive_level(now) == 0 and not running
+    return not supply.state.output_on and board.drive_level(now) == 0 and not running
 
 
 def wait_until(predicate, timeout_s: float = 60.0, interval_s: float = 0.05):

@@ -41,11 +41,12 @@ def test_whole_campaign_submit_events_pause_resume_recording_report(twin_server)
         assert accepted["url"] == f"/campaigns/{campaign_id}" == reply.headers["location"]
         assert accepted["trials"] == 3
 
+        wait_until(lambda: any(e["campaign_id"] == campaign_id for e in events.named("trial_started")), 30)
         assert client.post(f"/campaigns/{campaign_id}/pause").status_code == 202
         paused = wait_for_state(client, campaign_id, {"paused"} | FINAL)
         assert paused["state"] == "paused"
         done_while_paused = paused["progress"]["done"]
-        assert 1 <= done_while_paused < 3
+        assert done_while_paused == 1
         assert client.get(f"/campaigns/{campaign_id}").json()["progress"]["done"] == done_while_paused
         assert client.post(f"/campaigns/{campaign_id}/resume").status_code == 202
 
@@ -108,7 +109,7 @@ def test_second_campaign_is_409_and_emergency_stop_mid_trial_deenergises(twin_se
         assert second.json()["running_campaign_id"] == campaign_id
         assert second.json()["running_campaign_url"] == f"/campaigns/{campaign_id}"
 
-        wait_until(lambda: supply.state().output_on and board.output_runs() and board.output_runs()[-1].t_stop_s is None, 30)
+        wait_until(lambda: supply.state.output_on and board.output_runs() and board.output_runs()[-1].t_stop_s is None, 30)
         assert not coil_deenergised(board, supply)
         stop = client.post("/rig/stop")
         assert coil_deenergised(board, supply)
@@ -173,8 +174,9 @@ def test_plan_errors_are_422_with_field_value_and_range(twin_server):
         bad = client.post("/campaigns", json={**SWEEP_PLAN, "defaults": {**SWEEP_PLAN["defaults"], "duty": 1.5}})
         assert bad.status_code == 422
         error = bad.json()["errors"][0]
-        assert error["field"] == "defaults.duty" and error["value"] == 1.5 and error["allowed"] == "< 1"
-        unsafe = client.post("/campaigns", json={**SWEEP_PLAN, "grid": {"period_ms": [5.0, 30.0]}})
+        assert error["field"] == "defaults.duty" and error["value"] == 1.5 and error["allowed"] == "> 0 and < 1"
+        unsafe_plan = {**SWEEP_PLAN, "defaults": {**SWEEP_PLAN["defaults"], "cycles": 200}, "grid": {"period_ms": [5.0, 30.0]}}
+        unsafe = client.post("/campaigns", json=unsafe_plan)
         assert unsafe.status_code == 422
         offending = [e for e in unsafe.json()["errors"] if e["field"].endswith("period_ms")]
         assert offending and offending[0]["value"] == 5.0 and "ms" in offending[0]["allowed"]

@@ -14,7 +14,7 @@ from starlette.datastructures import UploadFile
 
 from rig.api.auth import allow_read, require_token
 from rig.api.deps import get_service
-from rig.api.errors import ApiError, ErrorBody, FieldError, InvalidInput, field_errors
+from rig.api.errors import ApiError, ErrorBody, FieldError, InvalidInput, field_errors, model_bounds
 from rig.api.schemas import (
     CampaignAccepted,
     CampaignDetail,
@@ -93,7 +93,7 @@ async def _read_plan(request: Request) -> Plan:
     try:
         return Plan.model_validate(data)
     except ValidationError as error:
-        errors = field_errors(error.errors())
+        errors = field_errors(error.errors(), model_bounds(Plan, error.errors()))
         for item in errors:
             item.location = location
         raise InvalidInput("; ".join(f"{e.field}: {e.message}" for e in errors[:5]), errors) from None
