@@ -62,6 +62,19 @@ def create_app(service: RigService, token: ApiToken) -> FastAPI:
     return app
 
 
+OPEN_ON_LOOPBACK_POSTS = {"/rig/stop"}
+
+
+def _open_on_loopback(schema: dict) -> list[dict]:
+    """Operations whose token is optional on loopback: every GET, and the emergency stop."""
+    return [
+        operation
+        for path, operations in schema["paths"].items()
+        for method, operation in operations.items()
+        if method == "get" or (method == "post" and path in OPEN_ON_LOOPBACK_POSTS)
+    ]
+
+
 def _openapi_with_plan(app: FastAPI) -> dict:
     """The generated schema plus the plan's schema, which the submission body refers to."""
     if app.openapi_schema is None:
@@ -70,5 +83,7 @@ def _openapi_with_plan(app: FastAPI) -> dict:
         )
         _, definitions = models_json_schema([(Plan, "validation")], ref_template="#/components/schemas/{model}")
         schema.setdefault("components", {}).setdefault("schemas", {}).update(definitions.get("$defs", {}))
+        for operation in _open_on_loopback(schema):
+            operation["security"] = [{}, {"bearer": []}]
         app.openapi_schema = schema
     return app.openapi_schema

@@ -11,6 +11,7 @@ from fastapi.responses import FileResponse, RedirectResponse
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from rig.api.auth import allow_read, require_token
 from rig.api.deps import get_service
@@ -76,7 +77,10 @@ async def _read_plan(request: Request) -> Plan:
             raise InvalidInput("the plan is not UTF-8 text", [FieldError(field="body", allowed="UTF-8 JSON", message="not UTF-8")]) from None
         location = "body"
     elif content_type == "multipart/form-data":
-        form = await request.form(max_files=1, max_fields=4)
+        try:
+            form = await request.form(max_files=1, max_fields=4)
+        except StarletteHTTPException as error:
+            raise InvalidInput(f"the upload cannot be read: {error.detail}", [FieldError(field="file", allowed="one form field 'file' with the plan", message=str(error.detail), location="form")]) from None
         upload = form.get("file")
         if not isinstance(upload, UploadFile):
             raise InvalidInput("upload the plan file as the form field 'file'", [FieldError(field="file", allowed="a .toml or .json file", message="missing", location="form")])
@@ -96,6 +100,7 @@ async def _read_plan(request: Request) -> Plan:
         errors = field_errors(error.errors(), model_bounds(Plan, error.errors()))
         for item in errors:
             item.location = location
+            item.field = item.field or "plan"
         raise InvalidInput("; ".join(f"{e.field}: {e.message}" for e in errors[:5]), errors) from None
 
 
