@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
 
@@ -25,10 +25,11 @@ from rig.events import CampaignEvent
 from rig.plan import Plan, PlanError, TrialSpec, expand
 from rig.runner import CampaignBusy, CampaignEngine
 from rig.safety import PlanRefused
-from rig.store import CampaignRow, RunStore, UnknownCampaign, validate_campaign_id
+from rig.store import FINAL_STATES, STATES as CAMPAIGN_STATES, CampaignRow, RunStore, UnknownCampaign, validate_campaign_id
 from sim_bench.params import ModelParams
 
 IDLE_READBACK_S = 1.0
+FINISHED_CACHE = 256
 STOP_LOCK_WAIT_S = 1.0
 
 
@@ -91,6 +92,8 @@ class RigService:
         self._wake = threading.Event()
         self._poller: threading.Thread | None = None
         self._model_params = self.config.model_params()
+        self._active: CampaignView | None = None
+        self._finished: dict[str, CampaignView] = {}
 
     @property
     def _rig(self):
@@ -298,6 +301,7 @@ class RigService:
                     campaign_id = engine.submit(plan)
                 except CampaignBusy as error:
                     raise _busy(error.campaign_id) from None
+            self._active = CampaignView(self.store.campaign(campaign_id), trials, {}, None, True)
             self._last_stop = None
         return campaign_id, len(trials)
 
@@ -322,26 +326,39 @@ class RigService:
 
     def campaign(self, campaign_id: str) -> CampaignView:
         """One campaign with its planned trials and the results so far; 404 when unknown."""
+        view = self.campaign_in_memory(campaign_id)
+        if view is not None:
+            return view
         try:
             validate_campaign_id(campaign_id)
             row = self.store.campaign(campaign_id)
         except (ValueError, UnknownCampaign):
             raise NotFound("campaign", campaign_id) from None
         results = {r["trial"]: r for r in self.store.trials(campaign_id)}
-        engine = self._engine
-        running_trial, active = None, False
-        if engine is not None:
-            status = engine.status()
-            if status.campaign_id == campaign_id and engine.busy:
-                active = True
-                running_trial = status.current_trial
-                for result in status.results:
-                    results.setdefault(result["trial"], result)
         try:
             specs = expand(Plan.model_validate(row.plan))
         except (ValueError, PlanError):
             specs = []
-        return CampaignView(row, specs, results, running_trial, active)
+        view = CampaignView(row, specs, results, None, False)
+        if row.state in FINAL_STATES and self._active_campaign_id() != campaign_id:
+            with self._lock:
+                self._finished[campaign_id] = view
+                while len(self._finished) > FINISHED_CACHE:
+                    self._finished.pop(next(iter(self._finished)))
+        return view
+
+    def campaign_in_memory(self, campaign_id: str) -> CampaignView | None:
+        """The running campaign from the engine's snapshot, or a finished one already read;
+        None when the run index must be read. Never touches the disk."""
+        engine, active = self._engine, self._active
+        if engine is not None and active is not None and active.row.id == campaign_id:
+            status = engine.status()
+            if status.campaign_id == campaign_id and engine.busy:
+                state = status.state if status.state in CAMPAIGN_STATES else active.row.state
+                row = replace(active.row, state=state, message=status.message)
+                results = {r["trial"]: r for r in status.results}
+                return CampaignView(row, active.specs, results, status.current_trial, True)
+        return self._finished.get(campaign_id)
 
     def campaign_file(self, campaign_id: str, which: str, name: str | None = None) -> Path:
         """The MCAP recording or a file of the report, inside the data folder; 404 when absent."""

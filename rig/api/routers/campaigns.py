@@ -104,6 +104,12 @@ async def _read_plan(request: Request) -> Plan:
         raise InvalidInput("; ".join(f"{e.field}: {e.message}" for e in errors[:5]), errors) from None
 
 
+async def _view(service: RigService, campaign_id: str) -> CampaignView:
+    """From memory when the service has it (the running campaign), else from the run index."""
+    view = service.campaign_in_memory(campaign_id)
+    return view if view is not None else await run_in_threadpool(service.campaign, campaign_id)
+
+
 def _summary(row: CampaignRow, done: int, current: int | None = None) -> CampaignSummary:
     return CampaignSummary(
         id=row.id,
@@ -196,7 +202,7 @@ async def list_campaigns(
 
 @router.get("/{campaign_id}", response_model=CampaignDetail, summary="State, progress and per-trial results", dependencies=[Depends(allow_read)], responses=NOT_FOUND)
 async def get_campaign(campaign_id: str = CampaignId, service: RigService = Depends(get_service)) -> CampaignDetail:
-    return _detail(await run_in_threadpool(service.campaign, campaign_id))
+    return _detail(await _view(service, campaign_id))
 
 
 @router.get("/{campaign_id}/trials/{trial}", response_model=TrialEntry, summary="One trial: its spec and result", dependencies=[Depends(allow_read)], responses=NOT_FOUND)
@@ -205,7 +211,7 @@ async def get_trial(
     trial: int = Path(ge=0, le=1_000_000, description="trial index in run order"),
     service: RigService = Depends(get_service),
 ) -> TrialEntry:
-    view = await run_in_threadpool(service.campaign, campaign_id)
+    view = await _view(service, campaign_id)
     if trial >= len(view.specs):
         raise ApiError(404, "not_found", f"campaign {campaign_id} has {len(view.specs)} trial(s), numbered 0 to {len(view.specs) - 1}")
     return _entry(view, view.specs[trial])
