@@ -1,0 +1,92 @@
+"""The operator console in headless Chromium against a real server on the twin."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from tests.api.conftest import TOKEN, coil_deenergised, twin_devices, wait_for_state, wait_until
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+SWEEP_TOML = """
+name = "console-sweep"
+[defaults]
+duty = 0.8
+force_mN = 6.8
+cycles = 30
+settle_s = 0.3
+rest_s = 0.1
+[grid]
+period_ms = [25.0, 35.0]
+"""
+LONG_TOML = """
+name = "console-long"
+[defaults]
+duty = 0.8
+force_mN = 6.8
+cycles = 400
+[[trials]]
+period_ms = 30.0
+"""
+FINAL = {"completed", "failed", "aborted", "stopped"}
+
+pytestmark = pytest.mark.skipif(shutil.which(CHROMIUM) is None, reason="Debian's chromium package is not installed")
+
+
+@pytest.fixture
+def page(twin_server):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1280, "height": 900})
+        page.problems = []
+        page.on("console", lambda message: message.type == "error" and page.problems.append(message.text))
+        page.on("pageerror", lambda error: page.problems.append(str(error)))
+        page.goto(twin_server.url + "/")
+        yield page
+        browser.close()
+
+
+def _submit(page, tmp_path, name: str, text: str) -> str:
+    plan = tmp_path / name
+    plan.write_text(text)
+    page.fill("#token", TOKEN)
+    page.dispatch_event("#token", "change")
+    page.set_input_files("#plan-file", str(plan))
+    with page.expect_response(lambda r: r.url.endswith("/campaigns") and r.request.method == "POST") as reply:
+        page.click("#submit-plan")
+    assert reply.value.status == 202, reply.value.text()
+    return reply.value.json()["id"]
+
+
+def test_console_runs_a_campaign_plots_it_and_its_stop_button_deenergises(page, twin_server, tmp_path):
+    page.wait_for_function("document.getElementById('rig-state').dataset.state === 'idle'")
+    assert page.inner_text("#backend") == "sim"
+
+    campaign_id = _submit(page, tmp_path, "sweep.toml", SWEEP_TOML)
+    page.wait_for_function("document.querySelectorAll('#measured circle').length === 2", timeout=90_000)
+    page.wait_for_function("(document.getElementById('model-curve').getAttribute('d') || '').length > 20")
+    page.wait_for_function("document.getElementById('campaign-state').dataset.state === 'completed'", timeout=30_000)
+    assert page.inner_text("#progress-text") == "2 / 2 trials"
+    page.wait_for_function("document.getElementById('frame').naturalWidth > 0")
+    assert page.get_attribute("#report-link", "hidden") is None
+    with twin_server.client() as client:
+        assert wait_for_state(client, campaign_id, FINAL)["state"] == "completed"
+
+    board, supply = twin_devices(twin_server.service)
+    long_id = _submit(page, tmp_path, "long.toml", LONG_TOML)
+    wait_until(lambda: supply.state.output_on and board.output_runs() and board.output_runs()[-1].t_stop_s is None, 30)
+    page.click("#stop")
+    page.wait_for_selector("#stop.done")
+    assert coil_deenergised(board, supply)
+    with twin_server.client() as client:
+        assert wait_for_state(client, long_id, FINAL)["state"] == "aborted"
+    page.wait_for_function("document.getElementById('supply-output').textContent === 'off'", timeout=10_000)
+    page.screenshot(path=str(tmp_path / "console.png"))
+    assert page.problems == []
