@@ -17,7 +17,8 @@ class TrackedTrial:
     ``t`` [s] since the first excitation pulse; ``x``, ``y`` [m] (x along the coil axis,
     from the position in the first frame); ``uncertainty`` [m] per frame; ``lost`` per
     frame; ``velocity`` and ``velocity_uncertainty`` [m/s] are v_avg by eq. 14 over
-    ``window`` [s]; ``t0_host`` the host time of the first pulse [s].
+    ``window`` [s]; ``t0_host`` the host time of the first pulse [s]; ``x_px``, ``y_px``
+    the capsule's image position per frame [px], when the tracker gives it.
     """
 
     t: np.ndarray
@@ -31,6 +32,8 @@ class TrackedTrial:
     window: tuple[float, float]
     t0_host: float
     mm_per_px: float
+    x_px: np.ndarray | None = None
+    y_px: np.ndarray | None = None
 
     @property
     def frames(self) -> int:

@@ -486,7 +486,10 @@ class CampaignEngine:
             recorder.write("/tracking/capsule", message, self._wall_ns(tracked.t0_host + tracked.t[k]))
         if tracked.frames:
             last = tracked.frames - 1
-            self._publish("tracked_position", trial=trial.index, t_s=float(tracked.t[last]), x_mm=_finite(tracked.x[last] * 1e3))
+            pixels = {} if tracked.x_px is None or tracked.y_px is None else {
+                "x_px": _finite(tracked.x_px[last]), "y_px": _finite(tracked.y_px[last])}
+            self._publish("tracked_position", trial=trial.index, t_s=float(tracked.t[last]),
+                          x_mm=_finite(tracked.x[last] * 1e3), **pixels)
         if self.rig.truth is not None:
             truth = self.rig.truth(tracked.t0_host, tracked.t0_host + trial.duration)
             for t, x, xr, f in truth:

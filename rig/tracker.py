@@ -46,6 +46,8 @@ class VideoTracker:
             window=(start, end),
             t0_host=t0_host,
             mm_per_px=float(result.mm_per_px),
+            x_px=np.asarray(result.x_px, dtype=float),
+            y_px=np.asarray(result.y_px, dtype=float),
         )
 
 

@@ -74,5 +74,7 @@ def _mark(image: np.ndarray, position: dict) -> None:
         parts.append(f"t = {position['t_s']:.2f} s")
     if parts:
         text = "   ".join(parts)
-        cv2.putText(image, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 4, cv2.LINE_AA)
-        cv2.putText(image, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, MARK_COLOUR, 1, cv2.LINE_AA)
+        (width, height), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.55, 1)
+        baseline = image.shape[0] - 10
+        cv2.rectangle(image, (4, baseline - height - 8), (16 + width, baseline + 6), (0, 0, 0), cv2.FILLED)
+        cv2.putText(image, text, (10, baseline), cv2.FONT_HERSHEY_SIMPLEX, 0.55, MARK_COLOUR, 1, cv2.LINE_AA)

@@ -93,6 +93,7 @@ class RigService:
         self._poller: threading.Thread | None = None
         self._model_params = self.config.model_params()
         self._active: CampaignView | None = None
+        self._position: dict | None = None
         self._finished: dict[str, CampaignView] = {}
 
     @property
@@ -271,7 +272,7 @@ class RigService:
                 time_s=time.time(),
                 message="; ".join(failures) if failures else "PWM stopped and supply output off",
             )
-            self._supply = self._supply.model_copy(update={"output_on": False if not supply_failed else None})
+            self._supply = SupplyReadback(output_on=False if not supply_failed else None, time_s=time.time())
             self._pwm = self._pwm.model_copy(update={"state": "idle" if not pwm_failed else None})
         self._last_stop = report
         self.hub.publish("stop", report.model_dump())
@@ -385,8 +386,7 @@ class RigService:
         frames = self._frames
         if frames is None:
             return None
-        position = self.hub.latest("position")
-        return frames.latest_jpeg(position.data if position is not None else None)
+        return frames.latest_jpeg(self._position)
 
     def _publish_rig(self) -> None:
         self.hub.publish("rig", {"state": self._state(), "backend": self.backend, "fault": self._fault})
@@ -435,6 +435,7 @@ class RigService:
             self._publish_rig()
             self._wake.set()
         elif kind == "trial_started":
+            self._position = None
             self._pwm = PwmStatus(state="running", period_ms=data.get("period_ms"), duty=data.get("duty"))
             self.hub.publish("trial_started", {"campaign_id": cid, **data})
         elif kind == "trial_progress":
@@ -455,6 +456,7 @@ class RigService:
             )
             self.hub.publish("supply", self._supply.model_dump())
         elif kind == "tracked_position":
+            self._position = data
             self.hub.publish("position", {"campaign_id": cid, **data})
         elif kind == "fault":
             self.hub.publish("fault", {"campaign_id": cid, **data})

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import io
 
+import cv2
+import numpy as np
 from mcap.reader import make_reader
+
+from rig.api.frames import MARK_COLOUR
 
 from tests.api.conftest import (
     EventReader,
@@ -82,6 +86,10 @@ def test_whole_campaign_submit_events_pause_resume_recording_report(twin_server)
 
         frame = client.get("/rig/frame.jpg")
         assert frame.status_code == 200 and frame.content[:2] == b"\xff\xd8"
+        image = cv2.imdecode(np.frombuffer(frame.content, np.uint8), cv2.IMREAD_COLOR)
+        position = events.named("position")[-1]
+        ring = image[int(round(position["y_px"])), int(round(position["x_px"])) + 16].astype(int)
+        assert np.abs(ring - np.array(MARK_COLOUR)).max() < 80, ring
 
     wait_until(lambda: len(events.named("trial_finished")) >= 3, 10)
     events.stop()
