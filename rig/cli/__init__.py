@@ -6,7 +6,15 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMAND_MODULES: tuple[str, ...] = ("rig.cli.model", "rig.cli.run", "rig.cli.track", "rig.cli.serve")
+SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "rig.cli.model",
+    "rig.cli.sim",
+    "rig.cli.sim_data",
+    "rig.cli.track",
+    "rig.cli.calibrate",
+    "rig.cli.run",
+    "rig.cli.serve",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

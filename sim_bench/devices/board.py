@@ -18,6 +18,9 @@ What the output actually did is read back on the host's ``time.monotonic()`` clo
 - ``messages()`` / ``requests()`` → what the board sent / received, as
   ``(t_s, dict)`` (received lines that are not JSON objects appear as ``{"raw": ...}``).
 
+A firmware exception ends its loop as on the board (listed in ``crashes``); the
+hardware watchdog then resets the chip and the firmware boots again.
+
 ``faults`` injects transport trouble in front of the firmware (dropped, garbled or
 altered replies), for testing how drivers cope.
 """
@@ -50,16 +53,16 @@ class OutputRun:
 
 @dataclass
 class BoardFaults:
-    """Trouble injected between the firmware and the pty (each count applies to replies).
+    """Trouble injected between the firmware and the pty, per command name.
 
-    ``drop_replies``: that many next replies are not sent. ``garble_replies``: that many
-    next replies are replaced by bytes that are not JSON. ``reply_overrides``: per
-    command name, fields merged into every reply to that command (e.g. a wrong
+    ``drop_replies[cmd] = n``: the next n replies to ``cmd`` are not sent.
+    ``garble_replies[cmd] = n``: the next n replies to ``cmd`` are bytes that are not JSON.
+    ``reply_overrides[cmd]``: fields merged into every reply to ``cmd`` (e.g. a wrong
     ``protocol`` in ``hello``).
     """
 
-    drop_replies: int = 0
-    garble_replies: int = 0
+    drop_replies: dict[str, int] = field(default_factory=dict)
+    garble_replies: dict[str, int] = field(default_factory=dict)
     reply_overrides: dict[str, dict] = field(default_factory=dict)
 
 
@@ -101,11 +104,11 @@ class _FirmwareOutput:
                 if command in faults.reply_overrides:
                     message = {**message, **faults.reply_overrides[command]}
                     data = (json.dumps(message) + "\n").encode()
-                if faults.drop_replies:
-                    faults.drop_replies -= 1
+                if faults.drop_replies.get(command, 0) > 0:
+                    faults.drop_replies[command] -= 1
                     return len(data)
-                if faults.garble_replies:
-                    faults.garble_replies -= 1
+                if faults.garble_replies.get(command, 0) > 0:
+                    faults.garble_replies[command] -= 1
                     data = b"\x8f{id: garbled\xfe\n"
         board.port.write(data)
         return len(data)
@@ -128,6 +131,7 @@ class SimulatedBoard:
         self._messages: list[tuple[float, dict]] = []
         self._requests: list[tuple[float, dict]] = []
         self._commands: dict[int, str] = {}
+        self.crashes: list[tuple[float, str]] = []
         self._closing = threading.Event()
         self._hung = threading.Event()
         self._firmware = threading.Thread(target=self._firmware_main, name="sim-board-firmware", daemon=True)
@@ -171,7 +175,12 @@ class SimulatedBoard:
                         time.sleep(0.002)
                     return not self._closing.is_set() and len(self.chip.resets) == boot
 
-                run(_FirmwareInput(self), _FirmwareOutput(self), keep_running, self.chip.clock)
+                try:
+                    run(_FirmwareInput(self), _FirmwareOutput(self), keep_running, self.chip.clock)
+                except Exception as error:
+                    self.crashes.append((time.monotonic(), repr(error)))
+                    while len(self.chip.resets) == boot and not self._closing.wait(WATCHDOG_CHECK_S):
+                        pass
                 self._hung.clear()
 
     def _supervise(self) -> None:
