@@ -11,7 +11,7 @@ from pydantic.json_schema import models_json_schema
 
 from rig.api.auth import ApiToken
 from rig.api.errors import ErrorBody, install_error_handlers
-from rig.api.routers import campaigns, console, events, health, model, rig
+from rig.api.routers import calibration, campaigns, console, events, health, model, rig
 from rig.api.routers.console import STATIC_DIR
 from rig.api.service import RigService, software_version
 from rig.plan import Plan
@@ -55,7 +55,7 @@ def create_app(service: RigService, token: ApiToken) -> FastAPI:
     app.state.service = service
     app.state.token = token
     install_error_handlers(app)
-    for module in (health, rig, campaigns, events, model, console):
+    for module in (health, rig, campaigns, events, model, calibration, console):
         app.include_router(module.router, responses=ERROR_RESPONSES)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.openapi = lambda: _openapi_with_plan(app)

@@ -88,6 +88,14 @@ def allowed_range(error_type: str, ctx: dict[str, Any] | None) -> str | None:
     return None
 
 
+def _described(metadata: list) -> str | None:
+    """The numeric bounds in a field's annotated metadata, as text (None when unbounded)."""
+    constraints = {}
+    for item in metadata:
+        constraints.update({key: getattr(item, key) for key in _BOUNDS if hasattr(item, key)})
+    return allowed_range("", constraints) if constraints else None
+
+
 def _declared_bounds(request: Request) -> dict[tuple[str, str], str]:
     """The full declared range of every query and path parameter of the matched route."""
     route = request.scope.get("route")
@@ -101,11 +109,16 @@ def _declared_bounds(request: Request) -> dict[tuple[str, str], str]:
         stack.extend(current.dependencies)
         for location, params in (("query", current.query_params), ("path", current.path_params)):
             for param in params:
-                constraints = {}
-                for item in param.field_info.metadata:
-                    constraints.update({key: getattr(item, key) for key in _BOUNDS if hasattr(item, key)})
-                if constraints:
-                    bounds[(location, param.alias)] = allowed_range("", constraints)
+                annotation = param.field_info.annotation
+                if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+                    for name, info in annotation.model_fields.items():
+                        described = _described(info.metadata)
+                        if described:
+                            bounds[(location, name)] = described
+                    continue
+                described = _described(param.field_info.metadata)
+                if described:
+                    bounds[(location, param.alias)] = described
     return bounds
 
 
@@ -116,8 +129,7 @@ def _field_info(model: type[BaseModel], path: list[str]):
     for part in path:
         if part.isdigit():
             continue
-        models = [m for m in _models_in(current)]
-        info = next((m.model_fields[part] for m in models if part in m.model_fields), None)
+        info = next((m.model_fields[part] for m in _models_in(current) if part in m.model_fields), None)
         if info is None:
             return None
         current = info.annotation
@@ -136,13 +148,9 @@ def model_bounds(model: type[BaseModel], errors: list[dict[str, Any]]) -> dict[t
     for err in errors:
         path = [str(part) for part in err.get("loc", ())]
         info = _field_info(model, path)
-        if info is None:
-            continue
-        constraints = {}
-        for item in info.metadata:
-            constraints.update({key: getattr(item, key) for key in _BOUNDS if hasattr(item, key)})
-        if constraints:
-            bounds[("", ".".join(path))] = allowed_range("", constraints)
+        described = None if info is None else _described(info.metadata)
+        if described:
+            bounds[("", ".".join(path))] = described
     return bounds
 
 

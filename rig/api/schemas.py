@@ -141,12 +141,14 @@ class ModelSweepResult(BaseModel):
 
 
 class CalibrationState(BaseModel):
-    path: str | None = Field(None, description="the calibration file in force, if any")
-    calibration: dict[str, Any] | None = None
+    path: str = Field(description="the calibration file in force (it may not exist yet: nominal values)")
+    calibration: dict[str, Any] = Field(description="its content: format, version, updated, values with uncertainties")
     model_params: dict[str, float] = Field(description="the model parameters in force, SI")
 
 
 class CalibrationFit(BaseModel):
-    kind: str
-    values: dict[str, Any] = Field(description="fitted quantities with their uncertainties")
-    saved_to: str | None = None
+    kind: Literal["spring", "damping", "friction", "coil"]
+    result: dict[str, Any] = Field(description="the fit: headline value, uncertainty, unit, 95 % interval, every estimate")
+    saved_to: str = Field(description="the calibration file the result was merged into")
+    data_file: str = Field(description="where the uploaded CSV is kept")
+    applies: Literal["now", "at the next connect"] = Field(description="when the rig's model and coil use the new values")

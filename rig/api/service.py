@@ -16,9 +16,11 @@ from importlib import metadata
 from pathlib import Path
 
 from rig.api.errors import ApiError, Conflict, FieldError, InvalidInput, NotFound
+from calibration import CalibrationError
+from rig.api.calibrations import CalibrationBook, FitOptions
 from rig.api.events import EventHub
 from rig.api.frames import FrameTap
-from rig.api.schemas import DeviceInfo, Health, PwmStatus, RigStatus, StopReport, SupplyReadback
+from rig.api.schemas import CalibrationFit, CalibrationState, DeviceInfo, Health, PwmStatus, RigStatus, StopReport, SupplyReadback
 from rig.campaign import Session, open_session
 from rig.config import ConfigError, RigConfig, load_rig_config
 from rig.events import CampaignEvent
@@ -28,6 +30,7 @@ from rig.safety import PlanRefused
 from rig.store import FINAL_STATES, STATES as CAMPAIGN_STATES, CampaignRow, RunStore, UnknownCampaign, validate_campaign_id
 from sim_bench.params import ModelParams
 
+CALIBRATION_FILE = "calibration.json"
 IDLE_READBACK_S = 1.0
 FINISHED_CACHE = 256
 STOP_LOCK_WAIT_S = 1.0
@@ -91,6 +94,9 @@ class RigService:
         self._closing = threading.Event()
         self._wake = threading.Event()
         self._poller: threading.Thread | None = None
+        self.calibrations = CalibrationBook(self._calibration_path(), self.data_dir)
+        if self.config.model.calibration is None and self.calibrations.path.exists():
+            self.config.model.calibration = str(self.calibrations.path)
         self._model_params = self.config.model_params()
         self._active: CampaignView | None = None
         self._position: dict | None = None
@@ -170,6 +176,42 @@ class RigService:
         """The model parameters in force: the connected rig's, else the configuration's."""
         rig = self._rig
         return rig.model_params if rig is not None else self._model_params
+
+    def _calibration_path(self) -> Path:
+        """The configuration's calibration file, else ``calibration.json`` in the data folder."""
+        named = self.config.model.calibration
+        if named is None:
+            return (self.data_dir / CALIBRATION_FILE).resolve()
+        path = Path(named)
+        return (path if path.is_absolute() else self.config.base_dir / path).resolve()
+
+    def fit_calibration(self, kind: str, filename: str, content: bytes, options: FitOptions) -> CalibrationFit:
+        """Fit bench data and merge it into the calibration file; 422 names what is wrong."""
+        try:
+            settings = options.for_kind(kind)
+        except ValueError as error:
+            raise InvalidInput(str(error), [FieldError(field=str(error).split()[0], message=str(error), location="query")]) from None
+        try:
+            result, kept = self.calibrations.fit(kind, filename, content, settings)
+        except CalibrationError as error:
+            raise InvalidInput(str(error), [FieldError(field="file", value=filename, message=str(error), location="form")]) from None
+        with self._lock:
+            self.config.model.calibration = str(self.calibrations.path)
+            self._model_params = self.config.model_params()
+            applies = "now" if self._session is None else "at the next connect"
+        self.hub.publish("calibration", {"kind": kind, "name": result["name"], "value": result["value"], "unit": result["unit"]})
+        return CalibrationFit(kind=kind, result=result, saved_to=str(self.calibrations.path), data_file=str(kept), applies=applies)
+
+    def calibration_state(self) -> CalibrationState:
+        try:
+            content = self.calibrations.current()
+        except CalibrationError as error:
+            raise ApiError(409, "calibration_unreadable", str(error)) from None
+        return CalibrationState(
+            path=str(self.calibrations.path),
+            calibration=content.model_dump(mode="json", exclude_none=True),
+            model_params=self.model_params().model_dump(),
+        )
 
     # -- connection ------------------------------------------------------------------------
 

@@ -1,0 +1,93 @@
+"""Bench fits for the API: a CSV upload kept in the data folder, fitted, merged into the calibration file."""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import threading
+import time
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from calibration import CalibrationFile, fit_file
+from sim_bench.coil import AxialMagnet, SolenoidGeometry
+
+Kind = Literal["spring", "damping", "friction", "coil"]
+UPLOAD_DIR = "calibration-data"
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+class FitOptions(BaseModel):
+    """What a fit needs beyond the CSV file, in edge units; each kind reads its own."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: Literal["k", "k1", "k2"] = Field("k", description="spring: the stiffness measured (helical spring k, constraint k1 or k2)")
+    mass_g: float | None = Field(None, gt=0, le=10_000, description="damping: the vibrating mass [g] (required)")
+    mass_uncertainty_g: float = Field(0.0, ge=0, le=1_000, description="damping: its standard uncertainty [g]")
+    inner_radius_mm: float | None = Field(None, gt=0, le=1_000, description="coil: winding inner radius [mm]")
+    outer_radius_mm: float | None = Field(None, gt=0, le=1_000, description="coil: winding outer radius [mm]")
+    length_mm: float | None = Field(None, gt=0, le=1_000, description="coil: winding length [mm]")
+    turns: int | None = Field(None, gt=0, le=1_000_000, description="coil: number of turns")
+    magnet_length_mm: float = Field(AxialMagnet().length * 1e3, ge=0, le=1_000, description="coil: magnet length [mm]")
+    resistance_ohm: float | None = Field(None, gt=0, le=1e6, description="coil: measured resistance [ohm]")
+    inductance_mH: float | None = Field(None, gt=0, le=1e6, description="coil: measured inductance [mH]")
+    magnet_position_mm: float | None = Field(None, ge=-1_000, le=1_000, description="coil: magnet position on the bench [mm]")
+    amplifier_drop_V: float | None = Field(None, ge=0, le=100, description="coil: amplifier voltage drop [V]")
+
+    def for_kind(self, kind: Kind) -> dict[str, Any]:
+        """The fit's keyword options, SI. ``ValueError`` names a missing or impossible option."""
+        if kind == "spring":
+            return {"name": self.name}
+        if kind == "damping":
+            if self.mass_g is None:
+                raise ValueError("mass_g is required for a damping fit")
+            return {"mass": self.mass_g * 1e-3, "mass_uncertainty": self.mass_uncertainty_g * 1e-3}
+        if kind == "friction":
+            return {}
+        nominal = SolenoidGeometry()
+        geometry = SolenoidGeometry(
+            inner_radius=_si(self.inner_radius_mm, 1e-3, nominal.inner_radius),
+            outer_radius=_si(self.outer_radius_mm, 1e-3, nominal.outer_radius),
+            length=_si(self.length_mm, 1e-3, nominal.length),
+            turns=self.turns if self.turns is not None else nominal.turns,
+        )
+        return {
+            "geometry": geometry,
+            "magnet_length": self.magnet_length_mm * 1e-3,
+            "resistance": self.resistance_ohm,
+            "inductance": _si(self.inductance_mH, 1e-3, None),
+            "magnet_position": _si(self.magnet_position_mm, 1e-3, None),
+            "amplifier_drop": self.amplifier_drop_V,
+        }
+
+
+def _si(value: float | None, factor: float, default: float | None) -> float | None:
+    return default if value is None else value * factor
+
+
+class CalibrationBook:
+    """The calibration file in force and the bench data uploaded for it, in the data folder."""
+
+    def __init__(self, path: Path, data_dir: Path) -> None:
+        self.path = path
+        self.upload_dir = data_dir / UPLOAD_DIR
+        self._lock = threading.Lock()
+
+    def current(self) -> CalibrationFile:
+        """The file's content, or the nominal calibration when there is no file yet."""
+        return CalibrationFile.load(self.path) if self.path.exists() else CalibrationFile.nominal()
+
+    def fit(self, kind: Kind, filename: str, content: bytes, options: dict[str, Any]) -> tuple[dict, Path]:
+        """Keep the upload, fit it, merge the result into the file; the result and the kept CSV."""
+        self.upload_dir.mkdir(parents=True, exist_ok=True)
+        digest = hashlib.sha256(content).hexdigest()[:12]
+        stem = _UNSAFE.sub("_", Path(filename or "upload.csv").name).strip("._") or "upload.csv"
+        kept = self.upload_dir / f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{kind}-{digest}-{stem}"
+        kept.write_bytes(content)
+        result = fit_file(kind, kept, **options)
+        with self._lock:
+            self.current().with_result(result).save(self.path)
+        return result.to_json(), kept
