@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import logging
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
 from pydantic.json_schema import models_json_schema
 
 from rig.api.auth import ApiToken
-from rig.api.errors import ErrorBody, install_error_handlers
+from rig.api.errors import ApiError, ErrorBody, install_error_handlers
 from rig.api.routers import calibration, campaigns, console, events, health, model, rig
 from rig.api.routers.console import STATIC_DIR
 from rig.api.service import RigService, software_version
@@ -35,11 +37,20 @@ ERROR_RESPONSES = {
 }
 
 
-def create_app(service: RigService, token: ApiToken) -> FastAPI:
-    """A FastAPI app over ``service``, guarded by ``token``; the service is closed on shutdown."""
+def create_app(service: RigService, token: ApiToken, connect_on_start: bool = False) -> FastAPI:
+    """A FastAPI app over ``service``, guarded by ``token``; the service is closed on shutdown.
+
+    With ``connect_on_start`` the rig is connected as the server starts; a failure leaves
+    the server up with the rig in state ``fault`` and the reason in ``GET /rig``.
+    """
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        if connect_on_start:
+            try:
+                await run_in_threadpool(service.connect)
+            except ApiError as error:
+                logging.getLogger("capsule_rig.api").error("%s", error.message)
         try:
             yield
         finally:

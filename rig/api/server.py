@@ -29,8 +29,11 @@ class ApiServer(uvicorn.Server):
         self.app = app
 
     def handle_exit(self, sig, frame) -> None:
+        """SIGINT or SIGTERM: shut down gracefully (the rig is released de-energised) and
+        return normally instead of re-raising the signal afterwards."""
         self.app.state.service.hub.close()
         super().handle_exit(sig, frame)
+        self._captured_signals.clear()
 
     def request_exit(self) -> None:
         """Stop from another thread (the test harness, an embedding program)."""

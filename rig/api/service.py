@@ -99,6 +99,7 @@ class RigService:
             self.config.model.calibration = str(self.calibrations.path)
         self._model_params = self.config.model_params()
         self._active: CampaignView | None = None
+        self.release_failures: list[str] = []
         self._position: dict | None = None
         self._finished: dict[str, CampaignView] = {}
 
@@ -268,6 +269,7 @@ class RigService:
             self._unsubscribe = None
         if session is not None:
             with self._device_lock:
+                self.release_failures = session.rig.deenergise()
                 session.close()
         self._supply = SupplyReadback()
         self._pwm = PwmStatus()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import socket
 import sys
 from pathlib import Path
 
@@ -34,25 +35,48 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--port", type=_port, default=8000, help="TCP port (default: 8000)")
     parser.add_argument("--config", type=Path, help="rig configuration file (TOML); required for --rig bench")
     parser.add_argument("--data", type=Path, default=None, help="data folder: recordings, run index, token file (default: $CAPSULE_RIG_DATA or ./runs)")
+    parser.add_argument("--no-connect", action="store_true", help="do not connect the rig at start (connect later with POST /rig/connect or the console)")
     parser.set_defaults(handler=run_serve)
+
+
+def _listen(host: str, port: int) -> socket.socket:
+    """The listening socket, bound before uvicorn starts so a busy port is a clear error."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
+def _fail(message: str) -> int:
+    print(f"capsule-rig serve: error: {message}", file=sys.stderr)
+    return 2
 
 
 def run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from rig.api import create_app
     from rig.api.server import ApiServer
     from rig.api.service import RigService, ServiceConfigError
+    from rig.cli.run import default_data_dir
 
-    from rig.campaign import default_data_dir
-
-    args.data = args.data or default_data_dir()
+    data = args.data or default_data_dir()
     try:
-        token = load_or_create_token(args.data)
-        service = RigService.from_options(args.rig, args.config, args.data)
+        token = load_or_create_token(data)
+        service = RigService.from_options(args.rig, args.config, data)
     except (TokenFileError, ServiceConfigError) as error:
-        print(f"capsule-rig serve: {error}", file=sys.stderr)
-        return 2
+        return _fail(str(error))
+    except OSError as error:
+        return _fail(f"data folder {data}: {error.strerror or error}")
+    try:
+        sock = _listen(args.host, args.port)
+    except OSError as error:
+        return _fail(f"cannot listen on {args.host}:{args.port}: {error.strerror or error}")
     host_shown = f"[{args.host}]" if ":" in args.host else args.host
-    print(f"capsule-rig serve: {args.rig} rig, data in {args.data.resolve()}", flush=True)
+    print(f"capsule-rig serve: {args.rig} rig, data in {data.resolve()}", flush=True)
     if token.path is None:
         print(f"capsule-rig serve: bearer token from {TOKEN_ENV}", flush=True)
     else:
@@ -60,6 +84,11 @@ def run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if not is_loopback(args.host):
         print(f"capsule-rig serve: listening beyond loopback on {args.host}; every endpoint needs the token from other hosts", flush=True)
     print(f"capsule-rig serve: console http://{host_shown}:{args.port}/  API docs http://{host_shown}:{args.port}/docs", flush=True)
-    server = ApiServer(create_app(service, token), host=args.host, port=args.port, log_level="info", timeout_graceful_shutdown=5)
-    server.run()
+    app = create_app(service, token, connect_on_start=not args.no_connect)
+    server = ApiServer(app, log_level="info", timeout_graceful_shutdown=5)
+    with sock:
+        server.run(sockets=[sock])
+    if service.release_failures:
+        return _fail("stopped, but the coil is NOT confirmed safe: " + "; ".join(service.release_failures))
+    print("capsule-rig serve: stopped; PWM stopped and supply output off", flush=True)
     return 0

@@ -1,0 +1,82 @@
+"""``capsule-rig serve`` as a process: token file, loopback binding, clean shutdown, one-line errors."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import stat
+import subprocess
+import sys
+
+import httpx
+
+from tests.api.conftest import wait_until
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _environment() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k != "CAPSULE_RIG_TOKEN"}
+
+
+def test_serve_makes_an_owner_only_token_connects_the_twin_and_stops_cleanly(tmp_path):
+    port = _free_port()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "rig.cli", "serve", "--rig", "sim", "--port", str(port), "--data", str(tmp_path / "data")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_environment(),
+    )
+    try:
+        lines = []
+        while not any("console http://" in line for line in lines):
+            line = process.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+        token_line = next(line for line in lines if "bearer token in" in line)
+        token_path = tmp_path / "data" / "api-token"
+        assert str(token_path.resolve()) in token_line
+        assert stat.S_IMODE(token_path.stat().st_mode) == 0o600
+        token = token_path.read_text().strip()
+        url = f"http://127.0.0.1:{port}"
+        wait_until(lambda: _get(url + "/rig") == "idle", 60, 0.2)
+        refused = httpx.post(url + "/rig/disconnect", headers={"Authorization": "Bearer nope"})
+        assert refused.status_code == 403
+        accepted = httpx.post(url + "/rig/disconnect", headers={"Authorization": f"Bearer {token}"})
+        assert accepted.status_code == 200 and accepted.json()["state"] == "disconnected"
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(30) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def _get(url: str) -> str | None:
+    try:
+        return httpx.get(url, timeout=5).json()["state"]
+    except httpx.HTTPError:
+        return None
+
+
+def test_serve_errors_are_one_line_with_exit_code_2(tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "api-token").write_text("secret\n")
+    (data / "api-token").chmod(0o644)
+    unsafe = subprocess.run([sys.executable, "-m", "rig.cli", "serve", "--data", str(data)], capture_output=True, text=True, env=_environment())
+    assert unsafe.returncode == 2
+    assert unsafe.stderr.count("\n") == 1 and "owner only" in unsafe.stderr
+    bench = subprocess.run([sys.executable, "-m", "rig.cli", "serve", "--rig", "bench", "--data", str(tmp_path / "other")],
+                           capture_output=True, text=True, env=_environment())
+    assert bench.returncode == 2 and bench.stderr.count("\n") == 1 and "[pwm]" in bench.stderr
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        taken = subprocess.run([sys.executable, "-m", "rig.cli", "serve", "--no-connect", "--port", str(port), "--data", str(tmp_path / "third")],
+                               capture_output=True, text=True, env=_environment())
+    assert taken.returncode == 2 and taken.stderr.count("\n") == 1 and "cannot listen" in taken.stderr
