@@ -7,6 +7,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+from fastapi_offline import FastAPIOffline
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 from pydantic.json_schema import models_json_schema
@@ -56,7 +57,7 @@ def create_app(service: RigService, token: ApiToken, connect_on_start: bool = Fa
         finally:
             service.close()
 
-    app = FastAPI(
+    app = FastAPIOffline(
         title="capsule-rig operator API",
         version=software_version(),
         description=DESCRIPTION,

@@ -46,11 +46,22 @@ def page(twin_server):
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         page = browser.new_page(viewport={"width": 1280, "height": 900})
         page.problems = []
+        page.outside = []
         page.on("console", lambda message: message.type == "error" and page.problems.append(message.text))
         page.on("pageerror", lambda error: page.problems.append(str(error)))
+        page.route("**/*", lambda route: _local_only(route, twin_server.url, page.outside))
         page.goto(twin_server.url + "/")
         yield page
         browser.close()
+
+
+def _local_only(route, base_url: str, outside: list[str]) -> None:
+    """Let requests to the server through; record and refuse any other (the lab has no internet)."""
+    if route.request.url.startswith(base_url) or route.request.url.startswith("data:") or route.request.url.startswith("blob:"):
+        route.continue_()
+    else:
+        outside.append(route.request.url)
+        route.abort()
 
 
 def _submit(page, tmp_path, name: str, text: str) -> str:
@@ -89,4 +100,13 @@ def test_console_runs_a_campaign_plots_it_and_its_stop_button_deenergises(page, 
         assert wait_for_state(client, long_id, FINAL)["state"] == "aborted"
     page.wait_for_function("document.getElementById('supply-output').textContent === 'off'", timeout=10_000)
     page.screenshot(path=str(tmp_path / "console.png"))
-    assert page.problems == []
+    assert page.problems == [] and page.outside == []
+
+
+def test_api_docs_render_offline(page, twin_server):
+    page.goto(twin_server.url + "/docs")
+    page.wait_for_selector(".opblock", timeout=30_000)
+    summaries = page.locator(".opblock-summary-path").all_inner_texts()
+    assert any("/rig/stop" in text for text in summaries) and any("/campaigns" in text for text in summaries)
+    assert page.locator(".btn.authorize").count() == 1
+    assert page.problems == [] and page.outside == []
