@@ -11,6 +11,7 @@ off first.
 from __future__ import annotations
 
 import re
+import threading
 from dataclasses import dataclass
 
 from rig.instruments.errors import GarbledReply, InstrumentError
@@ -68,6 +69,7 @@ class Ka3005pSupply(Instrument):
         self.transport = SerialTransport(url, BAUDRATE, timeout_s, min_gap_s=COMMAND_GAP_S, name=self.name)
         self.timeout_s = timeout_s
         self._closed = False
+        self._io_lock = threading.RLock()
         try:
             self.identity = self.identify()
             if switch_off_on_connect:
@@ -85,16 +87,19 @@ class Ka3005pSupply(Instrument):
     # -- bytes --------------------------------------------------------------------------
 
     def write(self, command: str) -> None:
-        self.transport.write(command.encode("ascii"))
+        with self._io_lock:
+            self.transport.write(command.encode("ascii"))
 
     def ask(self, command: str) -> str:
-        """Send a query and read its fixed-length reply (``REPLY_BYTES``)."""
-        self.write(command)
-        reply = self.transport.read_exact(self.REPLY_BYTES[command], what=f"reply to {command!r}")
-        if command == "ISET1?":
-            extra = self.transport.read_available(EXTRA_BYTE_WAIT_S)
-            if len(extra) > 1:
-                raise GarbledReply(f"{self.name}: {len(extra)} unexpected bytes after the ISET1? reply: {extra!r}")
+        """Send a query and read its fixed-length reply (``REPLY_BYTES``); a query and its
+        reply are one step, so another thread (an emergency stop) never takes its bytes."""
+        with self._io_lock:
+            self.write(command)
+            reply = self.transport.read_exact(self.REPLY_BYTES[command], what=f"reply to {command!r}")
+            if command == "ISET1?":
+                extra = self.transport.read_available(EXTRA_BYTE_WAIT_S)
+                if len(extra) > 1:
+                    raise GarbledReply(f"{self.name}: {len(extra)} unexpected bytes after the ISET1? reply: {extra!r}")
         if command == "STATUS?":
             return reply.decode("latin-1")
         try:
@@ -104,8 +109,9 @@ class Ka3005pSupply(Instrument):
 
     def identify(self) -> str:
         """The ``*IDN?`` string (variable length, ended by silence)."""
-        self.write("*IDN?")
-        reply = self.transport.read_exact(1, what="reply to '*IDN?'") + self.transport.read_available(0.05)
+        with self._io_lock:
+            self.write("*IDN?")
+            reply = self.transport.read_exact(1, what="reply to '*IDN?'") + self.transport.read_available(0.05)
         text = reply.decode("ascii", "replace")
         if not text.isprintable():
             raise GarbledReply(f"{self.name}: garbled identity {reply!r}")
@@ -125,8 +131,9 @@ class Ka3005pSupply(Instrument):
     def _switch_off_quietly(self) -> None:
         """Switch the output off, verified if the supply answers; never raises."""
         try:
-            self.transport.discard_input()
-            self.output_enabled = False
+            with self._io_lock:
+                self.transport.discard_input()
+                self.output_enabled = False
         except InstrumentError:
             try:
                 self.write("OUT0")

@@ -1,4 +1,5 @@
-"""Load for the API: N clients polling a campaign's status and the rig, one following /events.
+"""Load for the API: N clients polling a campaign's status and the rig, one following /events,
+one that opens /events and never reads, one that keeps connecting to /events and hanging up.
 
 Run as ``python load_clients.py URL CAMPAIGN_ID CLIENTS INTERVAL_S``. Each client keeps
 one HTTP/1.1 connection and asks for the campaign's status and the rig's state in
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import socket
 import sys
 import time
 from urllib.parse import urlsplit
@@ -71,6 +73,29 @@ async def _follow(host: str, port: int, stop: asyncio.Event, counter: list[int])
         writer.close()
 
 
+async def _stall(host: str, port: int, stop: asyncio.Event) -> None:
+    """Ask for the event stream and never read it: the server's buffers for it fill up."""
+    reader, writer = await asyncio.open_connection(host, port, limit=1024)
+    writer.transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    writer.write(f"GET /events HTTP/1.1\r\nHost: {host}\r\n\r\n".encode())
+    await writer.drain()
+    writer.transport.pause_reading()
+    await stop.wait()
+    writer.close()
+
+
+async def _hang_up(host: str, port: int, stop: asyncio.Event, counter: list[int]) -> None:
+    """Open the event stream, read its first line, drop the connection; again and again."""
+    while not stop.is_set():
+        reader, writer = await asyncio.open_connection(host, port)
+        writer.write(f"GET /events HTTP/1.1\r\nHost: {host}\r\n\r\n".encode())
+        await writer.drain()
+        await reader.readline()
+        writer.transport.abort()
+        counter[0] += 1
+        await asyncio.sleep(0.05)
+
+
 async def _stdin_closed(stop: asyncio.Event) -> None:
     await asyncio.get_running_loop().run_in_executor(None, sys.stdin.read)
     stop.set()
@@ -84,12 +109,14 @@ async def main(url: str, campaign_id: str, clients: int, interval_s: float) -> d
     errors: list[str] = []
     events = [0]
     paths = [f"/campaigns/{campaign_id}", "/rig"]
+    hang_ups = [0]
     follower = asyncio.create_task(_follow(host, port, stop, events))
+    misbehaving = [asyncio.create_task(_stall(host, port, stop)), asyncio.create_task(_hang_up(host, port, stop, hang_ups))]
     pollers = [asyncio.create_task(_poll(host, port, paths, interval_s, stop, latencies, errors)) for _ in range(clients)]
     started = time.perf_counter()
     await asyncio.wait([asyncio.create_task(_stdin_closed(stop))], timeout=MAX_SECONDS)
     stop.set()
-    await asyncio.gather(*pollers)
+    await asyncio.gather(*pollers, *misbehaving)
     follower.cancel()
     elapsed = time.perf_counter() - started
     ordered = sorted(latencies)
@@ -106,6 +133,7 @@ async def main(url: str, campaign_id: str, clients: int, interval_s: float) -> d
         "p99_s": percentile(0.99),
         "max_s": ordered[-1] if ordered else float("nan"),
         "events": events[0],
+        "hang_ups": hang_ups[0],
     }
 
 

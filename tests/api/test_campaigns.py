@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -125,8 +126,10 @@ def test_second_campaign_is_409_and_emergency_stop_mid_trial_deenergises(twin_se
         body = stop.json()
         assert body["pwm_stopped"] and body["supply_output_off"] and body["campaign_id"] == campaign_id
 
-        again = client.post("/rig/stop")
-        assert again.status_code == 200 and again.json()["pwm_stopped"] and coil_deenergised(board, supply)
+        with ThreadPoolExecutor(3) as pool:
+            again = list(pool.map(lambda _: client.post("/rig/stop"), range(3)))
+        assert all(r.status_code == 200 and r.json()["pwm_stopped"] and r.json()["supply_output_off"] for r in again)
+        assert coil_deenergised(board, supply)
 
         final = wait_for_state(client, campaign_id, FINAL)
         assert final["state"] == "aborted"

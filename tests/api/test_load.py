@@ -1,4 +1,5 @@
-"""Under 50 clients polling status and one following events, trial timing is unaffected.
+"""Under 50 clients polling status and one following events (beside one that never reads
+and one that keeps hanging up), trial timing is unaffected.
 
 The sync output's timing is checked edge by edge on the simulated board, for a trial run
 without load and the same trial run under load, against the same tolerance; the p99
@@ -57,7 +58,7 @@ def test_fifty_pollers_and_an_event_reader_leave_trial_timing_unaffected(twin_se
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
         )
         try:
-            wait_until(lambda: twin_server.service.hub.subscriber_count >= 1, 20)
+            wait_until(lambda: twin_server.service.hub.subscriber_count >= 2, 20)
             loaded_id, _ = _run_trial(client)
             loaded, loaded_error = _finished_trial(client, board, loaded_id)
         finally:
@@ -66,10 +67,10 @@ def test_fifty_pollers_and_an_event_reader_leave_trial_timing_unaffected(twin_se
     print(
         f"\nAPI load: {CLIENTS} clients polling every {POLL_INTERVAL_S:g} s, {stats['requests']} status requests in {stats['elapsed_s']:.1f} s, "
         f"p50 {stats['p50_s'] * 1e3:.1f} ms, p99 {stats['p99_s'] * 1e3:.1f} ms, max {stats['max_s'] * 1e3:.1f} ms, "
-        f"{stats['events']} events read; sync edge error quiet {quiet_error:.2e} s, loaded {loaded_error:.2e} s"
+        f"{stats['events']} events read, {stats['hang_ups']} hang-ups; sync edge error quiet {quiet_error:.2e} s, loaded {loaded_error:.2e} s"
     )
     assert stats["error_count"] == 0, stats["errors"]
-    assert stats["requests"] > CLIENTS and stats["events"] > 0
+    assert stats["requests"] > CLIENTS and stats["events"] > 0 and stats["hang_ups"] > 0
     assert quiet_error <= EDGE_TOLERANCE_S and loaded_error <= EDGE_TOLERANCE_S
     assert loaded["actual_period_ms"] == quiet["actual_period_ms"] and loaded["actual_duty"] == quiet["actual_duty"]
     assert loaded["status"] == quiet["status"] == "ok"
