@@ -22,19 +22,19 @@ Example for ``--rig bench``::
     voltage_max_V = 25.0
     current_max_A = 2.0
     [model]
-    calibration = "calibration.json"   # replaces Table 2 values with calibrated ones
+    calibration = "calibration.json"   # calibrated model values and coil (capsule-rig calibrate)
 
 ``--rig sim`` needs no file; one may still give ``[twin]``, ``[coil]``, ``[limits]``.
 """
 
 from __future__ import annotations
 
-import json
 import tomllib
 from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from calibration.file import CalibrationFile
 from rig.safety import SafetyLimits
 from sim_bench.params import ModelParams
 
@@ -77,7 +77,7 @@ class CoilSettings(BaseModel):
 
 class ModelSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    calibration: str | None = Field(None, description="calibration or parameter file (JSON)")
+    calibration: str | None = Field(None, description="calibration file (JSON), relative to the configuration file")
 
 
 class TwinSettings(BaseModel):
@@ -99,16 +99,21 @@ class RigConfig(BaseModel):
     twin: TwinSettings = Field(default_factory=TwinSettings)
     base_dir: Path = Field(Path("."), exclude=True)
 
-    def model_params(self) -> ModelParams:
-        """Table 2, or the calibrated values of ``[model] calibration`` (relative to the file)."""
+    def calibration_file(self) -> CalibrationFile | None:
+        """The calibration file in force (``[model] calibration``), or None for nominal values."""
         if self.model.calibration is None:
-            return ModelParams()
+            return None
         path = Path(self.model.calibration)
         path = path if path.is_absolute() else self.base_dir / path
         try:
-            return ModelParams.load(path)
-        except (OSError, json.JSONDecodeError, ValueError) as error:
+            return CalibrationFile.load(path)
+        except (OSError, ValueError) as error:
             raise ConfigError(f"model.calibration: cannot load {path}: {error}") from None
+
+    def model_params(self) -> ModelParams:
+        """Table 2 with every calibrated value of the calibration file replaced."""
+        calibration = self.calibration_file()
+        return ModelParams() if calibration is None else calibration.model_params()
 
     def require_bench(self) -> None:
         """The sections ``--rig bench`` cannot do without."""
