@@ -15,9 +15,9 @@ from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
 
-from rig.api.errors import ApiError, Conflict, FieldError, InvalidInput, NotFound
 from calibration import CalibrationError
 from rig.api.calibrations import CalibrationBook, FitOptions
+from rig.api.errors import ApiError, Conflict, FieldError, InvalidInput, NotFound
 from rig.api.events import EventHub
 from rig.api.frames import FrameTap
 from rig.api.schemas import CalibrationFit, CalibrationState, DeviceInfo, Health, PwmStatus, RigStatus, StopReport, SupplyReadback
@@ -120,15 +120,11 @@ class RigService:
             config = load_rig_config(config_path)
             if backend == "bench":
                 config.require_bench()
+            return cls(backend, data_dir, config)
         except ConfigError as error:
             raise ServiceConfigError(str(error)) from None
-        return cls(backend, data_dir, config)
 
     # -- state -----------------------------------------------------------------------------
-
-    @property
-    def connected(self) -> bool:
-        return self._rig is not None
 
     def _active_campaign_id(self) -> str | None:
         engine = self._engine
@@ -291,10 +287,7 @@ class RigService:
         rig, engine = self._rig, self._engine
         campaign_id = self._active_campaign_id()
         if rig is None:
-            report = StopReport(
-                pwm_stopped=True, supply_output_off=True, time_s=time.time(),
-                message="the rig is not connected; it was de-energised when it was released",
-            )
+            report = _stop_report(self.release_failures, None, "the rig is not connected; it was de-energised when it was released")
         else:
             if engine is not None and campaign_id:
                 failures = engine.emergency_stop("emergency stop from the operator API")
@@ -305,19 +298,10 @@ class RigService:
                 finally:
                     if locked:
                         self._device_lock.release()
-            pwm_failed = any("PWM" in f for f in failures)
-            supply_failed = any("supply" in f for f in failures)
-            if failures:
-                self._fault = "emergency stop incomplete: " + "; ".join(failures)
-            report = StopReport(
-                pwm_stopped=not pwm_failed,
-                supply_output_off=not supply_failed,
-                campaign_id=campaign_id,
-                time_s=time.time(),
-                message="; ".join(failures) if failures else "PWM stopped and supply output off",
-            )
-            self._supply = SupplyReadback(output_on=False if not supply_failed else None, time_s=time.time())
-            self._pwm = self._pwm.model_copy(update={"state": "idle" if not pwm_failed else None})
+            report = _stop_report(failures, campaign_id, "PWM stopped and supply output off")
+            self._fault = None if not failures else "emergency stop incomplete: " + report.message
+            self._supply = SupplyReadback(output_on=False if report.supply_output_off else None, time_s=report.time_s)
+            self._pwm = PwmStatus(state="idle" if report.pwm_stopped else None)
         self._last_stop = report
         self.hub.publish("stop", report.model_dump())
         if campaign_id is None:
@@ -506,6 +490,17 @@ class RigService:
             self.hub.publish("fault", {"campaign_id": cid, **data})
         else:
             self.hub.publish(kind, {"campaign_id": cid, **data})
+
+
+def _stop_report(failures: list[str], campaign_id: str | None, done: str) -> StopReport:
+    """What a de-energising did, from the failures of its two steps (PWM, supply)."""
+    return StopReport(
+        pwm_stopped=not any("PWM" in failure for failure in failures),
+        supply_output_off=not any("supply" in failure for failure in failures),
+        campaign_id=campaign_id,
+        time_s=time.time(),
+        message="; ".join(failures) if failures else done,
+    )
 
 
 def _busy(campaign_id: str) -> Conflict:

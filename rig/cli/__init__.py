@@ -13,7 +13,6 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "rig.cli.track",
     "rig.cli.run",
     "rig.cli.calibrate",
-    "rig.cli.run",
     "rig.cli.serve",
 )
 
