@@ -243,12 +243,7 @@ class RigService:
         with self._lock:
             running = self._active_campaign_id()
             if running:
-                raise Conflict(
-                    "campaign_running",
-                    f"campaign {running} is running; abort it or press the emergency stop first",
-                    running_campaign_id=running,
-                    running_campaign_url=f"/campaigns/{running}",
-                )
+                raise _busy(running, f"campaign {running} is running; abort it or press the emergency stop first")
             self._release()
         self._publish_rig()
         return self.status()
@@ -503,10 +498,11 @@ def _stop_report(failures: list[str], campaign_id: str | None, done: str) -> Sto
     )
 
 
-def _busy(campaign_id: str) -> Conflict:
+def _busy(campaign_id: str, message: str | None = None) -> Conflict:
+    """409 naming the campaign that drives the rig."""
     return Conflict(
         "campaign_running",
-        f"campaign {campaign_id} is driving the rig; one campaign at a time",
+        message or f"campaign {campaign_id} is driving the rig; one campaign at a time",
         running_campaign_id=campaign_id,
         running_campaign_url=f"/campaigns/{campaign_id}",
     )
