@@ -81,6 +81,7 @@ def test_console_runs_a_campaign_plots_it_and_its_stop_button_deenergises(page, 
     assert page.inner_text("#backend") == "sim"
 
     campaign_id = _submit(page, tmp_path, "sweep.toml", SWEEP_TOML)
+    page.wait_for_function(f"document.getElementById('campaign-name').textContent.includes('{campaign_id}')")
     page.wait_for_function("document.querySelectorAll('#measured circle').length === 2", timeout=90_000)
     page.wait_for_function("(document.getElementById('model-curve').getAttribute('d') || '').length > 20")
     page.wait_for_function("document.getElementById('campaign-state').dataset.state === 'completed'", timeout=30_000)

@@ -213,6 +213,13 @@ function onEvent(kind, data) {
       $("progress").value = data.done;
       $("progress-text").textContent = data.done + " / " + data.total + " trials";
       return;
+    case "trial_progress":
+      $("progress-text").textContent = ($("progress").value || 0) + " / " + $("progress").max + " trials  (trial " + data.trial + ": " + fmt(data.elapsed_s, 1) + " / " + fmt(data.duration_s, 1) + " s)";
+      return;
+    case "stop":
+      log("emergency stop: " + data.message, data.pwm_stopped && data.supply_output_off ? "" : "fault");
+      pollRig();
+      return;
     case "fault":
       log("FAULT: " + data.message, "fault");
       pollRig();
@@ -282,7 +289,17 @@ $("plan-form").addEventListener("submit", async (e) => {
   if (data) followCampaign(data.id);
 });
 
+async function followLatest() {
+  try {
+    const latest = await api("GET", "/campaigns?limit=1");
+    if (latest.length && !state.campaignId) followCampaign(latest[0].id);
+  } catch (err) {
+    log("campaigns: " + err.message, "fault");
+  }
+}
+
 pollRig();
+followLatest();
 setInterval(pollRig, 1000);
 setInterval(refreshFrame, 500);
 followEvents();
