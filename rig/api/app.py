@@ -14,6 +14,7 @@ from pydantic.json_schema import models_json_schema
 
 from rig.api.auth import ApiToken
 from rig.api.errors import ApiError, ErrorBody, install_error_handlers
+from rig.api.guard import LOOPBACK_NAMES, RequestGuard
 from rig.api.routers import calibration, campaigns, console, events, health, model, rig
 from rig.api.routers.console import STATIC_DIR
 from rig.api.service import RigService, software_version
@@ -38,11 +39,18 @@ ERROR_RESPONSES = {
 }
 
 
-def create_app(service: RigService, token: ApiToken, connect_on_start: bool = False) -> FastAPI:
+def create_app(
+    service: RigService,
+    token: ApiToken,
+    connect_on_start: bool = False,
+    allowed_hosts: tuple[str, ...] | None = LOOPBACK_NAMES,
+) -> FastAPI:
     """A FastAPI app over ``service``, guarded by ``token``; the service is closed on shutdown.
 
     With ``connect_on_start`` the rig is connected as the server starts; a failure leaves
     the server up with the rig in state ``fault`` and the reason in ``GET /rig``.
+    ``allowed_hosts`` are the names the ``Host`` header may carry (None: any, for a
+    server listening beyond loopback).
     """
 
     @asynccontextmanager
@@ -67,6 +75,7 @@ def create_app(service: RigService, token: ApiToken, connect_on_start: bool = Fa
     app.state.service = service
     app.state.token = token
     install_error_handlers(app)
+    app.add_middleware(RequestGuard, allowed_hosts=allowed_hosts)
     for module in (health, rig, campaigns, events, model, calibration, console):
         app.include_router(module.router, responses=ERROR_RESPONSES)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")

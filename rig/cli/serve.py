@@ -59,6 +59,7 @@ def _fail(message: str) -> int:
 
 def run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from rig.api import create_app
+    from rig.api.guard import LOOPBACK_NAMES
     from rig.api.server import ApiServer
     from rig.api.service import RigService, ServiceConfigError
     from rig.cli.run import default_data_dir
@@ -84,7 +85,8 @@ def run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if not is_loopback(args.host):
         print(f"capsule-rig serve: listening beyond loopback on {args.host}; every endpoint needs the token from other hosts", flush=True)
     print(f"capsule-rig serve: console http://{host_shown}:{args.port}/  API docs http://{host_shown}:{args.port}/docs", flush=True)
-    app = create_app(service, token, connect_on_start=not args.no_connect)
+    allowed_hosts = LOOPBACK_NAMES if is_loopback(args.host) else None
+    app = create_app(service, token, connect_on_start=not args.no_connect, allowed_hosts=allowed_hosts)
     server = ApiServer(app, log_level="info", timeout_graceful_shutdown=5)
     with sock:
         server.run(sockets=[sock])

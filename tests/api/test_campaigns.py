@@ -195,3 +195,14 @@ def test_plan_errors_are_422_with_field_value_and_range(twin_server):
         assert garbage.status_code == 422 and garbage.json()["errors"][0]["field"] == "file"
         wrong_type = client.post("/campaigns", content=b"name=x", headers={"content-type": "text/plain"})
         assert wrong_type.status_code == 415
+
+
+def test_browser_tricks_are_refused(twin_server):
+    with twin_server.client() as client:
+        foreign = client.get("/rig", headers={"Host": "rebound.example"})
+        assert foreign.status_code == 400 and foreign.json()["error"] == "invalid_host"
+        cross = client.post("/rig/stop", headers={"Origin": "http://attacker.example"})
+        assert cross.status_code == 403 and cross.json()["error"] == "cross_origin"
+        same = client.post("/rig/stop", headers={"Origin": twin_server.url})
+        assert same.status_code == 200
+        assert client.get("/rig", headers={"Host": f"localhost:{twin_server.port}"}).status_code == 200

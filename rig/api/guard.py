@@ -1,0 +1,53 @@
+"""Refuse requests a browser was tricked into sending: foreign Host names, cross-site writes.
+
+A web page the operator happens to open cannot reach the rig through the browser: a
+``Host`` header that is not one of the server's names (DNS rebinding) is refused, and so
+is any request that changes state while carrying an ``Origin`` other than the server's
+own. Clients that are not browsers send no ``Origin`` and are unaffected.
+"""
+
+from __future__ import annotations
+
+import json
+from urllib.parse import urlsplit
+
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+SAFE_METHODS = {"GET", "HEAD", "OPTIONS"}
+LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1")
+
+
+def _host_name(host: str) -> str:
+    """``example:8000`` → ``example``; ``[::1]:8000`` → ``::1``."""
+    return (urlsplit(f"//{host}").hostname or "").lower()
+
+
+class RequestGuard:
+    """ASGI middleware; ``allowed_hosts`` None accepts any ``Host`` (the server listens beyond loopback)."""
+
+    def __init__(self, app: ASGIApp, allowed_hosts: tuple[str, ...] | None) -> None:
+        self.app = app
+        self.allowed_hosts = None if allowed_hosts is None else {name.lower() for name in allowed_hosts}
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = {key.decode("latin-1"): value.decode("latin-1") for key, value in scope["headers"]}
+        host = headers.get("host", "")
+        if self.allowed_hosts is not None and _host_name(host) not in self.allowed_hosts:
+            await _refuse(send, 400, "invalid_host", f"Host {host!r} is not a name of this server")
+            return
+        origin = headers.get("origin")
+        if scope["method"] not in SAFE_METHODS and origin is not None:
+            if urlsplit(origin).netloc.lower() != host.lower():
+                await _refuse(send, 403, "cross_origin", f"a request from {origin!r} may not change the rig's state")
+                return
+        await self.app(scope, receive, send)
+
+
+async def _refuse(send: Send, status: int, error: str, message: str) -> None:
+    body = json.dumps({"error": error, "message": message, "errors": []}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})
