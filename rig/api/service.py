@@ -20,10 +20,10 @@ from rig.api.calibrations import CalibrationBook, FitOptions
 from rig.api.errors import ApiError, Conflict, FieldError, InvalidInput, NotFound
 from rig.api.events import EventHub
 from rig.api.frames import FrameTap
+from rig.api.live import LiveState
 from rig.api.schemas import CalibrationFit, CalibrationState, DeviceInfo, Health, PwmStatus, RigStatus, StopReport, SupplyReadback
 from rig.campaign import Session, open_session
 from rig.config import ConfigError, RigConfig, load_rig_config
-from rig.events import CampaignEvent
 from rig.plan import Plan, PlanError, TrialSpec, expand
 from rig.runner import CampaignBusy, CampaignEngine
 from rig.safety import PlanRefused
@@ -89,8 +89,7 @@ class RigService:
         self._fault: str | None = None
         self._connecting = False
         self._last_stop: StopReport | None = None
-        self._supply = SupplyReadback()
-        self._pwm = PwmStatus()
+        self.live = LiveState(self.hub, self._publish_rig, lambda: self._wake.set(), self._progress)
         self._closing = threading.Event()
         self._wake = threading.Event()
         self._poller: threading.Thread | None = None
@@ -100,7 +99,6 @@ class RigService:
         self._model_params = self.config.model_params()
         self._active: CampaignView | None = None
         self.release_failures: list[str] = []
-        self._position: dict | None = None
         self._finished: dict[str, CampaignView] = {}
 
     @property
@@ -162,8 +160,8 @@ class RigService:
             connected=rig is not None,
             devices=devices,
             safety_limits=(rig.limits if rig is not None else self.config.limits).model_dump(),
-            supply=self._supply,
-            pwm=self._pwm,
+            supply=self.live.supply,
+            pwm=self.live.pwm,
             active_campaign_id=self._active_campaign_id(),
             last_stop=self._last_stop,
             fault=self._fault,
@@ -228,7 +226,7 @@ class RigService:
                 self._connecting = False
             self._frames = FrameTap(session.rig.camera)
             session.rig.camera = self._frames
-            self._unsubscribe = session.engine.events.subscribe(self._on_engine_event)
+            self._unsubscribe = session.engine.events.subscribe(self.live.on_engine_event)
             self._session = session
             self._fault = None
             self._closing.clear()
@@ -262,8 +260,7 @@ class RigService:
             with self._device_lock:
                 self.release_failures = session.rig.deenergise()
                 session.close()
-        self._supply = SupplyReadback()
-        self._pwm = PwmStatus()
+        self.live.reset()
         self._fault = None
 
     def close(self) -> None:
@@ -295,10 +292,8 @@ class RigService:
                         self._device_lock.release()
             report = _stop_report(failures, campaign_id, "PWM stopped and supply output off")
             self._fault = None if not failures else "emergency stop incomplete: " + report.message
-            self._supply = SupplyReadback(output_on=False if report.supply_output_off else None, time_s=report.time_s)
-            self._pwm = PwmStatus(state="idle" if report.pwm_stopped else None)
         self._last_stop = report
-        self.hub.publish("stop", report.model_dump())
+        self.live.stopped(report)
         if campaign_id is None:
             self._read_idle()
         return report
@@ -409,7 +404,7 @@ class RigService:
         frames = self._frames
         if frames is None:
             return None
-        return frames.latest_jpeg(self._position)
+        return frames.latest_jpeg(self.live.position)
 
     def _publish_rig(self) -> None:
         self.hub.publish("rig", {"state": self._state(), "backend": self.backend, "fault": self._fault})
@@ -439,52 +434,15 @@ class RigService:
             return
         finally:
             self._device_lock.release()
-        self._supply = SupplyReadback(voltage_V=voltage, current_A=current, output_on=output_on, time_s=time.time())
-        self._pwm = PwmStatus(state=pwm_state)
-        self.hub.publish("supply", self._supply.model_dump())
+        self.live.read(SupplyReadback(voltage_V=voltage, current_A=current, output_on=output_on, time_s=time.time()),
+                       PwmStatus(state=pwm_state))
 
-    def _on_engine_event(self, event: CampaignEvent) -> None:
-        """Translate the engine's events into the API's (runs on the engine bus's thread)."""
-        data, cid = dict(event.data), event.campaign_id
-        kind = event.kind
-        if kind == "campaign_started":
-            self.hub.publish("campaign", {"id": cid, "state": "running", "name": data.get("name")})
-            self.hub.publish("progress", {"campaign_id": cid, "done": 0, "total": data.get("trials_total", 0)})
-            self._publish_rig()
-        elif kind in ("campaign_paused", "campaign_resumed"):
-            self.hub.publish("campaign", {"id": cid, "state": "paused" if kind == "campaign_paused" else "running"})
-        elif kind == "campaign_finished":
-            self.hub.publish("campaign", {"id": cid, "state": data.get("state"), "message": data.get("message")})
-            self._publish_rig()
-            self._wake.set()
-        elif kind == "trial_started":
-            self._position = None
-            self._pwm = PwmStatus(state="running", period_ms=data.get("period_ms"), duty=data.get("duty"))
-            self.hub.publish("trial_started", {"campaign_id": cid, **data})
-        elif kind == "trial_progress":
-            self.hub.publish("trial_progress", {"campaign_id": cid, **data})
-        elif kind == "trial_finished":
-            self._pwm = PwmStatus(state="idle")
-            self.hub.publish("trial_finished", {"campaign_id": cid, **data})
-            engine = self._engine
-            if engine is not None:
-                status = engine.status()
-                self.hub.publish(
-                    "progress", {"campaign_id": cid, "done": status.trials_done, "total": status.trials_total}
-                )
-        elif kind == "supply_readback":
-            self._supply = SupplyReadback(
-                voltage_V=data.get("voltage_V"), current_A=data.get("current_A"), output_on=data.get("output_on"),
-                set_voltage_V=data.get("set_voltage_V"), time_s=event.t,
-            )
-            self.hub.publish("supply", self._supply.model_dump())
-        elif kind == "tracked_position":
-            self._position = data
-            self.hub.publish("position", {"campaign_id": cid, **data})
-        elif kind == "fault":
-            self.hub.publish("fault", {"campaign_id": cid, **data})
-        else:
-            self.hub.publish(kind, {"campaign_id": cid, **data})
+    def _progress(self) -> tuple[int, int] | None:
+        engine = self._engine
+        if engine is None:
+            return None
+        status = engine.status()
+        return status.trials_done, status.trials_total
 
 
 def _stop_report(failures: list[str], campaign_id: str | None, done: str) -> StopReport:
