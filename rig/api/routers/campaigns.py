@@ -2,20 +2,16 @@
 
 from __future__ import annotations
 
-import json
-import tomllib
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import FileResponse, RedirectResponse
-from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import UploadFile
-from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from rig.api.auth import allow_read, require_token
 from rig.api.deps import get_service
-from rig.api.errors import ApiError, ErrorBody, FieldError, InvalidInput, field_errors, model_bounds
+from rig.api.errors import ApiError, ErrorBody
+from rig.api.plan_input import read_plan
 from rig.api.schemas import (
     CampaignAccepted,
     CampaignDetail,
@@ -26,12 +22,10 @@ from rig.api.schemas import (
     TrialEntry,
 )
 from rig.api.service import CampaignView, RigService
-from rig.plan import Plan
 from rig.store import CAMPAIGN_ID, CampaignRow
 
 router = APIRouter(prefix="/campaigns", tags=["campaigns"])
 
-MAX_PLAN_BYTES = 1_000_000
 REPORT_FILE = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$"
 SWEEPABLE = ("period_ms", "duty", "force_mN")
 
@@ -51,57 +45,6 @@ PLAN_BODY = {
         },
     },
 }
-
-
-def _parse_plan_text(text: str, filename: str) -> dict:
-    as_json = filename.lower().endswith(".json") or (not filename.lower().endswith(".toml") and text.lstrip().startswith("{"))
-    try:
-        data = json.loads(text) if as_json else tomllib.loads(text)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as error:
-        kind = "JSON" if as_json else "TOML"
-        raise InvalidInput(f"{filename}: not valid {kind}: {error}", [FieldError(field="file", value=filename, allowed=f"a {kind} plan", message=str(error))]) from None
-    if not isinstance(data, dict):
-        raise InvalidInput("a plan must be an object at the top level", [FieldError(field="plan", allowed="an object", message="not an object")])
-    return data
-
-
-async def _read_plan(request: Request) -> Plan:
-    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
-    if content_type == "application/json":
-        body = await request.body()
-        if len(body) > MAX_PLAN_BYTES:
-            raise ApiError(413, "too_large", f"a plan may be at most {MAX_PLAN_BYTES} bytes")
-        try:
-            data = _parse_plan_text(body.decode("utf-8"), "body.json")
-        except UnicodeDecodeError:
-            raise InvalidInput("the plan is not UTF-8 text", [FieldError(field="body", allowed="UTF-8 JSON", message="not UTF-8")]) from None
-        location = "body"
-    elif content_type == "multipart/form-data":
-        try:
-            form = await request.form(max_files=1, max_fields=4)
-        except StarletteHTTPException as error:
-            raise InvalidInput(f"the upload cannot be read: {error.detail}", [FieldError(field="file", allowed="one form field 'file' with the plan", message=str(error.detail), location="form")]) from None
-        upload = form.get("file")
-        if not isinstance(upload, UploadFile):
-            raise InvalidInput("upload the plan file as the form field 'file'", [FieldError(field="file", allowed="a .toml or .json file", message="missing", location="form")])
-        raw = await upload.read(MAX_PLAN_BYTES + 1)
-        if len(raw) > MAX_PLAN_BYTES:
-            raise ApiError(413, "too_large", f"a plan file may be at most {MAX_PLAN_BYTES} bytes")
-        try:
-            data = _parse_plan_text(raw.decode("utf-8"), upload.filename or "plan")
-        except UnicodeDecodeError:
-            raise InvalidInput("the plan file is not UTF-8 text", [FieldError(field="file", allowed="UTF-8 TOML or JSON", message="not UTF-8", location="form")]) from None
-        location = "file"
-    else:
-        raise ApiError(415, "unsupported_media_type", "send the plan as application/json, or as multipart/form-data with the field 'file'")
-    try:
-        return Plan.model_validate(data)
-    except ValidationError as error:
-        errors = field_errors(error.errors(), model_bounds(Plan, error.errors()))
-        for item in errors:
-            item.location = location
-            item.field = item.field or "plan"
-        raise InvalidInput("; ".join(f"{e.field}: {e.message}" for e in errors[:5]), errors) from None
 
 
 async def _view(service: RigService, campaign_id: str) -> CampaignView:
@@ -179,7 +122,7 @@ def _detail(view: CampaignView) -> CampaignDetail:
     },
 )
 async def submit_campaign(request: Request, response: Response, service: RigService = Depends(get_service)) -> CampaignAccepted:
-    plan = await _read_plan(request)
+    plan = await read_plan(request)
     campaign_id, trials = await run_in_threadpool(service.submit, plan)
     url = f"/campaigns/{campaign_id}"
     response.headers["Location"] = url
