@@ -53,7 +53,8 @@ class StopReport(BaseModel):
 
 
 class RigStatus(BaseModel):
-    backend: Literal["sim", "bench"]
+    backend: Literal["sim", "bench"] = Field(description="the backend this server drives")
+    backends: list[Literal["sim", "bench"]] = Field(["sim", "bench"], description="the backends `capsule-rig serve --rig` offers")
     state: RigState
     connected: bool
     devices: list[DeviceInfo] = []

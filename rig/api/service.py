@@ -99,6 +99,7 @@ class RigService:
         self._model_params = self.config.model_params()
         self._active: CampaignView | None = None
         self.release_failures: list[str] = []
+        self._idle_fault: str | None = None
         self._finished: dict[str, CampaignView] = {}
 
     @property
@@ -430,10 +431,14 @@ class RigService:
             output_on = bool(rig.supply.status().output_on)
             pwm_state = rig.pwm.status().state
         except Exception as error:
-            self.hub.publish("fault", {"message": f"reading the idle rig failed: {error}"})
+            message = f"reading the idle rig failed: {error}"
+            if message != self._idle_fault:
+                self.hub.publish("fault", {"message": message})
+            self._idle_fault = message
             return
         finally:
             self._device_lock.release()
+        self._idle_fault = None
         self.live.read(SupplyReadback(voltage_V=voltage, current_A=current, output_on=output_on, time_s=time.time()),
                        PwmStatus(state=pwm_state))
 
