@@ -15,13 +15,15 @@ class FrameTap:
     """Wraps a rig camera: passes every call through and keeps the last frame it delivered.
 
     The camera hands its frames over when filming stops, so the kept frame is the last one
-    of the latest trial.
+    of the latest trial; the tracked position of that frame, once known, is given with
+    :meth:`mark` and drawn on it.
     """
 
     def __init__(self, camera) -> None:
         self.inner = camera
         self._lock = threading.Lock()
         self._image: np.ndarray | None = None
+        self._position: dict | None = None
 
     def __getattr__(self, name: str):
         return getattr(self.inner, name)
@@ -35,20 +37,23 @@ class FrameTap:
             last = frames[-1]
             image = last[0] if isinstance(last, tuple) else last.image
             with self._lock:
-                self._image = image
+                self._image, self._position = image, None
         return frames
+
+    def mark(self, position: dict) -> None:
+        """The tracked position in the kept frame (``x_px``, ``y_px``, ``x_mm``, ``t_s``, ``trial``)."""
+        with self._lock:
+            self._position = dict(position)
 
     def close(self) -> None:
         self.inner.close()
 
-    def latest_jpeg(self, position: dict | None = None) -> bytes | None:
-        """The kept frame as JPEG, with the tracked position marked when it is known.
-
-        ``position`` may carry ``x_px``/``y_px`` (drawn as a cross-hair) and ``x_mm``,
-        ``t_s``, ``trial`` (written as a caption).
-        """
+    def latest_jpeg(self) -> bytes | None:
+        """The kept frame as JPEG, with the tracked position marked when it is known:
+        ``x_px``/``y_px`` as a cross-hair, ``trial``, ``x_mm``, ``t_s`` as a caption."""
         with self._lock:
             image = None if self._image is None else self._image.copy()
+            position = self._position
         if image is None:
             return None
         if image.ndim == 2:

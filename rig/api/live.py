@@ -14,8 +14,8 @@ class LiveState:
     """Latest supply readback, PWM state and tracked position; publishes the API's events.
 
     ``rig_changed`` is called when the rig's state may have changed (a campaign started or
-    ended), ``campaign_ended`` when a campaign has ended, and ``progress`` gives the
-    engine's (done, total) trial counts.
+    ended), ``campaign_ended`` when a campaign has ended, ``tracked`` with each tracked
+    position, and ``progress`` gives the engine's (done, total) trial counts.
     """
 
     def __init__(
@@ -23,19 +23,20 @@ class LiveState:
         hub: EventHub,
         rig_changed: Callable[[], None],
         campaign_ended: Callable[[], None],
+        tracked: Callable[[dict], None],
         progress: Callable[[], tuple[int, int] | None],
     ) -> None:
         self.hub = hub
         self._rig_changed = rig_changed
         self._campaign_ended = campaign_ended
+        self._tracked = tracked
         self._progress = progress
         self.supply = SupplyReadback()
         self.pwm = PwmStatus()
-        self.position: dict | None = None
 
     def reset(self) -> None:
         """Nothing known (the rig was released)."""
-        self.supply, self.pwm, self.position = SupplyReadback(), PwmStatus(), None
+        self.supply, self.pwm = SupplyReadback(), PwmStatus()
 
     def read(self, supply: SupplyReadback, pwm: PwmStatus) -> None:
         """A readback taken while no campaign runs."""
@@ -63,7 +64,6 @@ class LiveState:
             self._rig_changed()
             self._campaign_ended()
         elif kind == "trial_started":
-            self.position = None
             self.pwm = PwmStatus(state="running", period_ms=data.get("period_ms"), duty=data.get("duty"))
             publish("trial_started", {"campaign_id": cid, **data})
         elif kind == "trial_finished":
@@ -79,7 +79,7 @@ class LiveState:
             )
             publish("supply", self.supply.model_dump())
         elif kind == "tracked_position":
-            self.position = data
+            self._tracked(data)
             publish("position", {"campaign_id": cid, **data})
         else:
             publish(kind, {"campaign_id": cid, **data})

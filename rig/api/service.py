@@ -89,7 +89,7 @@ class RigService:
         self._fault: str | None = None
         self._connecting = False
         self._last_stop: StopReport | None = None
-        self.live = LiveState(self.hub, self._publish_rig, lambda: self._wake.set(), self._progress)
+        self.live = LiveState(self.hub, self._publish_rig, lambda: self._wake.set(), self._mark_frame, self._progress)
         self._closing = threading.Event()
         self._wake = threading.Event()
         self._poller: threading.Thread | None = None
@@ -405,7 +405,12 @@ class RigService:
         frames = self._frames
         if frames is None:
             return None
-        return frames.latest_jpeg(self.live.position)
+        return frames.latest_jpeg()
+
+    def _mark_frame(self, position: dict) -> None:
+        frames = self._frames
+        if frames is not None:
+            frames.mark(position)
 
     def _publish_rig(self) -> None:
         self.hub.publish("rig", {"state": self._state(), "backend": self.backend, "fault": self._fault})

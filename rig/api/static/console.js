@@ -192,7 +192,7 @@ async function refreshFrame() {
 function onEvent(kind, data) {
   switch (kind) {
     case "position":
-      $("position").textContent = "x = " + fmt(data.x_mm, 3) + " mm  (t = " + fmt(data.t_s, 2) + " s, confidence " + fmt(data.confidence, 2) + ")";
+      $("position").textContent = "trial " + data.trial + ": x = " + fmt(data.x_mm, 3) + " mm at t = " + fmt(data.t_s, 2) + " s after the first pulse";
       return;
     case "supply":
       if (state.rig) showRig(Object.assign({}, state.rig, { supply: data }));
