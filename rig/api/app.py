@@ -7,10 +7,10 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
-from fastapi_offline import FastAPIOffline
 from fastapi.staticfiles import StaticFiles
-from starlette.concurrency import run_in_threadpool
+from fastapi_offline import FastAPIOffline
 from pydantic.json_schema import models_json_schema
+from starlette.concurrency import run_in_threadpool
 
 from rig.api.auth import ApiToken
 from rig.api.errors import ApiError, ErrorBody, install_error_handlers
@@ -28,6 +28,8 @@ Drive the capsule bench (or its digital twin) over HTTP.
   *Authorize* and paste the token from `CAPSULE_RIG_TOKEN` or from the token file whose
   path `capsule-rig serve` prints. `POST /rig/stop` (emergency stop) is always accepted
   from loopback, with or without a token.
+* Requests that change state from a web page of another origin, and (on loopback) requests
+  naming another host, are refused.
 * Units are in the names: `period_ms`, `force_mN`, `velocity_mm_s`, `voltage_V`.
 * Errors are JSON: `error` (a code), `message`, and for invalid input `errors`, each with
   the `field`, the `value` given and the `allowed` range.
