@@ -14,6 +14,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "rig.cli.track",
     "rig.cli.run",
     "rig.cli.calibrate",
+    "rig.cli.serve",
 )
 
 
