@@ -30,6 +30,7 @@ from sim_bench.model.modes import (
     propagate,
     relative_acceleration,
     saltation_matrix,
+    start_jacobian,
 )
 from sim_bench.model.stepper import (
     N_STATS,
@@ -105,7 +106,7 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
     u = np.array([z0[0], z0[1], 0.0, z0[2]])
     mode = np.zeros(2, dtype=np.int64)
     initial_mode(p, u, mode)
-    start_stuck = mode[1] == STICK
+    start_slip = mode[1]
     part = np.zeros(N_STATS)
     jac_unused = np.eye(3)
     counts[0] = 0
@@ -124,19 +125,18 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
     for i in range(4):
         u_end[i] = u[i]
 
-    # initial sensitivity: identity on (Xr, Vr, Vc); a stuck start maps a Vc
-    # perturbation into Vr (the magnet's velocity is kept, the capsule re-sticks)
+    jac3 = np.empty((3, 3))
+    # initial sensitivity of (Xr, Vr, Vc) to z0 (a stuck start turns dVc into dVr), none to Xc or (T, D, P_d)
+    start_jacobian(start_slip, jac3)
     for i in range(4):
         for j in range(N_COLUMNS):
             sens[i, j] = 0.0
-    sens[R_XR, C_XR] = 1.0
-    sens[R_VR, C_VR] = 1.0
-    if start_stuck:
-        sens[R_VR, C_VC] = 1.0
-    else:
-        sens[R_VC, C_VC] = 1.0
+    idx = (R_XR, R_VR, R_VC)
+    cols = (C_XR, C_VR, C_VC)
+    for a in range(3):
+        for b in range(3):
+            sens[idx[a], cols[b]] = jac3[a, b]
 
-    jac3 = np.empty((3, 3))
     jac4 = np.empty((4, 4))
     salt3 = np.empty((3, 3))
     salt4 = np.empty((4, 4))

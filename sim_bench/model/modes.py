@@ -223,6 +223,23 @@ def flow_jacobian(p, contact, slip, fe, dt, jac):
 
 
 @njit(cache=True)
+def start_jacobian(slip, jac):
+    """``jac`` = d z(0+) / d z(0) of the reduced state z = (Xr, Vr, Vc) at the start of a map.
+
+    Identity, except where the capsule starts stuck (``slip`` = STICK, Vc = 0 with
+    |fmc| <= Pf): a perturbation dVc slides it for a time of the order of dVc, over
+    which the magnet's velocity Vm = Vr + Vc changes only by that order, and it
+    sticks again; so dVc becomes a perturbation dVr of the relative velocity.
+    """
+    for i in range(3):
+        for j in range(3):
+            jac[i, j] = 1.0 if i == j else 0.0
+    if slip == STICK:
+        jac[1, 2] = 1.0
+        jac[2, 2] = 0.0
+
+
+@njit(cache=True)
 def vector_field(p, contact, slip, fe, xr, vr, out):
     """``out`` = dz/dt of the reduced state z = (Xr, Vr, Vc) in a mode."""
     out[0] = vr

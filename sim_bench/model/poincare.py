@@ -2,8 +2,10 @@
 
 z = (Xr, Vr, Vc) [m, m/s, m/s] at phase 0 of the forcing.  The Jacobian is the
 product of the per-mode flow matrices (``modes.flow_jacobian``) and the
-saltation matrices of stick and reversal events (``modes.saltation_matrix``);
-a stuck capsule's Vc row is zero.
+saltation matrices of stick and reversal events (``modes.saltation_matrix``),
+after the start term ``modes.start_jacobian``: from a capsule stuck at phase 0 a
+Vc perturbation becomes one of Vr (the magnet keeps its speed).  While the
+capsule is stuck the Vc row is zero.
 """
 
 from __future__ import annotations

@@ -6,6 +6,11 @@ every few periods tries Newton's method on P^n(z) = z with the exact monodromy
 matrix.  A Newton result is accepted only when it is a stable fixed point
 (spectral radius of the monodromy below 1) and the plain iterates were
 approaching it, so it is the attractor reached from the start state.
+
+A period-n closure is told from a period-d one (d < n) by scale, not by the
+absolute tolerance alone: the states d periods apart must differ by
+CLOSURE_SEPARATION times more than the n-period closure error and the
+event-location noise (``separated``).
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from sim_bench.model.modes import P_VSCALE, P_XSCALE
+from sim_bench.model.modes import P_TOL_V, P_TOL_X, P_VSCALE, P_XSCALE, start_jacobian
 from sim_bench.model.stepper import (
     N_STATS,
     OK,
@@ -54,9 +59,12 @@ N_OUT = 18
 NEWTON_WARMUP = 6
 NEWTON_ITERATIONS = 10
 NEWTON_ATTEMPT_BELOW = 0.05
-# a period-n closure counts only when every shorter closure error is this much larger,
-# so a slowly rotating transient is not mistaken for a period-n orbit
+# a period-n closure counts only when every shorter closure error is this much larger than
+# the n-period one and than the event-location noise, so that neither a slowly rotating
+# transient nor a period-d orbit that closes only to about its tolerance is taken for period n
 CLOSURE_SEPARATION = 1e3
+# closure errors up to this many (scaled) event tolerances are what event location alone leaves
+EVENT_NOISE = 10.0
 
 
 @njit(cache=True)
@@ -66,6 +74,25 @@ def distance(p, a, b):
     dv = abs(a[1] - b[1]) / p[P_VSCALE]
     dc = abs(a[2] - b[2]) / p[P_VSCALE]
     return max(dx, max(dv, dc))
+
+
+@njit(cache=True)
+def closure_noise(p):
+    """Scaled closure error [-] that the event tolerances alone can leave between equal states."""
+    return EVENT_NOISE * max(p[P_TOL_X] / p[P_XSCALE], p[P_TOL_V] / p[P_VSCALE])
+
+
+@njit(cache=True)
+def separated(p, shorter, closure, tol):
+    """Whether a d-period closure error ``shorter`` shows truly different states next to the
+    n-period closure error ``closure`` (d < n), so the orbit's period is n rather than d.
+
+    Both are scaled distances (``distance``).  Consecutive states of a period-n orbit
+    differ on the order of the state scales; those of a period-d orbit read n periods
+    apart differ by what the n-period closure error and the event tolerances leave.
+    A shorter closure error below ``tol`` is a closure by itself.
+    """
+    return shorter >= tol and shorter > CLOSURE_SEPARATION * max(closure, closure_noise(p))
 
 
 @njit(cache=True)
@@ -94,9 +121,7 @@ def run_periods(p, period, duty, force, z, n, z_out, stats, jac, intermediate):
     dummy_seg = np.zeros((0, 8))
     dummy_ev = np.zeros((0, 4))
     counts = np.zeros(2, dtype=np.int64)
-    for i in range(3):
-        for j in range(3):
-            jac[i, j] = 1.0 if i == j else 0.0
+    start_jacobian(mode[1], jac)
     new_stats(stats, u[0])
     for k in range(n):
         new_stats(part, u[0])
@@ -162,6 +187,32 @@ def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermed
 
 
 @njit(cache=True)
+def _orbit_period(p, period, duty, force, n, tol, z_fix, res, stats, jac, intermediate):
+    """Period of the orbit through a fixed point z_fix of P^n found with residual ``res``.
+
+    ``intermediate`` holds the states after each of the n periods from z_fix.  The
+    period is the smallest divisor d of n whose closure error is not ``separated``
+    from ``res``; when that error is not yet below ``tol``, z_fix is corrected by
+    Newton on P^d in place.  Returns (period, its closure error, whether it closed);
+    ``stats``, ``jac`` and ``intermediate`` describe P^n only when the period is n.
+    """
+    for d in range(1, n):
+        if n % d != 0:
+            continue
+        closure = distance(p, intermediate[d - 1], z_fix)
+        if separated(p, closure, res, tol):
+            continue
+        if closure < tol:
+            return d, closure, True
+        corrected = np.empty(3)
+        found, closure, _ = _newton(p, period, duty, force, z_fix, d, tol, corrected, stats, jac, intermediate)
+        if found:
+            z_fix[:] = corrected
+        return d, closure, found
+    return n, res, True
+
+
+@njit(cache=True)
 def _write(out, z, xc, dxc, mult, converged, periods, residual, stats, rho, newton):
     out[O_XR], out[O_VR], out[O_VC] = z[0], z[1], z[2]
     out[O_XC] = xc
@@ -198,11 +249,13 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
     """Steady orbit reached from u0 = (Xr, Vr, Xc, Vc) at phase 0; results into ``out`` (see O_*).
 
     Plain iteration stops at the smallest n <= max_mult with |z_k - z_{k-n}| < tol
-    (scaled max-norm) while every shorter closure error is CLOSURE_SEPARATION
-    times larger.  With ``accelerate``, Newton on P^n is tried once the
-    iterates are within NEWTON_ATTEMPT_BELOW of closing, every NEWTON_WARMUP
-    periods; an unstable period-n fixed point makes later attempts look for 2n.
-    The measures come from one final pass over the orbit.
+    (scaled max-norm) while every shorter closure error is ``separated`` from it.
+    With ``accelerate``, Newton on P^n is tried once the iterates are within
+    NEWTON_ATTEMPT_BELOW of closing, every NEWTON_WARMUP periods; the orbit's
+    period is then the smallest divisor of n whose closure is not separated from
+    Newton's residual (``_orbit_period``), and an unstable fixed point makes later
+    attempts look for twice its period.  The measures come from one final pass
+    over the orbit.
     """
     hsize = max_mult + 1
     hist_z = np.zeros((hsize, 3))
@@ -241,7 +294,7 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
         smallest_shorter = np.inf
         for n in range(1, min(max_mult, k) + 1):
             r = distance(p, hist_z[slot], hist_z[(k - n) % hsize])
-            if r < tol and smallest_shorter > CLOSURE_SEPARATION * r:
+            if r < tol and separated(p, smallest_shorter, r, tol):
                 start = (k - n) % hsize
                 _measure_orbit(p, period, duty, force, hist_z[start], n, hist_xc[start], True, k, r, False, out, max_mult)
                 return
@@ -252,19 +305,18 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
             n = max(best_n, min_n)
             found, res, dxc = _newton(p, period, duty, force, hist_z[slot], n, tol, z_fix, orbit_stats, jac, intermediate)
             if found:
-                mult = n
-                for d in range(1, n):
-                    if n % d == 0 and distance(p, intermediate[d - 1], z_fix) < tol:
-                        mult = d
-                        break
+                mult, res, found = _orbit_period(p, period, duty, force, n, tol, z_fix, res, orbit_stats, jac, intermediate)
+            if found:
                 if mult != n:
                     _measure_orbit(p, period, duty, force, z_fix, mult, u[2], True, k, res, True, out, max_mult)
                     rho = out[O_RHO]
                 else:
                     rho = _spectral_radius(jac)
                     _write(out, z_fix, u[2], dxc, mult, True, k, res, orbit_stats, rho, True)
+                # approach under P^n, the map Newton solved: a transient that alternates
+                # between two sides of a period-d orbit approaches it only every n periods
                 d_now = distance(p, hist_z[slot], z_fix)
-                d_before = distance(p, hist_z[(k - mult) % hsize], z_fix)
+                d_before = distance(p, hist_z[(k - n) % hsize], z_fix)
                 if rho < 1.0 and d_now <= d_before:
                     return
                 out[:] = 0.0

@@ -80,8 +80,7 @@ def test_branch_points_stable_agree_with_steady_state_unstable_are_fixed_points(
         xr, vr = ev.z[0] + 1e-9 * ev.scales[0], ev.z[1] + 1e-9 * ev.scales[1]
         x0 = np.array([xr, vr + ev.z[2], 0.0, ev.z[2]])
         ss = steady_state(PARAMS, Excitation(period=lam[0], duty=lam[1], force=lam[2]), x0)
-        # steady_state may count a period-1 orbit twice when its closure error sits at its tolerance
-        assert ss.converged and ss.multiplicity % ev.multiplicity == 0
+        assert ss.converged and ss.multiplicity == ev.multiplicity
         assert ss.velocity == pytest.approx(ev.velocity, rel=1e-6, abs=1e-12)
         assert ss.max_force == pytest.approx(ev.max_force, rel=1e-6)
     for p in unstable:
