@@ -26,8 +26,8 @@ class SteadyState:
     forcing periods; xr_min, xr_max: extremes of Xr [m]; touches_k1, touches_k2,
     capsule_sticks: whether the orbit contacts k1, k2 or has a stick phase;
     converged, periods (forcing periods simulated), residual (scaled closure
-    error); state: (Xm, Vm, Xc, Vc) at the orbit's start (phase 0) [SI];
-    accelerated: the orbit came from Newton's method (then spectral_radius is
+    error over the orbit's period); state: (Xm, Vm, Xc, Vc) at the orbit's start
+    (phase 0) [SI]; accelerated: the orbit came from Newton's method (then spectral_radius is
     its monodromy's, below 1); message: why it did not converge, else "".
     """
 
@@ -101,9 +101,13 @@ def steady_state(
 
     x0 = (Xm, Vm, Xc, Vc) [m, m/s, m, m/s] at phase 0 of the forcing.  The orbit
     closes when the scaled max-norm of z_k - z_{k-n} is below ``tol`` for the
-    smallest n <= ``max_multiplicity``; ``accelerate`` enables Newton's method on
-    P^n with a stability and approach check.  When D * P_d exceeds the friction
-    threshold no bounded orbit exists; the result then covers one period and says so.
+    smallest n <= ``max_multiplicity``; its period is n only when every shorter
+    closure error exceeds CLOSURE_SEPARATION times the n-period one and the
+    event-location noise (``stroboscopic.separated``), so neither a slowly
+    rotating transient nor a period-1 orbit closed to about ``tol`` counts as
+    period n.  ``accelerate`` enables Newton's method on P^n with a stability and
+    approach check.  When D * P_d exceeds the friction threshold no bounded orbit
+    exists; the result then covers one period and says so.
     Measures of a result that did not converge describe the last orbit tried.
     """
     if max_periods < 1 or max_multiplicity < 1 or not tol > 0:

@@ -305,7 +305,9 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
             n = max(best_n, min_n)
             found, res, dxc = _newton(p, period, duty, force, hist_z[slot], n, tol, z_fix, orbit_stats, jac, intermediate)
             if found:
-                mult, res, found = _orbit_period(p, period, duty, force, n, tol, z_fix, res, orbit_stats, jac, intermediate)
+                mult, res, found = _orbit_period(
+                    p, period, duty, force, n, tol, z_fix, res, orbit_stats, jac, intermediate
+                )
             if found:
                 if mult != n:
                     _measure_orbit(p, period, duty, force, z_fix, mult, u[2], True, k, res, True, out, max_mult)
