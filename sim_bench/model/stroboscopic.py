@@ -315,10 +315,13 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
                 else:
                     rho = _spectral_radius(jac)
                     _write(out, z_fix, u[2], dxc, mult, True, k, res, orbit_stats, rho, True)
-                # approach under P^n, the map Newton solved: a transient that alternates
-                # between two sides of a period-d orbit approaches it only every n periods
+                # the iterates approach the orbit over its period or over the n periods
+                # Newton solved (a transient alternating between two sides of a period-d
+                # orbit approaches it only every n periods)
                 d_now = distance(p, hist_z[slot], z_fix)
-                d_before = distance(p, hist_z[(k - n) % hsize], z_fix)
+                d_before = max(
+                    distance(p, hist_z[(k - mult) % hsize], z_fix), distance(p, hist_z[(k - n) % hsize], z_fix)
+                )
                 if rho < 1.0 and d_now <= d_before:
                     return
                 out[:] = 0.0
