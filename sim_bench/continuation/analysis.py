@@ -97,14 +97,15 @@ def _phases(cont: Continuation, ev: MapEvaluation):
 def switch_period_doubling(
     shooting: ShootingMap, cont: Continuation, sp: SpecialPoint, bounds, control: StepControl, known=()
 ) -> Branch | None:
-    """Follow the period-2n branch born at a located period doubling."""
-    ev = sp.point.evaluation
+    """Follow the period-2n branch born at a located period doubling (smooth or grazing-induced)."""
+    origin = sp.doubling_orbit
+    ev = origin.evaluation
     mu, vecs = np.linalg.eig(ev.monodromy)
     k = int(np.argmin(np.abs(mu + 1.0)))
     v = np.real(vecs[:, k]) / ev.scales
     w = np.append(v, 0.0)
     w /= np.linalg.norm(w)
-    t1 = sp.point.tangent
+    t1 = origin.tangent
     w = w - (w @ t1) * t1
     w /= np.linalg.norm(w)
     doubled = Continuation(shooting, cont.parameter, cont.fixed, 2 * cont.n)
@@ -135,7 +136,7 @@ def switch_period_doubling(
             points.pop()
         if len(points) < 3:
             return None
-        branch = Branch(cont.parameter, doubled.n, points, origin=f"period doubling at {sp.value:.9g}")
+        branch = Branch(cont.parameter, doubled.n, points, origin=f"period doubling at {origin.value:.9g}")
         _scan(doubled, branch)
         return branch
     return None
@@ -195,7 +196,7 @@ def continue_orbits(
         if 2 * cont.n > max_multiplicity:
             continue
         for sp in list(branch.special):
-            if sp.kind != "period_doubling":
+            if sp.doubling_orbit is None:
                 continue
             if any(_reaches(cont, br, sp, 2 * cont.n) for br in result.branches):
                 continue
@@ -224,7 +225,7 @@ def _reaches(cont: Continuation, branch: Branch, sp: SpecialPoint, multiplicity:
     """Whether a period-``multiplicity`` branch already ends in (collapses onto) the period doubling ``sp``."""
     if branch.multiplicity != multiplicity or not branch.points:
         return False
-    target = cont.to_y(sp.point.evaluation)
+    target = cont.to_y(sp.doubling_orbit.evaluation)
     for p in (branch.points[0], branch.points[-1]):
         if np.linalg.norm(cont.to_y(p.evaluation) - target) < 0.1:
             return True

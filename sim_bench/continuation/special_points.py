@@ -7,17 +7,28 @@ grazing with k2 (min Xr + G2) and the sticking boundary of a capsule at rest
 Brent's method on the secant parameter, every trial orbit corrected back onto
 the branch.  Any other change of the mode sequence is located by bisection and
 classified from the sequences on either side.
+
+A fold or period doubling is a smooth bifurcation only where a multiplier passes
++-1 continuously, so it is searched for within the smooth pieces of a step: the
+step minus the grazing layer of each grazing point in it (the orbits penetrating
+the constraint by less than GRAZING_LAYER).  Inside that layer the stiff
+contact's share of the monodromy grows from zero to order one like the square
+root of the penetration, so the multipliers jump there rather than pass +-1 at a
+resolvable parameter value: a crossing of +-1 across the layer is reported as the
+grazing point it belongs to, with the fold or period doubling it induces recorded
+on it (a non-smooth bifurcation in the sense of di Bernardo et al.,
+Piecewise-smooth Dynamical Systems).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from difflib import SequenceMatcher
 
 import numpy as np
 from scipy.optimize import brentq
 
-from sim_bench.continuation.branch import LOCATION_TOL, BranchPoint, Continuation, slides_throughout
+from sim_bench.continuation.branch import BOUNDARY_NEAR, LOCATION_TOL, BranchPoint, Continuation, slides_throughout
 from sim_bench.continuation.shooting import MapEvaluation, OrbitError, segment_table
 from sim_bench.model.modes import (
     CK1,
@@ -48,6 +59,11 @@ CLUSTER_WIDTH = 1e-4
 """changes of one kind closer than this (in parameter scale units) are one event"""
 CORNER_TOL = 1e-10
 """[m] an end point of a corner crossing this close to a constraint is its grazing point"""
+GRAZING_LAYER = BOUNDARY_NEAR
+"""[m] penetration of a constraint within which the multipliers change with the contact's
+onset (the branch's corner at grazing): a multiplier crossing +-1 there is induced by the grazing"""
+MULTIPLIER_TESTS = {"fold": 1.0, "period_doubling": -1.0}
+"""test functions of a multiplier crossing and the multiplier each one detects"""
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,6 +77,12 @@ class SpecialPoint:
     by bisection, the duration [s] of the shortest segment that appears there (None when
     none appears); bracket: secant width of the final bracket;
     modes_before / modes_after: Table 1 codes of the mode sequences either side.
+    For a grazing point whose multipliers jump across +-1: induced, 'fold' or
+    'period_doubling'; multiplier_jump, the Floquet multipliers at the two edges of the
+    grazing layer (one of them the grazing orbit), in the branch's direction; crossing,
+    the orbit inside the layer where det(M -+ I) changes sign, to the resolution of the
+    orbits (a multiplier passes +-1 there, steeply or by a jump; a period-2n branch
+    starts there).  None otherwise.
     """
 
     kind: str
@@ -70,10 +92,20 @@ class SpecialPoint:
     bracket: float
     modes_before: tuple[int, ...]
     modes_after: tuple[int, ...]
+    induced: str | None = None
+    multiplier_jump: tuple[tuple[complex, ...], tuple[complex, ...]] | None = None
+    crossing: BranchPoint | None = None
 
     @property
     def value(self) -> float:
         return self.point.value
+
+    @property
+    def doubling_orbit(self) -> BranchPoint | None:
+        """Where a multiplier passes -1: the point of a period doubling, the crossing of an induced one."""
+        if self.kind == "period_doubling":
+            return self.point
+        return self.crossing if self.induced == "period_doubling" else None
 
 
 def test_functions(cont: Continuation, ev: MapEvaluation) -> dict[str, float]:
@@ -99,39 +131,48 @@ def _nearest_multiplier(ev: MapEvaluation, target: float) -> complex:
     return mu[np.argmin(np.abs(mu - target))]
 
 
-def _locate_smooth(cont: Continuation, a: BranchPoint, b: BranchPoint, name: str) -> SpecialPoint | None:
-    """Zero of one test function between a and b."""
+def _on_segment_test(cont: Continuation, a: BranchPoint, b: BranchPoint, name: str, lo, hi):
+    """Test function ``name`` along the secant from a to b, at the known orbits (theta, ev) lo and hi at its ends."""
+    f_lo, f_hi = test_functions(cont, lo[1])[name], test_functions(cont, hi[1])[name]
 
     def g(theta: float) -> float:
-        if theta <= 0.0:
-            return test_functions(cont, a.evaluation)[name]
-        if theta >= 1.0:
-            return test_functions(cont, b.evaluation)[name]
+        if theta <= lo[0]:
+            return f_lo
+        if theta >= hi[0]:
+            return f_hi
         return test_functions(cont, cont.on_segment(a, b, theta, LOCATION_TOL))[name]
 
+    return g
+
+
+def _locate_smooth(cont: Continuation, a: BranchPoint, b: BranchPoint, name: str, lo=None, hi=None) -> SpecialPoint | None:
+    """Zero of one test function between a and b, or between the orbits (theta, ev) lo and hi of the step."""
+    lo = (0.0, a.evaluation) if lo is None else lo
+    hi = (1.0, b.evaluation) if hi is None else hi
+    g = _on_segment_test(cont, a, b, name, lo, hi)
     try:
-        theta = brentq(g, 0.0, 1.0, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+        theta = brentq(g, lo[0], hi[0], xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
         ev = cont.on_segment(a, b, theta, LOCATION_TOL)
     except (ValueError, OrbitError, np.linalg.LinAlgError):
         # across a corner of the branch (grazing with a stiff constraint) the
         # secant leaves the curve; the crossing's end points lie on the surface
         if name not in ("k1", "k2"):
             return None
-        ev = min((a.evaluation, b.evaluation), key=lambda e: abs(test_functions(cont, e)[name]))
+        ev = min((lo[1], hi[1]), key=lambda e: abs(test_functions(cont, e)[name]))
         if abs(test_functions(cont, ev)[name]) > CORNER_TOL:
             return None
-        return SpecialPoint("grazing", _point(cont, ev, a), name, test_functions(cont, ev)[name], 1.0,
-                            a.evaluation.modes, b.evaluation.modes)
+        return SpecialPoint("grazing", _point(cont, ev, a), name, test_functions(cont, ev)[name], hi[0] - lo[0],
+                            lo[1].modes, hi[1].modes)
     eps = 1e-9
     try:
-        left = cont.on_segment(a, b, theta - eps) if theta > eps else a.evaluation
-        right = cont.on_segment(a, b, theta + eps) if theta < 1 - eps else b.evaluation
+        left = cont.on_segment(a, b, theta - eps) if theta - eps > lo[0] else lo[1]
+        right = cont.on_segment(a, b, theta + eps) if theta + eps < hi[0] else hi[1]
     except (OrbitError, np.linalg.LinAlgError):
-        left, right = a.evaluation, b.evaluation
-    if name in ("fold", "period_doubling"):
+        left, right = lo[1], hi[1]
+    if name in MULTIPLIER_TESTS:
         if name == "fold" and slides_throughout(ev):
             return None  # the neutral velocity of an orbit without stick, not a fold
-        target = 1.0 if name == "fold" else -1.0
+        target = MULTIPLIER_TESTS[name]
         mu = _nearest_multiplier(ev, target)
         condition = float(abs(mu - target))
         if condition > MULTIPLIER_TOL:
@@ -144,6 +185,88 @@ def _locate_smooth(cont: Continuation, a: BranchPoint, b: BranchPoint, name: str
         kind, constraint = "stick_boundary", None
         condition = test_functions(cont, ev)[name]
     return SpecialPoint(kind, _point(cont, ev, a), constraint, condition, 2 * eps, left.modes, right.modes)
+
+
+def _theta(cont: Continuation, a: BranchPoint, b: BranchPoint, ev: MapEvaluation) -> float:
+    """Secant fraction of an orbit corrected onto the branch from the secant a -> b."""
+    ya, yb = cont.to_y(a.evaluation), cont.to_y(b.evaluation)
+    chord = yb - ya
+    return float((cont.to_y(ev) - ya) @ chord / (chord @ chord))
+
+
+def _penetration(cont: Continuation, ev: MapEvaluation, constraint: str) -> float:
+    """Depth [m] by which the orbit enters constraint 'k1' or 'k2' (negative: clear of it)."""
+    g = test_functions(cont, ev)[constraint]
+    return g if constraint == "k1" else -g
+
+
+def _grazing_layer(cont: Continuation, a: BranchPoint, b: BranchPoint, sp: SpecialPoint):
+    """The part of the step a -> b penetrating sp's constraint by less than GRAZING_LAYER.
+
+    Its two edges (theta, ev) in secant order, one of them the grazing orbit; None
+    when the step does not enter the contact or the secant cannot be followed
+    into it (a corner crossing).
+    """
+    c = sp.constraint
+    graze = (_theta(cont, a, b, sp.point.evaluation), sp.point.evaluation)
+    inside = [end for end in ((0.0, a.evaluation), (1.0, b.evaluation)) if _penetration(cont, end[1], c) > 0.0]
+    if not inside or abs(inside[0][0] - graze[0]) < BISECTION_WIDTH:
+        return None
+    end = inside[0]
+    if _penetration(cont, end[1], c) > GRAZING_LAYER:
+        try:
+            theta = brentq(
+                lambda t: _penetration(cont, cont.on_segment(a, b, t, LOCATION_TOL), c) - GRAZING_LAYER,
+                *sorted((graze[0], end[0])), xtol=1e-13,
+            )
+            end = (theta, cont.on_segment(a, b, theta, LOCATION_TOL))
+        except (ValueError, OrbitError, np.linalg.LinAlgError):
+            return None
+    return tuple(sorted((graze, end), key=lambda e: e[0]))
+
+
+def _induced(cont: Continuation, a: BranchPoint, b: BranchPoint, sp: SpecialPoint, name: str, lo, hi) -> SpecialPoint:
+    """The grazing point sp with the multiplier crossing ``name`` its layer [lo, hi] contains."""
+    target = MULTIPLIER_TESTS[name]
+    jump = (tuple(complex(m) for m in lo[1].multipliers), tuple(complex(m) for m in hi[1].multipliers))
+    try:
+        theta = brentq(_on_segment_test(cont, a, b, name, lo, hi), lo[0], hi[0], xtol=1e-15, maxiter=200)
+        crossing = cont.on_segment(a, b, theta, LOCATION_TOL)
+    except (ValueError, OrbitError, np.linalg.LinAlgError):
+        crossing = min((lo[1], hi[1]), key=lambda e: abs(_nearest_multiplier(e, target) - target))
+    return replace(sp, induced=name, multiplier_jump=jump, crossing=_point(cont, crossing, a))
+
+
+def _multiplier_crossings(cont: Continuation, a: BranchPoint, b: BranchPoint, found: list[SpecialPoint]) -> None:
+    """Folds and period doublings of the step a -> b, appended to ``found``.
+
+    Searched for within each smooth piece (between grazing layers); a crossing
+    across a layer is recorded on that layer's grazing point in ``found``.
+    """
+    layers = []
+    for i, sp in enumerate(found):
+        if sp.kind == "grazing":
+            layer = _grazing_layer(cont, a, b, sp)
+            if layer is not None:
+                layers.append((layer, i))
+    pieces, cursor = [], (0.0, a.evaluation)
+    for (lo, hi), i in sorted(layers, key=lambda item: item[0][0][0]):
+        if lo[0] < cursor[0]:
+            continue  # overlapping layers of two constraints: the first one holds
+        pieces.extend([(cursor, lo, None), (lo, hi, i)])
+        cursor = hi
+    pieces.append((cursor, (1.0, b.evaluation), None))
+    for name in MULTIPLIER_TESTS:
+        for lo, hi, i in pieces:
+            f_lo, f_hi = test_functions(cont, lo[1])[name], test_functions(cont, hi[1])[name]
+            if f_lo != 0.0 and np.sign(f_lo) == np.sign(f_hi):
+                continue
+            if i is not None:
+                found[i] = _induced(cont, a, b, found[i], name, lo, hi)
+                continue
+            sp = _locate_smooth(cont, a, b, name, lo, hi) if hi[0] > lo[0] else None
+            if sp is not None:
+                found.append(sp)
 
 
 def _classify_change(before: tuple[int, ...], after: tuple[int, ...]) -> tuple[str, str | None]:
@@ -279,10 +402,13 @@ def locate_between(cont: Continuation, a: BranchPoint, b: BranchPoint) -> list[S
     fb = test_functions(cont, b.evaluation)
     found: list[SpecialPoint] = []
     for name in fa:
+        if name in MULTIPLIER_TESTS:
+            continue
         if fa[name] == 0.0 or np.sign(fa[name]) != np.sign(fb[name]):
             sp = _locate_smooth(cont, a, b, name)
             if sp is not None:
                 found.append(sp)
+    _multiplier_crossings(cont, a, b, found)
     if a.evaluation.modes != b.evaluation.modes:
         changes: list = []
         _bisect_changes(cont, a, b, 0.0, 1.0, a.evaluation, b.evaluation, changes)

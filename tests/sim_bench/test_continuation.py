@@ -99,6 +99,23 @@ def test_continuation_in_force_and_duty():
         assert all(p.evaluation.residual_norm < 1e-10 for p in main.points)
         for _, sp in res.special_points:
             assert sp.condition is not None and abs(sp.condition) < 1e-8
+        if parameter == "force":
+            # at P_d = 6.8059 mN the k2 contact's onset flips a multiplier across -1 within 1e-9 m of
+            # penetration: one grazing point carrying the period doubling, not a period doubling beside it
+            induced = [sp for _, sp in res.special_points if sp.induced == "period_doubling"]
+            assert len(induced) == 1 and induced[0].kind == "grazing" and induced[0].constraint == "k2"
+            assert induced[0].value == pytest.approx(6.80586e-3, abs=1e-8)
+            _assert_jump_across(induced[0], -1.0)
+            assert not [sp for _, sp in res.special_points
+                        if sp.kind == "period_doubling" and abs(sp.value - induced[0].value) < 1e-6]
+
+
+def _assert_jump_across(sp, target):
+    """The multipliers either side of sp's grazing layer lie on opposite sides of target; the crossing is within it."""
+    before, after = (np.real(np.prod(np.array(side) - target)) for side in sp.multiplier_jump)
+    assert before * after < 0, sp.multiplier_jump
+    crossing = sp.crossing.evaluation
+    assert 0.0 < -(crossing.xr_min + PARAMS.gap2) <= 1e-9 or 0.0 < crossing.xr_max - PARAMS.gap1 <= 1e-9
 
 
 def test_fold_curves_keep_a_multiplier_at_one(result):
@@ -126,6 +143,14 @@ def test_special_points_found_and_defining_conditions_hold(result):
     for sp in folds:
         mu = sp.point.evaluation.multipliers
         assert np.min(np.abs(mu - 1.0)) < 1e-8
+    # the k2 contact's onset at grazing flips a multiplier across +1 at T = 25.996 ms (the branch
+    # turns at its corner there) and across -1 at T = 32.030 ms
+    induced = [sp for _, sp in result.special_points if sp.induced is not None]
+    assert [(sp.kind, sp.constraint, sp.induced) for sp in induced] == [
+        ("grazing", "k2", "fold"), ("grazing", "k2", "period_doubling")]
+    assert [sp.value for sp in induced] == pytest.approx([25.9963e-3, 32.0298e-3], abs=1e-7)
+    for sp in induced:
+        _assert_jump_across(sp, -1.0 if sp.induced == "period_doubling" else 1.0)
     # the capsule at rest starts to move where A_f = Pf
     start = [sp for _, sp in result.special_points if sp.kind == "stick_boundary" and sp.point.velocity == 0.0]
     assert start and abs(start[0].point.max_force - PARAMS.friction_force) < 1e-8
@@ -133,11 +158,13 @@ def test_special_points_found_and_defining_conditions_hold(result):
 
 def test_period_two_branch_from_each_period_doubling(result):
     doubled = [br for br in result.branches if br.multiplicity == 2]
-    pds = [sp for br in result.branches if br.multiplicity == 1 for sp in br.special if sp.kind == "period_doubling"]
-    assert pds and doubled
-    for sp in pds:
+    # smooth period doublings and those induced by grazing alike
+    pds = [sp.doubling_orbit for br in result.branches if br.multiplicity == 1 for sp in br.special
+           if sp.doubling_orbit is not None]
+    assert len(pds) == 2 and doubled
+    for orbit in pds:
         ends = [v for br in doubled for v in (br.points[0].value, br.points[-1].value)]
-        assert min(abs(e - sp.value) for e in ends) < 0.1e-3
+        assert min(abs(e - orbit.value) for e in ends) < 0.1e-3
     for br in doubled:
         for p in br.points[1:]:
             half = ShootingMap(PARAMS).evaluate(p.evaluation.z, p.evaluation.parameters, 1)
