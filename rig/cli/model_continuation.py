@@ -71,6 +71,9 @@ def special_record(sp, parameter: str) -> dict:
     }
     if sp.kind == "grazing":
         rec["constraint"] = sp.constraint
+    if sp.induced is not None:
+        rec["induced"] = sp.induced
+        rec["multiplier_jump"] = [[[float(m.real), float(m.imag)] for m in side] for side in sp.multiplier_jump]
     return rec
 
 

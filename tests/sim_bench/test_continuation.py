@@ -172,6 +172,23 @@ def test_period_two_branch_from_each_period_doubling(result):
             assert p.evaluation.residual_norm < 1e-10
 
 
+def test_period_two_branch_switched_onto_at_a_grazing_induced_period_doubling(result):
+    """From the induced period doubling at T = 32.03 ms alone, the period-2 branch is found that ends at 28.74 ms."""
+    from sim_bench.continuation.analysis import switch_period_doubling
+    from sim_bench.continuation.branch import Continuation, StepControl
+
+    sm = ShootingMap(PARAMS)
+    sp = next(sp for _, sp in result.special_points if sp.induced == "period_doubling")
+    branch = switch_period_doubling(sm, Continuation(sm, "period", result.fixed, 1), sp, result.bounds, StepControl())
+    assert branch is not None and branch.multiplicity == 2
+    assert abs(branch.points[0].value - sp.crossing.value) < 0.1e-3
+    smooth = next(sp for _, sp in result.special_points if sp.kind == "period_doubling")
+    assert abs(branch.points[-1].value - smooth.value) < 0.1e-3
+    for p in branch.points[1:]:
+        assert sm.evaluate(p.evaluation.z, p.evaluation.parameters, 1).residual_norm > 1e-7
+        assert p.evaluation.residual_norm < 1e-10
+
+
 def test_grazing_curve_passes_through_one_parameter_grazing_points(result):
     """The k2 grazing curve in (T, D), started off the line D = 0.8, meets it at the T-continuation's grazings."""
     from scipy.optimize import brentq
