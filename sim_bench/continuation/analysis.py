@@ -14,7 +14,7 @@ import numpy as np
 
 from sim_bench.continuation.branch import PARAMETER_SCALES, Branch, BranchPoint, Continuation, StepControl
 from sim_bench.continuation.shooting import PARAMETERS, MapEvaluation, OrbitError, ShootingMap
-from sim_bench.continuation.special_points import SpecialPoint, locate_between
+from sim_bench.continuation.special_points import SpecialPoint, locate_on_branch
 from sim_bench.model import steady_state
 from sim_bench.params import Excitation, ModelParams
 
@@ -63,8 +63,7 @@ def orbit_from_steady_state(shooting: ShootingMap, lam: np.ndarray, x0=None) -> 
 
 
 def _scan(cont: Continuation, branch: Branch) -> None:
-    for a, b in zip(branch.points, branch.points[1:]):
-        branch.special.extend(locate_between(cont, a, b))
+    branch.special.extend(locate_on_branch(cont, branch.points))
 
 
 def _on_branch(cont: Continuation, ev: MapEvaluation, branch: Branch) -> bool:

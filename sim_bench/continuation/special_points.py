@@ -225,6 +225,14 @@ def _grazing_layer(cont: Continuation, a: BranchPoint, b: BranchPoint, sp: Speci
     return tuple(sorted((graze, end), key=lambda e: e[0]))
 
 
+def _inside_layer(cont: Continuation, *evaluations: MapEvaluation) -> str | None:
+    """The constraint whose grazing layer holds all the orbits (penetration in (0, GRAZING_LAYER]), if any."""
+    for constraint in ("k1", "k2"):
+        if all(0.0 < _penetration(cont, ev, constraint) <= GRAZING_LAYER for ev in evaluations):
+            return constraint
+    return None
+
+
 def _induced(cont: Continuation, a: BranchPoint, b: BranchPoint, sp: SpecialPoint, name: str, lo, hi) -> SpecialPoint:
     """The grazing point sp with the multiplier crossing ``name`` its layer [lo, hi] contains."""
     target = MULTIPLIER_TESTS[name]
@@ -249,6 +257,8 @@ def _multiplier_crossings(cont: Continuation, a: BranchPoint, b: BranchPoint, fo
             layer = _grazing_layer(cont, a, b, sp)
             if layer is not None:
                 layers.append((layer, i))
+    if not layers and _inside_layer(cont, a.evaluation, b.evaluation) is not None:
+        return  # no smooth piece: a crossing here belongs to the grazing point of the layer (locate_on_branch)
     pieces, cursor = [], (0.0, a.evaluation)
     for (lo, hi), i in sorted(layers, key=lambda item: item[0][0][0]):
         if lo[0] < cursor[0]:
@@ -394,6 +404,41 @@ def _bisect_changes(cont, a: BranchPoint, b: BranchPoint, lo, hi, ev_lo, ev_hi, 
         return
     _bisect_changes(cont, a, b, lo, mid, ev_lo, ev_mid, out, depth + 1)
     _bisect_changes(cont, a, b, mid, hi, ev_mid, ev_hi, out, depth + 1)
+
+
+def locate_on_branch(cont: Continuation, points: list[BranchPoint]) -> list[SpecialPoint]:
+    """Special points of a branch, step by step in arclength order.
+
+    Where a corner crossing puts whole steps inside a grazing layer, a multiplier
+    crossing +-1 in them is recorded on that grazing point too.
+    """
+    steps = [locate_between(cont, a, b) for a, b in zip(points, points[1:])]
+    for i, found in enumerate(steps):
+        for k, sp in enumerate(found):
+            if sp.kind == "grazing" and sp.constraint is not None and sp.induced is None:
+                found[k] = _induced_beyond_step(cont, points, i, sp)
+    return [sp for found in steps for sp in found]
+
+
+def _induced_beyond_step(cont: Continuation, points: list[BranchPoint], i: int, sp: SpecialPoint) -> SpecialPoint:
+    """sp, grazing in step i, with the first multiplier crossing in the steps beyond it inside its layer."""
+    c = sp.constraint
+    graze = sp.point.evaluation
+    forward = _penetration(cont, points[i + 1].evaluation, c) > 0.0
+    if forward:
+        beyond = [(points[j], points[j + 1], points[j + 1]) for j in range(i + 1, len(points) - 1)]
+    else:
+        beyond = [(points[j - 1], points[j], points[j - 1]) for j in range(i, 0, -1)]
+    for a, b, far in beyond:
+        if _inside_layer(cont, a.evaluation, b.evaluation) != c:
+            break
+        for name in MULTIPLIER_TESTS:
+            if np.sign(test_functions(cont, graze)[name]) != np.sign(test_functions(cont, far.evaluation)[name]):
+                induced = _induced(cont, a, b, sp, name, (0.0, a.evaluation), (1.0, b.evaluation))
+                sides = (graze, far.evaluation) if forward else (far.evaluation, graze)
+                jump = tuple(tuple(complex(m) for m in ev.multipliers) for ev in sides)
+                return replace(induced, multiplier_jump=jump)
+    return sp
 
 
 def locate_between(cont: Continuation, a: BranchPoint, b: BranchPoint) -> list[SpecialPoint]:

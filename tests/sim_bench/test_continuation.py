@@ -143,12 +143,12 @@ def test_special_points_found_and_defining_conditions_hold(result):
     for sp in folds:
         mu = sp.point.evaluation.multipliers
         assert np.min(np.abs(mu - 1.0)) < 1e-8
-    # the k2 contact's onset at grazing flips a multiplier across +1 at T = 25.996 ms (the branch
-    # turns at its corner there) and across -1 at T = 32.030 ms
+    # the k2 contact's onset at grazing flips a multiplier across +1 at T = 25.996 and 45.387 ms
+    # (the branch turns at its corner there) and across -1 at T = 32.030 ms
     induced = [sp for _, sp in result.special_points if sp.induced is not None]
     assert [(sp.kind, sp.constraint, sp.induced) for sp in induced] == [
-        ("grazing", "k2", "fold"), ("grazing", "k2", "period_doubling")]
-    assert [sp.value for sp in induced] == pytest.approx([25.9963e-3, 32.0298e-3], abs=1e-7)
+        ("grazing", "k2", "fold"), ("grazing", "k2", "period_doubling"), ("grazing", "k2", "fold")]
+    assert [sp.value for sp in induced] == pytest.approx([25.9963e-3, 32.0298e-3, 45.3868e-3], abs=1e-7)
     for sp in induced:
         _assert_jump_across(sp, -1.0 if sp.induced == "period_doubling" else 1.0)
     # the capsule at rest starts to move where A_f = Pf
