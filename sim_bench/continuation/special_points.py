@@ -145,7 +145,9 @@ def _on_segment_test(cont: Continuation, a: BranchPoint, b: BranchPoint, name: s
     return g
 
 
-def _locate_smooth(cont: Continuation, a: BranchPoint, b: BranchPoint, name: str, lo=None, hi=None) -> SpecialPoint | None:
+def _locate_smooth(
+    cont: Continuation, a: BranchPoint, b: BranchPoint, name: str, lo=None, hi=None
+) -> SpecialPoint | None:
     """Zero of one test function between a and b, or between the orbits (theta, ev) lo and hi of the step."""
     lo = (0.0, a.evaluation) if lo is None else lo
     hi = (1.0, b.evaluation) if hi is None else hi
@@ -233,10 +235,13 @@ def _inside_layer(cont: Continuation, *evaluations: MapEvaluation) -> str | None
     return None
 
 
-def _induced(cont: Continuation, a: BranchPoint, b: BranchPoint, sp: SpecialPoint, name: str, lo, hi) -> SpecialPoint:
-    """The grazing point sp with the multiplier crossing ``name`` its layer [lo, hi] contains."""
+def _induced(cont: Continuation, a: BranchPoint, b: BranchPoint, sp: SpecialPoint, name: str, lo, hi, sides):
+    """The grazing point sp with the multiplier crossing ``name`` between lo and hi (theta, ev) of its layer.
+
+    ``sides``: the orbits at the layer's two edges, whose multipliers are the jump.
+    """
     target = MULTIPLIER_TESTS[name]
-    jump = (tuple(complex(m) for m in lo[1].multipliers), tuple(complex(m) for m in hi[1].multipliers))
+    jump = tuple(tuple(complex(m) for m in ev.multipliers) for ev in sides)
     try:
         theta = brentq(_on_segment_test(cont, a, b, name, lo, hi), lo[0], hi[0], xtol=1e-15, maxiter=200)
         crossing = cont.on_segment(a, b, theta, LOCATION_TOL)
@@ -272,7 +277,7 @@ def _multiplier_crossings(cont: Continuation, a: BranchPoint, b: BranchPoint, fo
             if f_lo != 0.0 and np.sign(f_lo) == np.sign(f_hi):
                 continue
             if i is not None:
-                found[i] = _induced(cont, a, b, found[i], name, lo, hi)
+                found[i] = _induced(cont, a, b, found[i], name, lo, hi, (lo[1], hi[1]))
                 continue
             sp = _locate_smooth(cont, a, b, name, lo, hi) if hi[0] > lo[0] else None
             if sp is not None:
@@ -434,10 +439,8 @@ def _induced_beyond_step(cont: Continuation, points: list[BranchPoint], i: int, 
             break
         for name in MULTIPLIER_TESTS:
             if np.sign(test_functions(cont, graze)[name]) != np.sign(test_functions(cont, far.evaluation)[name]):
-                induced = _induced(cont, a, b, sp, name, (0.0, a.evaluation), (1.0, b.evaluation))
                 sides = (graze, far.evaluation) if forward else (far.evaluation, graze)
-                jump = tuple(tuple(complex(m) for m in ev.multipliers) for ev in sides)
-                return replace(induced, multiplier_jump=jump)
+                return _induced(cont, a, b, sp, name, (0.0, a.evaluation), (1.0, b.evaluation), sides)
     return sp
 
 
