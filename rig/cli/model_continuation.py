@@ -167,6 +167,7 @@ def run_continue(args, parser) -> int:
         name, scale = EDGE[parameter]
         for r in records:
             extra = f" ({r['constraint']})" if "constraint" in r else ""
+            extra += f" inducing {r['induced']}" if "induced" in r else ""
             print(f"{r['kind']}{extra}: {name} = {r[name]:.6f}, V_avg = {r['velocity_mm_s']:.4f} mm/s, "
                   f"A_f = {r['max_force_mN']:.4f} mN, {'stable' if r['stable'] else 'unstable'}")
     return 0

@@ -43,9 +43,10 @@ def main(argv: list[str]) -> int:
     print("special points:")
     for i, sp in result.special_points:
         extra = f" {sp.constraint}" if sp.constraint else ""
+        extra += f" +{sp.induced}" if sp.induced else ""
         cond = "-" if sp.condition is None else f"{sp.condition:.1e}"
         print(
-            f"  branch {i} (period-{result.branches[i].multiplicity})  {sp.kind + extra:22s} T = {sp.value * 1e3:9.5f} ms"
+            f"  branch {i} (period-{result.branches[i].multiplicity})  {sp.kind + extra:28s} T = {sp.value * 1e3:9.5f} ms"
             f"  V_avg = {sp.point.velocity * 1e3:7.4f} mm/s  A_f = {sp.point.max_force * 1e3:8.3f} mN"
             f"  {'stable  ' if sp.point.stable else 'unstable'}  condition {cond}"
         )
