@@ -129,7 +129,8 @@ def plot_branches(result, path: str) -> None:
         for ax, y in ((axes[0], sp.point.velocity * 1e3), (axes[1], sp.point.max_force * 1e3)):
             ax.plot([x], [y], "o", ms=4, color="k")
             if sp.kind != "mode_change":
-                ax.annotate(LABELS[sp.kind] + (f"({sp.constraint})" if sp.constraint else ""), (x, y),
+                text = LABELS[sp.kind] + (f"({sp.constraint})" if sp.constraint else "")
+                ax.annotate(text + (f"+{LABELS[sp.induced]}" if sp.induced else ""), (x, y),
                             textcoords="offset points", xytext=(3, 4), fontsize=7)
     axes[0].set_ylabel("V_avg [mm/s]")
     axes[1].set_ylabel("A_f [mN]")
