@@ -1,11 +1,13 @@
 """Video tracking speed: decoding only versus decoding plus tracking, 1280x720 at 60 fps.
 
-Renders a clip with the synthetic camera (its rendering rate is printed too) (noise, blur, flicker; capsule moving at
-5 mm/s), writes it with each codec, then in the same run times OpenCV decoding alone
-and ``tracking.track_video`` (decoding + markers + detection + tracking + kinematics)
-on the same file. Prints frames per second (wall clock, best run), the tracking overhead over decoding
-in CPU time (steadier on a shared machine) and wall time (goal < 25 %), and the speed
-against real time (goal >= 5x).
+Renders a clip with the synthetic camera (noise, blur, flicker; capsule moving at
+5 mm/s; its rendering rate is printed too), writes it with each codec, then times
+OpenCV decoding alone and ``tracking.track_video`` (decoding + markers + detection +
+tracking + LED + kinematics) on the same file in the same run: one untimed warm-up
+of each (file in the page cache, libraries loaded), then ``--repeats`` interleaved
+pairs. Prints the median and range of frames per second (wall clock), the tracking
+overhead over decoding in CPU time (steadier on a shared machine) and wall time
+(goal < 25 %), and the speed against real time (goal >= 5x).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from tracking import track_video
 
 
 def _decode_only(path: Path) -> tuple[int, float, float]:
+    """Frames, wall and CPU time [s] of decoding to BGR, as ``cv2.VideoCapture.read`` gives it."""
     wall, cpu = time.perf_counter(), time.process_time()
     cap = cv2.VideoCapture(str(path))
     n = 0
@@ -33,15 +36,22 @@ def _decode_only(path: Path) -> tuple[int, float, float]:
 
 
 def _track(path: Path) -> tuple[int, float, float]:
+    """Frames, wall and CPU time [s] of the whole ``track_video`` call."""
     wall, cpu = time.perf_counter(), time.process_time()
     result = track_video(path)
     return result.frames, time.perf_counter() - wall, time.process_time() - cpu
 
 
+def _spread(values) -> str:
+    """Median and range of a few figures, e.g. ``12.3 (11.0..14.1)``."""
+    v = np.asarray(values, dtype=np.float64)
+    return f"{np.median(v):6.1f} ({v.min():.1f}..{v.max():.1f})"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim_bench.benchmarks tracking", description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=6.0, help="clip length [s] (default 6)")
-    parser.add_argument("--repeats", type=int, default=5, help="timing repeats, best kept (default 5)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed repeats after one warm-up, median kept (default 5)")
     parser.add_argument("--codecs", default="MJPG,MP4V", help="comma-separated FourCCs (default MJPG,MP4V)")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
@@ -50,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     camera = SyntheticCamera(config)
     t = np.linspace(0.0, args.seconds + 1.0, 2001)
     trajectory = Trajectory(t, np.where(t > 0.5, 5e-3 * (t - 0.5), 0.0), sync=t >= 0.5)
-    print(f"1280x720 @ {fps:.0f} fps, {args.seconds:.1f} s clip, OpenCV {cv2.__version__}, 1 OpenCV thread, best of {args.repeats} interleaved runs")
+    print(f"1280x720 @ {fps:.0f} fps, {args.seconds:.1f} s clip, OpenCV {cv2.__version__}, 1 OpenCV thread, "
+          f"warm-up + {args.repeats} interleaved runs, median (range)")
     start = time.perf_counter()
     rendered = sum(1 for _ in camera.frames(trajectory, duration_s=1.0))
     print(f"synthetic camera renders {rendered / (time.perf_counter() - start):.1f} frames/s (noise, blur, flicker)")
@@ -58,12 +69,13 @@ def main(argv: list[str] | None = None) -> int:
         for codec in args.codecs.split(","):
             path = Path(tmp) / f"clip_{codec}.avi"
             write_video(camera, trajectory, path, duration_s=args.seconds, codec=codec)
+            _decode_only(path), _track(path)
             runs = [(_decode_only(path), _track(path)) for _ in range(args.repeats)]
             n = runs[0][0][0]
-            wall_decode, wall_track = (min(r[i][1] for r in runs) for i in (0, 1))
-            cpu_decode, cpu_track = (min(r[i][2] for r in runs) for i in (0, 1))
-            print(f"{codec:5s} decode only {n / wall_decode:7.1f} fps | decode+track {n / wall_track:7.1f} fps | "
-                  f"tracking overhead {100 * (cpu_track / cpu_decode - 1):5.1f} % CPU, "
-                  f"{100 * (wall_track / wall_decode - 1):5.1f} % wall (goal < 25 %) | "
-                  f"{n / wall_track / fps:5.1f}x real time (goal >= 5x)")
+            decode, track = (np.array([r[i][1:] for r in runs]) for i in (0, 1))
+            print(f"{codec:5s} decode only {_spread(n / decode[:, 0])} fps, {np.median(decode[:, 1]) * 1e3 / n:.2f} ms CPU/frame | "
+                  f"decode+track {_spread(n / track[:, 0])} fps, {np.median(track[:, 1]) * 1e3 / n:.2f} ms CPU/frame")
+            print(f"      tracking overhead {_spread(100 * (track[:, 1] / decode[:, 1] - 1))} % CPU, "
+                  f"{_spread(100 * (track[:, 0] / decode[:, 0] - 1))} % wall (goal < 25 %) | "
+                  f"{_spread(n / track[:, 0] / fps)} x real time (goal >= 5x)")
     return 0
