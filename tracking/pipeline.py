@@ -16,7 +16,7 @@ from .markers import detect_markers, perspective_fit, similarity_fit
 from .registration import TemplateTracker
 from .result import TrackResult
 from .sync import LedRecorder
-from .video import frame_source
+from .video import VideoFile, frame_source
 
 METHOD = "inverse-compositional Lucas-Kanade (translation, affine lighting), coarse-to-fine, NCC re-acquisition"
 # Floor of the per-frame position uncertainty: systematic errors the residual does not
@@ -86,8 +86,8 @@ def _target_geometry(gray: np.ndarray, target, axis_deg: float | None, camera_ma
     return PlaneGeometry(h, rel, camera_matrix, dist_coeffs, source=f"{int(cols)}x{int(rows)} chessboard")
 
 
-def _template(first: np.ndarray, outline: CapsuleOutline | None, roi) -> tuple[TemplateTracker, tuple[int, int, int, int]]:
-    gray = cv2.cvtColor(first, cv2.COLOR_BGR2GRAY).astype(np.float32)
+def _template(first_gray: np.ndarray, outline: CapsuleOutline | None, roi) -> tuple[TemplateTracker, tuple[int, int, int, int]]:
+    gray = first_gray.astype(np.float32)
     h, w = gray.shape
     if roi is not None:
         box = tuple(int(v) for v in roi)
@@ -106,10 +106,13 @@ def _template(first: np.ndarray, outline: CapsuleOutline | None, roi) -> tuple[T
 
 
 def _crop_gray(frame: np.ndarray, cx: float, cy: float, half_w: int, half_h: int) -> tuple[np.ndarray, int, int]:
+    """The grey patch around (cx, cy) [px] of a grey or BGR frame (only the patch is
+    converted), and its top-left corner."""
     h, w = frame.shape[:2]
     x0, y0 = max(int(cx) - half_w, 0), max(int(cy) - half_h, 0)
     x1, y1 = min(int(cx) + half_w + 1, w), min(int(cy) + half_h + 1, h)
-    return cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY), x0, y0
+    patch = frame[y0:y1, x0:x1]
+    return (patch if patch.ndim == 2 else cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)), x0, y0
 
 
 def _spikes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -178,24 +181,25 @@ def track_video(
         raise TrackingError(f"min_confidence={min_confidence} must be in (0, 1)")
     if not marker_mm > 0:
         raise TrackingError(f"marker_mm={marker_mm} must be > 0")
-    frames, info = frame_source(source)
+    frames, info = frame_source(source, luma=True)
     total = info.frame_count if info is not None else None
     iterator = iter(frames)
     try:
         first, t_first = next(iterator)
     except StopIteration:
         raise TrackingError("the video has no frames") from None
-    if first is None or first.ndim != 3 or first.shape[2] != 3:
+    first_bgr = frames.first_bgr if isinstance(frames, VideoFile) and frames.luma else first
+    if first_bgr is None or first_bgr.ndim != 3 or first_bgr.shape[2] != 3:
         raise TrackingError("frames must be BGR images of shape (h, w, 3)")
-    first_gray = cv2.cvtColor(first, cv2.COLOR_BGR2GRAY)
+    first_gray = first if first.ndim == 2 else cv2.cvtColor(first, cv2.COLOR_BGR2GRAY)
     markers = detect_markers(first_gray, dictionary)
     if target is not None:
         geometry = _target_geometry(first_gray, target, axis_deg, camera_matrix, dist_coeffs)
     else:
         geometry = build_geometry(markers, marker_mm, mm_per_px, known_length, axis_deg, perspective,
                                   camera_matrix, dist_coeffs, dictionary)
-    outline = find_capsule(first, list(markers.values())) if roi is None else _outline_in(first, markers, roi)
-    tracker, box = _template(first, outline, roi)
+    outline = find_capsule(first_bgr, list(markers.values())) if roi is None else _outline_in(first_bgr, markers, roi)
+    tracker, box = _template(first_gray, outline, roi)
     follower = _Follower(tracker, np.array([box[0] + tracker.ref[0], box[1] + tracker.ref[1]]), min_confidence,
                          12 if max_step_px is None else int(np.ceil(max_step_px)) + 6)
     leds = LedRecorder(sync_roi) if sync else None

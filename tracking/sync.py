@@ -36,14 +36,15 @@ class LedRecorder:
         self.samples: list[np.ndarray] = []
 
     def add(self, frame: np.ndarray) -> None:
-        """Record one BGR frame."""
+        """Record one frame: BGR (its green) or grey (its brightness)."""
         if len(self.samples) >= _SEARCH_FRAMES:
             return
         if self.roi is not None:
             x, y, w, h = self.roi
             self.samples.append(np.array([frame[y:y + h, x:x + w].mean()], np.float32))
         else:
-            self.samples.append(frame[_ROW_STRIDE // 2::_ROW_STRIDE, _COL_STRIDE // 2::_COL_STRIDE, 1].copy())
+            grid = frame[_ROW_STRIDE // 2::_ROW_STRIDE, _COL_STRIDE // 2::_COL_STRIDE]
+            self.samples.append((grid if grid.ndim == 2 else grid[..., 1]).copy())
 
     def first_pulse(self, times_s: np.ndarray, exposure_s: float, capsule_boxes_px: list[tuple[float, float, float, float]]) -> SyncEvent | None:
         """Time the LED first lit, or None when no LED lights up in the recording.

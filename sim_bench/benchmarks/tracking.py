@@ -5,9 +5,11 @@ Renders a clip with the synthetic camera (noise, blur, flicker; capsule moving a
 OpenCV decoding alone and ``tracking.track_video`` (decoding + markers + detection +
 tracking + LED + kinematics) on the same file in the same run: one untimed warm-up
 of each (file in the page cache, libraries loaded), then ``--repeats`` interleaved
-pairs. Prints the median and range of frames per second (wall clock), the tracking
-overhead over decoding in CPU time (steadier on a shared machine) and wall time
-(goal < 25 %), and the speed against real time (goal >= 5x).
+runs. Prints the median and range of frames per second (wall clock), the tracking
+overhead over decoding to BGR in CPU time (steadier on a shared machine) and wall
+time (goal < 25 %), and the speed against real time (goal >= 5x). The tracker
+decodes to the luma plane, skipping the colour conversion, so its own cost is also
+given against decoding to luma alone.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from sim_bench.camera import CameraConfig, SyntheticCamera, Trajectory, write_video
 from tracking import track_video
+from tracking.video import VideoFile
 
 
 def _decode_only(path: Path) -> tuple[int, float, float]:
@@ -32,6 +35,14 @@ def _decode_only(path: Path) -> tuple[int, float, float]:
     while cap.read()[0]:
         n += 1
     cap.release()
+    return n, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def _decode_luma(path: Path) -> tuple[int, float, float]:
+    """Frames, wall and CPU time [s] of decoding to the luma plane (no colour conversion)."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    video = VideoFile(path, luma=True)
+    n = sum(1 for _ in video)
     return n, time.perf_counter() - wall, time.process_time() - cpu
 
 
@@ -69,13 +80,16 @@ def main(argv: list[str] | None = None) -> int:
         for codec in args.codecs.split(","):
             path = Path(tmp) / f"clip_{codec}.avi"
             write_video(camera, trajectory, path, duration_s=args.seconds, codec=codec)
-            _decode_only(path), _track(path)
-            runs = [(_decode_only(path), _track(path)) for _ in range(args.repeats)]
+            _decode_only(path), _decode_luma(path), _track(path)
+            runs = [(_decode_only(path), _decode_luma(path), _track(path)) for _ in range(args.repeats)]
             n = runs[0][0][0]
-            decode, track = (np.array([r[i][1:] for r in runs]) for i in (0, 1))
+            decode, luma, track = (np.array([r[i][1:] for r in runs]) for i in (0, 1, 2))
             print(f"{codec:5s} decode only {_spread(n / decode[:, 0])} fps, {np.median(decode[:, 1]) * 1e3 / n:.2f} ms CPU/frame | "
                   f"decode+track {_spread(n / track[:, 0])} fps, {np.median(track[:, 1]) * 1e3 / n:.2f} ms CPU/frame")
             print(f"      tracking overhead {_spread(100 * (track[:, 1] / decode[:, 1] - 1))} % CPU, "
                   f"{_spread(100 * (track[:, 0] / decode[:, 0] - 1))} % wall (goal < 25 %) | "
                   f"{_spread(n / track[:, 0] / fps)} x real time (goal >= 5x)")
+            print(f"      decode to luma only {_spread(n / luma[:, 0])} fps, {np.median(luma[:, 1]) * 1e3 / n:.2f} ms CPU/frame | "
+                  f"tracking on top of it {_spread(100 * (track[:, 1] / luma[:, 1] - 1))} % CPU, "
+                  f"{_spread(100 * (track[:, 0] / luma[:, 0] - 1))} % wall")
     return 0

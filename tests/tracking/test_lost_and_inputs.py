@@ -149,3 +149,35 @@ def test_sync_onset_between_short_exposures_is_bracketed():
     dark_end, lit_start = 0.5 + 0.002, 16 / 30 - 0.002
     assert dark_end < r.sync_time_s < lit_start
     assert r.sync_time_s == pytest.approx((dark_end + lit_start) / 2, abs=1e-4)
+
+
+@pytest.mark.parametrize("codec", ["MJPG", "MP4V"])
+def test_luma_frames_are_the_brightness_of_the_colour_frames(films_dir, codec):
+    from tracking.video import VideoFile
+
+    t, x = ramp(5e-3, 0.0)
+    f = film(films_dir, f"luma_{codec}", CameraConfig(**SMALL), t, x, 0.0, 0.2, codec=codec)
+    video = VideoFile(f.path, luma=True)
+    frames = [frame for frame, _ in video]
+    colour = [frame for frame, _ in VideoFile(f.path)]
+    assert video.luma and video.first_bgr.shape == (360, 640, 3)
+    assert len(frames) == len(colour) == video.info.frame_count
+    for plane, bgr in zip(frames, colour):
+        assert plane.shape == (360, 640) and plane.dtype == np.uint8
+        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float64)
+        gain, offset = np.polyfit(grey.ravel(), plane.ravel().astype(np.float64), 1)
+        assert 0.8 < gain < 1.05 and np.std(plane - (gain * grey + offset)) < 2.0
+
+
+def test_codec_without_luma_plane_falls_back_to_colour(films_dir):
+    from tracking.video import VideoFile
+
+    t, x = ramp(5e-3, 0.0)
+    f = film(films_dir, "ffv1", CameraConfig(**SMALL), t, x, 0.0, 0.3, codec="FFV1")
+    video = VideoFile(f.path, luma=True)
+    frames = [frame for frame, _ in video]
+    assert not video.luma and all(frame.shape == (360, 640, 3) for frame in frames)
+    r = track_video(f.path, marker_mm=8.0, sync=False)
+    assert r.frames == len(frames) and r.frames_lost == 0
+    truth = f.truth_px - f.truth_px[0]
+    assert np.max(np.abs(r.x_px - r.x_px[0] - truth[:, 0])) < 0.1
