@@ -43,13 +43,27 @@ class CapsuleOutline:
         return (d < -erode_px).astype(np.float32)
 
 
-def _blocked(shape: tuple[int, int], exclude: list[np.ndarray]) -> np.ndarray:
-    mask = np.zeros(shape, np.uint8)
+def _block(mask: np.ndarray, exclude: list[np.ndarray]) -> None:
+    """Clear ``mask`` over each quadrilateral grown to twice its size, in place."""
     for quad in exclude:
         c = quad.mean(axis=0)
         grown = (quad - c) * 2.0 + c
-        cv2.fillConvexPoly(mask, np.round(grown).astype(np.int32), 255)
-    return mask
+        cv2.fillConvexPoly(mask, np.round(grown).astype(np.int32), 0)
+
+
+def _close(mask: np.ndarray, size: int) -> np.ndarray:
+    """Morphological closing with an elliptic kernel ``size`` px across (odd), computed
+    only over the mask's content grown by ``size``: further out the closing is empty,
+    and inside that box it equals the closing of the whole mask."""
+    x, y, w, h = cv2.boundingRect(mask)
+    out = np.zeros_like(mask)
+    if w == 0:
+        return out
+    x0, y0 = max(x - size, 0), max(y - size, 0)
+    x1, y1 = min(x + w + size, mask.shape[1]), min(y + h + size, mask.shape[0])
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    out[y0:y1, x0:x1] = cv2.morphologyEx(mask[y0:y1, x0:x1], cv2.MORPH_CLOSE, kernel)
+    return out
 
 
 def find_capsule(frame: np.ndarray, exclude: list[np.ndarray] | None = None,
@@ -60,10 +74,9 @@ def find_capsule(frame: np.ndarray, exclude: list[np.ndarray] | None = None,
     ignored (white marker cards look like the capsule); ``roi`` limits the search.
     """
     hsv = cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
-    sat, val = hsv[..., 1].astype(np.int16), hsv[..., 2].astype(np.int16)
-    pale = ((sat < 70) & (val > 90)).astype(np.uint8) * 255
+    pale = cv2.inRange(hsv, (0, 0, 91), (255, 69, 255))
     if exclude:
-        pale[_blocked(pale.shape, exclude) > 0] = 0
+        _block(pale, exclude)
     if roi is not None:
         x, y, w, h = roi
         keep = np.zeros_like(pale)
@@ -72,7 +85,7 @@ def find_capsule(frame: np.ndarray, exclude: list[np.ndarray] | None = None,
     k = max(3, int(round(min(frame.shape[:2]) / 200)) | 1)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     pale = cv2.morphologyEx(pale, cv2.MORPH_OPEN, kernel)
-    pale = cv2.morphologyEx(pale, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * k + 1, 4 * k + 1)))
+    pale = _close(pale, 4 * k + 1)
     contours, _ = cv2.findContours(pale, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     best = None
     for contour in contours:
