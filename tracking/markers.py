@@ -58,16 +58,10 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
         k = max(2, len(offsets) // 6)
         dark, light = prof[:, :k].mean(axis=1, keepdims=True), prof[:, -k:].mean(axis=1, keepdims=True)
         level = (prof - dark) / np.maximum(light - dark, 1e-6)
-        edge_pts = []
-        for row, p0 in zip(level, base):
-            j = int(np.argmax(row >= 0.5))
-            if j == 0 or row[j - 1] >= 0.5 or not np.all(np.diff(row[max(j - 2, 0):j + 2]) > -0.05):
-                continue
-            f = (0.5 - row[j - 1]) / (row[j] - row[j - 1])
-            edge_pts.append(p0 + (offsets[j - 1] + f * (offsets[j] - offsets[j - 1])) * n)
+        edge_pts = _mid_crossings(level, base, offsets, n)
         if len(edge_pts) < 6:
             return corners
-        lines.append(cv2.fitLine(np.array(edge_pts, np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel().astype(np.float64))
+        lines.append(cv2.fitLine(edge_pts.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel().astype(np.float64))
     out = np.empty((4, 2))
     for i in range(4):
         (vx1, vy1, x1, y1), (vx2, vy2, x2, y2) = lines[i - 1], lines[i]
@@ -77,6 +71,24 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
         s1, _ = np.linalg.solve(m, [x2 - x1, y2 - y1])
         out[i] = (x1 + s1 * vx1, y1 + s1 * vy1)
     return out
+
+
+def _mid_crossings(level: np.ndarray, base: np.ndarray, offsets: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Where each profile (row of ``level``, 0 dark .. 1 light, sampled at ``offsets``
+    along ``normal`` from its ``base`` point) first crosses 0.5, linearly interpolated;
+    profiles that never cross, or fall back by more than 0.05 around the crossing
+    (noise, a neighbouring edge), are left out. Points (N, 2) [px]."""
+    rows = np.arange(len(level))
+    j = np.argmax(level >= 0.5, axis=1)
+    steps = np.diff(level, axis=1)
+    cols = np.arange(steps.shape[1])
+    window = (cols >= np.maximum(j - 2, 0)[:, None]) & (cols <= np.minimum(j + 2, level.shape[1])[:, None] - 2)
+    keep = (j > 0) & ~np.any(window & (steps <= -0.05), axis=1)
+    rows, j = rows[keep], j[keep]
+    before, after = level[rows, j - 1], level[rows, j]
+    f = (0.5 - before) / (after - before)
+    shift = offsets[j - 1] + f * (offsets[j] - offsets[j - 1])
+    return base[rows] + shift[:, None] * normal
 
 
 @dataclass(frozen=True)
