@@ -43,7 +43,8 @@ class LedRecorder:
             x, y, w, h = self.roi
             self.samples.append(np.array([frame[y:y + h, x:x + w].mean()], np.float32))
         else:
-            grid = frame[_ROW_STRIDE // 2::_ROW_STRIDE, _COL_STRIDE // 2::_COL_STRIDE]
+            rows = np.ascontiguousarray(frame[_ROW_STRIDE // 2::_ROW_STRIDE])  # then the gather stays in cache
+            grid = rows[:, _COL_STRIDE // 2::_COL_STRIDE]
             self.samples.append((grid if grid.ndim == 2 else grid[..., 1]).copy())
 
     def first_pulse(self, times_s: np.ndarray, exposure_s: float, capsule_boxes_px: list[tuple[float, float, float, float]]) -> SyncEvent | None:
@@ -56,7 +57,7 @@ class LedRecorder:
         """
         if len(self.samples) < 3:
             return None
-        stack = np.stack(self.samples).astype(np.float32)
+        stack = np.stack(self.samples)
         n = len(stack)
         if self.roi is not None:
             signal = stack[:, 0]
