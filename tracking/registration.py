@@ -61,14 +61,16 @@ class _Level:
         u, v = self.dx / span, self.dy / span
         self.photometric = np.stack([self.values, self.values * u, self.values * v, np.ones_like(self.values)], axis=1)
         self.photometric_pinv = np.linalg.pinv(self.photometric)
-        self.u, self.v = u.astype(np.float64), v.astype(np.float64)
+        self.gain_basis = np.stack([np.ones_like(u), u, v], axis=1).astype(np.float64)
         self.jac = np.stack([gx[ys, xs], gy[ys, xs]], axis=1).astype(np.float64)
         self.hessian_inv = np.linalg.inv(self.jac.T @ self.jac)
+        self.descent = self.hessian_inv @ self.jac.T
+        self.map_x, self.map_y = self.dx.reshape(1, -1), self.dy.reshape(1, -1)
         self.sigma = sigma
 
     def sample(self, image: np.ndarray, x: float, y: float) -> np.ndarray:
-        mx = (self.dx + np.float32(x)).reshape(1, -1)
-        my = (self.dy + np.float32(y)).reshape(1, -1)
+        mx = self.map_x + np.float32(x)
+        my = self.map_y + np.float32(y)
         return cv2.remap(image, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE).ravel().astype(np.float64)
 
     def residual(self, sampled: np.ndarray) -> np.ndarray | None:
@@ -78,30 +80,35 @@ class _Level:
         position in the template, so a brightness gradient over the capsule that
         changes as it moves does not pull the position.
         """
-        a, b, c, d = self.photometric_pinv @ sampled
-        gain = a + b * self.u + c * self.v
-        if np.min(gain) <= 1e-3:
+        coeffs = self.photometric_pinv @ sampled
+        gain = self.gain_basis @ coeffs[:3]
+        if gain.min() <= 1e-3:
             return None
-        return (sampled - d) / gain - self.values
+        out = sampled - coeffs[3]
+        out /= gain
+        out -= self.values
+        return out
 
-    def iterate(self, image: np.ndarray, x: float, y: float, max_iter: int) -> tuple[float, float, np.ndarray, bool]:
+    def iterate(self, image: np.ndarray, x: float, y: float,
+                max_iter: int) -> tuple[float, float, np.ndarray, np.ndarray | None, bool]:
         """Gauss–Newton steps from (x, y) until a step is below ``_STOP_PX``.
 
         Returns the position, the values sampled at the last evaluated position (at
         most ``_STOP_PX`` from the returned one, close enough for confidence and
-        residual), and whether it converged."""
+        residual), their residual when it was computed (else None), and whether it
+        converged."""
         step = np.zeros(2)
         sampled = self.sample(image, x, y)
         for _ in range(max_iter):
             residual = self.residual(sampled)
             if residual is None:
-                return x, y, sampled, False
-            step = self.hessian_inv @ (self.jac.T @ residual)
+                return x, y, sampled, None, False
+            step = self.descent @ residual
             x, y = x - step[0], y - step[1]
             if abs(step[0]) < _STOP_PX and abs(step[1]) < _STOP_PX:
-                return x, y, sampled, True
+                return x, y, sampled, residual, True
             sampled = self.sample(image, x, y)
-        return x, y, sampled, bool(np.hypot(*step) < 0.05)
+        return x, y, sampled, None, bool(np.hypot(*step) < 0.05)
 
 
 class TemplateTracker:
@@ -128,21 +135,22 @@ class TemplateTracker:
         into its capture range and the sharp level finishes.
         """
         coarse, fine = self.levels
-        fx, fy, sampled, ok = fine.iterate(image, x, y, _QUICK_ITER)
+        fx, fy, sampled, residual, ok = fine.iterate(image, x, y, _QUICK_ITER)
         if not ok or np.hypot(fx - x, fy - y) > _QUICK_REACH_PX:
             blurred = cv2.GaussianBlur(image, (0, 0), coarse.sigma)
-            cx, cy, _, ok = coarse.iterate(blurred, x, y, max_iter)
+            cx, cy, _, _, ok = coarse.iterate(blurred, x, y, max_iter)
             if not ok:
                 return Fix(cx, cy, np.inf, np.inf, 0.0, False)
-            fx, fy, sampled, ok = fine.iterate(image, cx, cy, max_iter)
-        return self._fix(fine, fx, fy, sampled, ok)
+            fx, fy, sampled, residual, ok = fine.iterate(image, cx, cy, max_iter)
+        return self._fix(fine, fx, fy, sampled, residual, ok)
 
     @staticmethod
-    def _fix(fine: "_Level", x: float, y: float, sampled: np.ndarray, ok: bool) -> Fix:
+    def _fix(fine: "_Level", x: float, y: float, sampled: np.ndarray, residual: np.ndarray | None, ok: bool) -> Fix:
         sc = sampled - sampled.mean()
         norm = float(np.sqrt(sc @ sc))
         confidence = float(sc @ fine.values_c) / (norm * fine.norm) if norm > 0 else 0.0
-        residual = fine.residual(sampled)
+        if residual is None:
+            residual = fine.residual(sampled)
         if residual is not None:
             dof = max(len(residual) - 6, 1)
             cov = fine.hessian_inv * float(residual @ residual) / dof
