@@ -149,16 +149,30 @@ class VideoFile:
         self.info.frame_count = k
 
 
+_quiet_lock = threading.Lock()
+_quiet_users = 0
+_quiet_saved_level = 0
+
+
 @contextlib.contextmanager
 def _quiet_opencv():
-    """OpenCV logs errors only: reading the luma plane it warns once that it hands
-    out the first plane of a format it does not convert, which is what we want."""
-    level = cv2.utils.logging.getLogLevel()
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+    """OpenCV logs errors only while any luma stream is read (the level is global, so
+    the first reader saves it and the last one restores it): reading the luma plane
+    it warns that it hands out the first plane of a format it does not convert,
+    which is what we want."""
+    global _quiet_users, _quiet_saved_level
+    with _quiet_lock:
+        if _quiet_users == 0:
+            _quiet_saved_level = cv2.utils.logging.getLogLevel()
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+        _quiet_users += 1
     try:
         yield
     finally:
-        cv2.utils.logging.setLogLevel(level)
+        with _quiet_lock:
+            _quiet_users -= 1
+            if _quiet_users == 0:
+                cv2.utils.logging.setLogLevel(_quiet_saved_level)
 
 
 def _is_luma_of(plane: np.ndarray | None, bgr: np.ndarray) -> bool:
