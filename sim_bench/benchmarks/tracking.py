@@ -7,7 +7,8 @@ tracking + LED + kinematics) on the same file in the same run: one untimed warm-
 of each (file in the page cache, libraries loaded), then ``--repeats`` interleaved
 runs. Prints the median and range of frames per second (wall clock), the tracking
 overhead over decoding to BGR in CPU time (steadier on a shared machine) and wall
-time (goal < 25 %), and the speed against real time (goal >= 5x). The tracker
+time (goal < 25 %), and the speed against real time (goal >= 5x) by wall clock and by
+CPU time (on one free core; other load slows the wall clock, not the CPU time). The tracker
 decodes to the luma plane, skipping the colour conversion, so its own cost is also
 given against decoding to luma alone.
 """
@@ -88,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"decode+track {_spread(n / track[:, 0])} fps, {np.median(track[:, 1]) * 1e3 / n:.2f} ms CPU/frame")
             print(f"      tracking overhead {_spread(100 * (track[:, 1] / decode[:, 1] - 1))} % CPU, "
                   f"{_spread(100 * (track[:, 0] / decode[:, 0] - 1))} % wall (goal < 25 %) | "
-                  f"{_spread(n / track[:, 0] / fps)} x real time (goal >= 5x)")
+                  f"{_spread(n / track[:, 0] / fps)} x real time (goal >= 5x; "
+                  f"{_spread(n / track[:, 1] / fps)} x by CPU time, i.e. on one free core)")
             print(f"      decode to luma only {_spread(n / luma[:, 0])} fps, {np.median(luma[:, 1]) * 1e3 / n:.2f} ms CPU/frame | "
                   f"tracking on top of it {_spread(100 * (track[:, 1] / luma[:, 1] - 1))} % CPU, "
                   f"{_spread(100 * (track[:, 0] / luma[:, 0] - 1))} % wall")
