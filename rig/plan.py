@@ -12,7 +12,7 @@ import json
 import math
 import random
 import tomllib
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -130,7 +130,9 @@ class Plan(BaseModel):
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """One concrete trial, SI units. ``index`` is its position in the run order."""
+    """One concrete trial, SI units: ``period``, ``settle`` and ``rest`` [s], ``force`` [N],
+    ``duty`` [-]. ``index`` is its position in the run order, ``setting`` the distinct
+    (T, D, P_d) it repeats, ``repeat`` which repetition of that setting it is."""
 
     index: int
     setting: int
@@ -150,10 +152,12 @@ class TrialSpec:
 
     @property
     def period_ms(self) -> float:
+        """Excitation period T [ms]."""
         return self.period * 1e3
 
     @property
     def force_mN(self) -> float:
+        """Excitation amplitude P_d [mN]."""
         return self.force * 1e3
 
     def to_edge(self) -> dict:
@@ -187,9 +191,6 @@ class TrialSpec:
             rest=float(data["rest_s"]),
             label=str(data.get("label", "")),
         )
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 _REQUIRED = ("period_ms", "duty", "force_mN")
