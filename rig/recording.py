@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-from mcap.exceptions import McapError
 import zstandard
+from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
@@ -142,8 +142,7 @@ def _records(path: Path) -> Iterator[object]:
         try:
             for record in reader.records:
                 if isinstance(record, Chunk):
-                    inner = breakup_chunk(record, validate_crc=True)
-                    yield from inner
+                    yield from breakup_chunk(record, validate_crc=True)
                 else:
                     yield record
         except (McapError, EOFError, ValueError, struct.error, zstandard.ZstdError):

@@ -108,7 +108,7 @@ def validate_campaign_id(campaign_id: str) -> str:
 
 @dataclass(frozen=True)
 class CampaignRow:
-    """One campaign as the index holds it."""
+    """One campaign as the index holds it; ``created_at`` and ``finished_at`` in seconds since the epoch."""
 
     id: str
     name: str
@@ -124,10 +124,12 @@ class CampaignRow:
     report_path: str | None
 
     def to_json(self) -> dict:
+        """Every field, as a JSON-ready mapping."""
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
 def _pid_alive(pid: int | None) -> bool:
+    """True when a process with that id exists (one owned by another user counts)."""
     if not pid:
         return False
     try:
@@ -135,7 +137,7 @@ def _pid_alive(pid: int | None) -> bool:
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
+        pass
     return True
 
 
@@ -190,6 +192,7 @@ class RunStore:
             )
 
     def set_report(self, campaign_id: str, report_path: str | Path) -> None:
+        """Record where the campaign's comparison report was written."""
         with self._db() as db:
             db.execute("UPDATE campaigns SET report_path = ? WHERE id = ?", (str(report_path), campaign_id))
 
