@@ -34,6 +34,8 @@ AXES = {"period_ms": "period T [ms]", "duty": "duty cycle D [-]", "force_mN": "f
 CURVE_POINTS = 121
 PLANE_POINTS = 41
 HISTORY_TRIALS = 3
+HISTORY_SAMPLE_RATE = 1000.0
+"""[Hz] samples of the model displacement drawn beside a measured history"""
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,9 @@ class SettingSummary:
 
 @dataclass(frozen=True)
 class CampaignComparison:
-    """The comparison of one campaign."""
+    """The comparison of one campaign (edge units). ``fastest_measured`` and ``fastest_model``
+    are the values of the swept parameter ``axis`` (in its unit: ms, - or mN) at which
+    the measured and the modelled V_avg are greatest."""
 
     campaign_id: str
     axis: str | None
@@ -67,12 +71,16 @@ class CampaignComparison:
     trials_total: int
 
 
+def _measured(trials: list[dict]) -> list[dict]:
+    """The trials that ran to the end and gave a velocity."""
+    return [t for t in trials if t["status"] == "ok" and t["velocity_mm_s"] is not None]
+
+
 def summarise(trials: list[dict]) -> list[SettingSummary]:
     """Pool the successful trials of every setting."""
     groups: dict[int, list[dict]] = defaultdict(list)
-    for trial in trials:
-        if trial["status"] == "ok" and trial["velocity_mm_s"] is not None:
-            groups[trial["setting"]].append(trial)
+    for trial in _measured(trials):
+        groups[trial["setting"]].append(trial)
     out = []
     for setting, rows in sorted(groups.items()):
         v = np.array([r["velocity_mm_s"] for r in rows])
@@ -152,9 +160,10 @@ def _velocity_figure(path: Path, comparison: CampaignComparison, sweep: list[Set
     if curve:
         ax.plot(curve["grid"], curve["velocity_mm_s"], "-", color="tab:blue", lw=1.5, label="model V_avg (steady state)")
     on_sweep = {s.setting for s in sweep}
+    repeats = [t for t in _measured(trials) if t["setting"] in on_sweep]
     xs = [t["actual_period_ms"] if axis == "period_ms" else t["actual_duty"] if axis == "duty" else t["force_mN"]
-          for t in trials if t["setting"] in on_sweep and t["status"] == "ok" and t["velocity_mm_s"] is not None]
-    ys = [t["velocity_mm_s"] for t in trials if t["setting"] in on_sweep and t["status"] == "ok" and t["velocity_mm_s"] is not None]
+          for t in repeats]
+    ys = [t["velocity_mm_s"] for t in repeats]
     ax.plot(xs, ys, "o", color="0.6", ms=4, label="measured, each repeat")
     ax.errorbar([getattr(s, axis) for s in sweep], [s.velocity_mm_s for s in sweep], yerr=[s.velocity_sd_mm_s or 0 for s in sweep],
                 fmt="s", color="tab:red", mfc="none", ms=7, capsize=3, label="measured mean ± s.d.")
@@ -222,7 +231,7 @@ def _history_figure(path: Path, recording, picks: list[dict], predictor: Predict
             ax.plot(tt, xt - np.interp(0.0, tt, xt), ":", color="0.3", lw=1, label="twin ground truth")
         window = (trial["window_start_s"], trial["window_end_s"])
         tm, xm = predictor.displacement(trial["actual_period_ms"] * 1e-3, trial["actual_duty"], trial["force_mN"] * 1e-3,
-                                        max(window[1], 0.1), 1000.0)
+                                        max(window[1], 0.1), HISTORY_SAMPLE_RATE)
         ax.plot(tm, xm * 1e3, "-", color="tab:blue", lw=1.2, label="model from rest")
         ax.axvspan(*window, color="tab:green", alpha=0.07, label="v_avg window")
         ax.set_title(f"trial {trial['trial']}: T = {trial['actual_period_ms']:.2f} ms, D = {trial['actual_duty']:.3f}, "
@@ -244,7 +253,8 @@ def with_difference(trial: dict) -> dict:
 
 
 def _history_picks(trials: list[dict]) -> list[dict]:
-    ok = sorted((t for t in trials if t["status"] == "ok" and t["velocity_mm_s"] is not None), key=lambda t: t["velocity_mm_s"])
+    """Up to three trials whose time histories are drawn: the fastest, the median and the slowest."""
+    ok = sorted(_measured(trials), key=lambda t: t["velocity_mm_s"])
     if len(ok) <= HISTORY_TRIALS:
         return ok
     return [ok[-1], ok[len(ok) // 2], ok[0]]
