@@ -22,7 +22,7 @@ from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import least_squares
 
 from calibration.errors import CalibrationError
-from calibration.result import Estimate, FitResult, data_and_residual_axes
+from calibration.result import Estimate, FitResult, data_and_residual_axes, source_fields
 from calibration.robust import robust_sigma
 from calibration.table import BenchTable
 from sim_bench.coil import AxialMagnet, CoilDrive, SolenoidGeometry
@@ -224,8 +224,7 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
         method="balance readings, analytic thick-solenoid on-axis model (moment and axial offset fitted)",
         estimates=estimates,
         details=details,
-        source_file=str(source.path) if source else None,
-        source_sha256=source.sha256 if source else None,
+        **source_fields(source),
         draw=draw,
     )
 

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from calibration.errors import CalibrationError
-from calibration.result import Estimate, FitResult, data_and_residual_axes
+from calibration.result import Estimate, FitResult, data_and_residual_axes, source_fields
 from calibration.robust import robust_sigma, spikes
 from calibration.table import BenchTable
 
@@ -306,8 +306,7 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
         method="free vibration, logarithmic decrement (exact zeta), cross-checked by a damped-sinusoid fit",
         estimates=estimates,
         details=details,
-        source_file=str(source.path) if source else None,
-        source_sha256=source.sha256 if source else None,
+        **source_fields(source),
         draw=draw,
     )
 

@@ -15,7 +15,7 @@ import numpy as np
 from scipy import stats
 
 from calibration.errors import CalibrationError
-from calibration.result import Estimate, FitResult, data_and_residual_axes
+from calibration.result import Estimate, FitResult, data_and_residual_axes, source_fields
 from calibration.table import BenchTable
 
 MIN_TRIALS = 3
@@ -91,8 +91,7 @@ def fit_friction(mu_trials: np.ndarray, source: BenchTable | None = None, measur
         method=f"tilt test (mu = tan theta, from {measured}), mean of trials with Student-t interval",
         estimates=[estimate],
         details=details,
-        source_file=str(source.path) if source else None,
-        source_sha256=source.sha256 if source else None,
+        **source_fields(source),
         draw=draw,
     )
 

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+NORMAL_COVERAGE_95 = 1.959963984540054
+"""Coverage factor of the 95 % interval for a normal distribution (large dof)."""
 
 
 @dataclass(frozen=True)
@@ -29,7 +31,7 @@ class Estimate:
     def coverage_factor(self) -> float:
         """k such that value +- k * uncertainty is the 95 % interval."""
         if not self.dof:
-            return 1.959963984540054
+            return NORMAL_COVERAGE_95
         from scipy import stats  # a heavy import, needed only here
 
         return float(stats.t.ppf(0.975, self.dof))
@@ -109,6 +111,14 @@ class FitResult:
         path = Path(path)
         figure.savefig(path, dpi=120)
         return path
+
+
+def source_fields(source) -> dict[str, str | None]:
+    """``source_file`` and ``source_sha256`` of a :class:`FitResult` fitted from the bench
+    table ``source`` (both None when the fit was given arrays)."""
+    if not source:
+        return {"source_file": None, "source_sha256": None}
+    return {"source_file": str(source.path), "source_sha256": source.sha256}
 
 
 def data_and_residual_axes(figure, title: str, source: str | None):

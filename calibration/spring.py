@@ -20,7 +20,7 @@ from scipy import stats
 from scipy.ndimage import median_filter
 
 from calibration.errors import CalibrationError
-from calibration.result import Estimate, FitResult, data_and_residual_axes
+from calibration.result import Estimate, FitResult, data_and_residual_axes, source_fields
 from calibration.robust import spikes
 from calibration.table import BenchTable
 
@@ -209,8 +209,7 @@ def fit_spring(displacement: np.ndarray, force: np.ndarray, time: np.ndarray | N
         method="static force-deflection, joint linear fit of loading and unloading in the automatic linear range",
         estimates=estimates,
         details=details,
-        source_file=str(source.path) if source else None,
-        source_sha256=source.sha256 if source else None,
+        **source_fields(source),
         draw=draw,
     )
 
