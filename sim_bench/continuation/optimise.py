@@ -20,6 +20,9 @@ from sim_bench.continuation.shooting import MapEvaluation, OrbitError, ShootingM
 from sim_bench.params import ModelParams
 
 DEFAULT_BOUNDS = ((20e-3, 80e-3), (0.1, 0.9))
+"""default search box ((T_lo, T_hi) [s], (D_lo, D_hi) [-])"""
+PERIOD_SCALE = 1e-3
+"""[s] the Nelder-Mead search runs on (T / PERIOD_SCALE, D) so both coordinates are of order one"""
 SEEDS = 5
 """grid orbits nearest to the constraint's level from which level curves are followed"""
 
@@ -102,7 +105,7 @@ def optimise(
         start = max(feasible, key=score)
 
         def objective(x):
-            period, duty = x[0] * 1e-3, x[1]
+            period, duty = x[0] * PERIOD_SCALE, x[1]
             if not (tlo <= period <= thi and dlo <= duty <= dhi):
                 return 1.0
             ev = _attractor(shooting, period, duty, force)
@@ -110,9 +113,9 @@ def optimise(
                 return 1.0
             return -ev.velocity
 
-        res = minimize(objective, [start.parameters[0] * 1e3, start.parameters[1]], method="Nelder-Mead",
+        res = minimize(objective, [start.parameters[0] / PERIOD_SCALE, start.parameters[1]], method="Nelder-Mead",
                        options={"xatol": 1e-7, "fatol": 1e-12, "maxiter": 400})
-        ev = _attractor(shooting, res.x[0] * 1e-3, res.x[1], force)
+        ev = _attractor(shooting, res.x[0] * PERIOD_SCALE, res.x[1], force)
         if ev is not None and ev.max_force <= max_force and _stable(ev):
             candidates.append(ev)
     if max_force is not None:
