@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 
 import numpy as np
 
 from rig.cli.groups import subgroup
-from rig.cli.model import ArgumentError, _check_output, check_excitation, load_params, parse_number
+from rig.cli.model import ArgumentError, _check_output, _guarded, check_excitation, load_params, parse_number
 
 EDGE = {"period": ("period_ms", 1e3), "duty": ("duty", 1.0), "force": ("force_mN", 1e3)}
 OPTIONS = {"period": "--period-ms", "duty": "--duty", "force": "--force-mN"}
@@ -319,17 +318,6 @@ def run_optimise(args, parser) -> int:
         raise ArgumentError(f"{'--max-force-mN' if cap is not None else '--velocity-mm-s'}: {exc}") from None
     print(json.dumps(_orbit_record(best.orbit), indent=2))
     return 0
-
-
-def _guarded(handler):
-    def run(args, parser) -> int:
-        try:
-            return handler(args, parser)
-        except ArgumentError as exc:
-            print(f"capsule-rig model {args.model_command}: error: {exc}", file=sys.stderr)
-            return 2
-
-    return run
 
 
 def _box_arguments(p) -> None:
