@@ -19,6 +19,14 @@ UPLOAD_DIR = "calibration-data"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
+class FitOptionError(ValueError):
+    """A fit option that is missing or impossible for the kind; names the field, value and what is allowed."""
+
+    def __init__(self, field: str, value: Any, allowed: str, message: str) -> None:
+        super().__init__(message)
+        self.field, self.value, self.allowed = field, value, allowed
+
+
 class FitOptions(BaseModel):
     """What a fit needs beyond the CSV file, in edge units; each kind reads its own."""
 
@@ -38,19 +46,26 @@ class FitOptions(BaseModel):
     amplifier_drop_V: float | None = Field(None, ge=0, le=100, description="coil: amplifier voltage drop [V]")
 
     def for_kind(self, kind: Kind) -> dict[str, Any]:
-        """The fit's keyword options, SI. ``ValueError`` names a missing or impossible option."""
+        """The fit's keyword options, SI. :class:`FitOptionError` names a missing or impossible option."""
         if kind == "spring":
             return {"name": self.name}
         if kind == "damping":
             if self.mass_g is None:
-                raise ValueError("mass_g is required for a damping fit")
+                raise FitOptionError("mass_g", None, "> 0 and <= 10000", "mass_g is required for a damping fit")
             return {"mass": self.mass_g * 1e-3, "mass_uncertainty": self.mass_uncertainty_g * 1e-3}
         if kind == "friction":
             return {}
         nominal = SolenoidGeometry()
+        inner = _si(self.inner_radius_mm, 1e-3, nominal.inner_radius)
+        outer = _si(self.outer_radius_mm, 1e-3, nominal.outer_radius)
+        if inner >= outer:
+            raise FitOptionError(
+                "inner_radius_mm", inner * 1e3, f"< outer_radius_mm = {outer * 1e3:g}",
+                f"inner_radius_mm={inner * 1e3:g} must be below outer_radius_mm={outer * 1e3:g}",
+            )
         geometry = SolenoidGeometry(
-            inner_radius=_si(self.inner_radius_mm, 1e-3, nominal.inner_radius),
-            outer_radius=_si(self.outer_radius_mm, 1e-3, nominal.outer_radius),
+            inner_radius=inner,
+            outer_radius=outer,
             length=_si(self.length_mm, 1e-3, nominal.length),
             turns=self.turns if self.turns is not None else nominal.turns,
         )
@@ -65,6 +80,7 @@ class FitOptions(BaseModel):
 
 
 def _si(value: float | None, factor: float, default: float | None) -> float | None:
+    """``value`` times ``factor`` (edge unit to SI), or ``default`` when not given."""
     return default if value is None else value * factor
 
 

@@ -16,7 +16,7 @@ from importlib import metadata
 from pathlib import Path
 
 from calibration import CalibrationError
-from rig.api.calibrations import CalibrationBook, FitOptions
+from rig.api.calibrations import CalibrationBook, FitOptionError, FitOptions
 from rig.api.errors import ApiError, Conflict, FieldError, InvalidInput, NotFound
 from rig.api.events import EventHub
 from rig.api.frames import FrameTap
@@ -185,8 +185,9 @@ class RigService:
         """Fit bench data and merge it into the calibration file; 422 names what is wrong."""
         try:
             settings = options.for_kind(kind)
-        except ValueError as error:
-            raise InvalidInput(str(error), [FieldError(field=str(error).split()[0], message=str(error), location="query")]) from None
+        except FitOptionError as error:
+            field = FieldError(field=error.field, value=error.value, allowed=error.allowed, message=str(error), location="query")
+            raise InvalidInput(str(error), [field]) from None
         try:
             result, kept = self.calibrations.fit(kind, filename, content, settings)
         except CalibrationError as error:

@@ -55,6 +55,11 @@ def test_damping_needs_the_mass_and_bad_csv_names_the_problem(server, tmp_path):
         assert garbage.status_code == 422
         error = garbage.json()["errors"][0]
         assert error["field"] == "file" and "zz" in error["message"]
+        coil = client.post("/calibration/coil", params={"inner_radius_mm": 30, "outer_radius_mm": 20},
+                           files={"file": ("coil.csv", b"position_mm,current_A,mass_g\n0,0,1\n", "text/csv")})
+        assert coil.status_code == 422
+        error = coil.json()["errors"][0]
+        assert error["field"] == "inner_radius_mm" and error["value"] == 30 and "20" in error["allowed"]
         unknown = client.post("/calibration/teapot", files={"file": ("x.csv", content, "text/csv")})
         assert unknown.status_code == 422 and unknown.json()["errors"][0]["field"] == "kind"
     with server.client(token=None) as anonymous:
