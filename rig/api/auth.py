@@ -80,7 +80,7 @@ def _read_token_file(path: Path) -> str:
 
 
 def is_loopback(host: str | None) -> bool:
-    """True for 127.0.0.0/8 and ::1 (and the test client's ``testclient`` name)."""
+    """True for 127.0.0.0/8, ::1 and the name ``localhost``."""
     if host is None:
         return False
     try:

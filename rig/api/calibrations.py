@@ -51,7 +51,7 @@ class FitOptions(BaseModel):
             return {"name": self.name}
         if kind == "damping":
             if self.mass_g is None:
-                raise FitOptionError("mass_g", None, "> 0 and <= 10000", "mass_g is required for a damping fit")
+                raise FitOptionError("mass_g", None, "required", "mass_g is required for a damping fit")
             return {"mass": self.mass_g * 1e-3, "mass_uncertainty": self.mass_uncertainty_g * 1e-3}
         if kind == "friction":
             return {}

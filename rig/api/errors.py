@@ -48,11 +48,15 @@ class ApiError(Exception):
 
 
 class NotFound(ApiError):
+    """404 naming what was looked for and its id."""
+
     def __init__(self, what: str, ident: object) -> None:
         super().__init__(status.HTTP_404_NOT_FOUND, "not_found", f"no {what} with id {ident!r}")
 
 
 class Conflict(ApiError):
+    """409: the request clashes with the rig's state (not connected, a campaign running)."""
+
     def __init__(self, error: str, message: str, **extra: Any) -> None:
         super().__init__(status.HTTP_409_CONFLICT, error, message, **extra)
 

@@ -52,5 +52,5 @@ async def fit_calibration(
 ) -> CalibrationFit:
     content = await file.read(MAX_CSV_BYTES + 1)
     if len(content) > MAX_CSV_BYTES:
-        raise ApiError(413, "too_large", f"a calibration file may be at most {MAX_CSV_BYTES} bytes")
+        raise ApiError(413, "too_large", f"file: the calibration CSV may be at most {MAX_CSV_BYTES} bytes")
     return await run_in_threadpool(service.fit_calibration, kind, file.filename or "upload.csv", content, options or FitOptions())
