@@ -7,81 +7,15 @@ import re
 import threading
 import time
 from pathlib import Path
-from typing import Any, Literal
-
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Any
 
 from calibration import CalibrationFile, fit_file
-from sim_bench.coil import AxialMagnet, SolenoidGeometry
+from calibration.options import FitOptionError, FitOptions, Kind
 
-Kind = Literal["spring", "damping", "friction", "coil"]
+__all__ = ["CalibrationBook", "FitOptionError", "FitOptions", "Kind"]
+
 UPLOAD_DIR = "calibration-data"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
-
-
-class FitOptionError(ValueError):
-    """A fit option that is missing or impossible for the kind; names the field, value and what is allowed."""
-
-    def __init__(self, field: str, value: Any, allowed: str, message: str) -> None:
-        super().__init__(message)
-        self.field, self.value, self.allowed = field, value, allowed
-
-
-class FitOptions(BaseModel):
-    """What a fit needs beyond the CSV file, in edge units; each kind reads its own."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    name: Literal["k", "k1", "k2"] = Field("k", description="spring: the stiffness measured (helical spring k, constraint k1 or k2)")
-    mass_g: float | None = Field(None, gt=0, le=10_000, description="damping: the vibrating mass [g] (required)")
-    mass_uncertainty_g: float = Field(0.0, ge=0, le=1_000, description="damping: its standard uncertainty [g]")
-    inner_radius_mm: float | None = Field(None, gt=0, le=1_000, description="coil: winding inner radius [mm]")
-    outer_radius_mm: float | None = Field(None, gt=0, le=1_000, description="coil: winding outer radius [mm]")
-    length_mm: float | None = Field(None, gt=0, le=1_000, description="coil: winding length [mm]")
-    turns: int | None = Field(None, gt=0, le=1_000_000, description="coil: number of turns")
-    magnet_length_mm: float = Field(AxialMagnet().length * 1e3, ge=0, le=1_000, description="coil: magnet length [mm]")
-    resistance_ohm: float | None = Field(None, gt=0, le=1e6, description="coil: measured resistance [ohm]")
-    inductance_mH: float | None = Field(None, gt=0, le=1e6, description="coil: measured inductance [mH]")
-    magnet_position_mm: float | None = Field(None, ge=-1_000, le=1_000, description="coil: magnet position on the bench [mm]")
-    amplifier_drop_V: float | None = Field(None, ge=0, le=100, description="coil: amplifier voltage drop [V]")
-
-    def for_kind(self, kind: Kind) -> dict[str, Any]:
-        """The fit's keyword options, SI. :class:`FitOptionError` names a missing or impossible option."""
-        if kind == "spring":
-            return {"name": self.name}
-        if kind == "damping":
-            if self.mass_g is None:
-                raise FitOptionError("mass_g", None, "required", "mass_g is required for a damping fit")
-            return {"mass": self.mass_g * 1e-3, "mass_uncertainty": self.mass_uncertainty_g * 1e-3}
-        if kind == "friction":
-            return {}
-        nominal = SolenoidGeometry()
-        inner = _si(self.inner_radius_mm, 1e-3, nominal.inner_radius)
-        outer = _si(self.outer_radius_mm, 1e-3, nominal.outer_radius)
-        if inner >= outer:
-            raise FitOptionError(
-                "inner_radius_mm", inner * 1e3, f"< outer_radius_mm = {outer * 1e3:g}",
-                f"inner_radius_mm={inner * 1e3:g} must be below outer_radius_mm={outer * 1e3:g}",
-            )
-        geometry = SolenoidGeometry(
-            inner_radius=inner,
-            outer_radius=outer,
-            length=_si(self.length_mm, 1e-3, nominal.length),
-            turns=self.turns if self.turns is not None else nominal.turns,
-        )
-        return {
-            "geometry": geometry,
-            "magnet_length": self.magnet_length_mm * 1e-3,
-            "resistance": self.resistance_ohm,
-            "inductance": _si(self.inductance_mH, 1e-3, None),
-            "magnet_position": _si(self.magnet_position_mm, 1e-3, None),
-            "amplifier_drop": self.amplifier_drop_V,
-        }
-
-
-def _si(value: float | None, factor: float, default: float | None) -> float | None:
-    """``value`` times ``factor`` (edge unit to SI), or ``default`` when not given."""
-    return default if value is None else value * factor
 
 
 class CalibrationBook:

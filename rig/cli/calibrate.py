@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from sim_bench.coil import NOMINAL_MAGNET_POSITION, AxialMagnet, SolenoidGeometry
+from sim_bench.coil import NOMINAL_MAGNET_POSITION, AxialMagnet
 
 DEFAULT_FILE = Path("calibration.json")
 PLOT_FORMATS = (".png", ".pdf", ".svg")
@@ -54,31 +54,14 @@ def _plot_path(text: str) -> Path:
 def _fit_options(args: argparse.Namespace) -> dict:
     """The fit's keyword options in SI from the command's user-unit options."""
     from calibration import CalibrationError
+    from calibration.options import FitOptions
 
-    if args.kind == "spring":
-        return {"name": args.name}
-    if args.kind == "damping":
-        return {"mass": args.mass_g * 1e-3, "mass_uncertainty": args.mass_uncertainty_g * 1e-3}
-    if args.kind == "friction":
-        return {}
-    nominal = SolenoidGeometry()
+    given = {name: getattr(args, name) for name in FitOptions.model_fields if getattr(args, name, None) is not None}
     try:
-        geometry = SolenoidGeometry(
-            inner_radius=args.inner_radius_mm * 1e-3 if args.inner_radius_mm is not None else nominal.inner_radius,
-            outer_radius=args.outer_radius_mm * 1e-3 if args.outer_radius_mm is not None else nominal.outer_radius,
-            length=args.length_mm * 1e-3 if args.length_mm is not None else nominal.length,
-            turns=args.turns if args.turns is not None else nominal.turns,
-        )
+        # argparse has already checked every value against its allowed range
+        return FitOptions.model_construct(**given).for_kind(args.kind)
     except ValueError as exc:
         raise CalibrationError(str(exc)) from None
-    return {
-        "geometry": geometry,
-        "magnet_length": args.magnet_length_mm * 1e-3,
-        "resistance": args.resistance_ohm,
-        "inductance": args.inductance_mH * 1e-3 if args.inductance_mH is not None else None,
-        "magnet_position": args.magnet_position_mm * 1e-3 if args.magnet_position_mm is not None else None,
-        "amplifier_drop": args.amplifier_drop_V,
-    }
 
 
 def _print_result(result) -> None:

@@ -21,6 +21,7 @@ def _port(text: str) -> int:
 
 
 def register(commands: argparse._SubParsersAction) -> None:
+    """Add ``serve``."""
     parser = commands.add_parser(
         "serve",
         help="serve the operator REST API and console",
