@@ -19,7 +19,6 @@ import numpy as np
 from sim_bench.coil import AxialMagnet, CoilDrive, SolenoidGeometry
 from sim_bench.params import ModelParams
 
-KINDS = ("spring", "damping", "friction", "coil")
 FRICTION_FORMS = ("angle", "base", "slope")
 
 
@@ -177,9 +176,12 @@ def coil_data(rng: np.random.Generator, moment: float = AxialMagnet().moment, ax
     )
 
 
+GENERATORS = {"spring": spring_data, "damping": damping_data, "friction": friction_data, "coil": coil_data}
+KINDS = tuple(GENERATORS)
+
+
 def generate(kind: str, seed: int | None = None, **options) -> BenchData:
     """One data set of ``kind`` (spring, damping, friction, coil) from ``seed``."""
-    generators = {"spring": spring_data, "damping": damping_data, "friction": friction_data, "coil": coil_data}
-    if kind not in generators:
+    if kind not in GENERATORS:
         raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
-    return generators[kind](np.random.default_rng(seed), **options)
+    return GENERATORS[kind](np.random.default_rng(seed), **options)
