@@ -23,16 +23,13 @@ BOUNDS = {"period_ms": PERIOD_MS, "duty": DUTY, "force_mN": FORCE_MN}
 
 
 def _within(name: str, value: float) -> bool:
+    """True when ``value`` lies inside the closed range of query parameter ``name`` (edge units)."""
     bounds = BOUNDS[name]
-    return (
-        value > bounds.get("gt", float("-inf"))
-        and value >= bounds.get("ge", float("-inf"))
-        and value < bounds.get("lt", float("inf"))
-        and value <= bounds.get("le", float("inf"))
-    )
+    return bounds["ge"] <= value <= bounds["le"]
 
 
 def _describe(name: str) -> str:
+    """The allowed range of query parameter ``name`` as text, e.g. ``>= 1 and <= 1000``."""
     symbols = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
     return " and ".join(f"{symbols[k]} {v:g}" for k, v in BOUNDS[name].items())
 
