@@ -51,6 +51,17 @@ def _excitation(args):
     return name, bounds, Excitation(period=values["period"], duty=values["duty"], force=values["force"])
 
 
+def _edge_values(ev) -> dict:
+    """An orbit's (T, D, P_d), V_avg and A_f in edge units (ms, -, mN, mm/s, mN)."""
+    return {
+        "period_ms": float(ev.parameters[0]) * 1e3,
+        "duty": float(ev.parameters[1]),
+        "force_mN": float(ev.parameters[2]) * 1e3,
+        "velocity_mm_s": ev.velocity * 1e3,
+        "max_force_mN": ev.max_force * 1e3,
+    }
+
+
 def special_record(sp, parameter: str) -> dict:
     """JSON object of one special point (edge units)."""
     name, scale = EDGE[parameter]
@@ -58,11 +69,7 @@ def special_record(sp, parameter: str) -> dict:
     rec = {
         "kind": sp.kind,
         name: sp.value * scale,
-        "period_ms": float(ev.parameters[0]) * 1e3,
-        "duty": float(ev.parameters[1]),
-        "force_mN": float(ev.parameters[2]) * 1e3,
-        "velocity_mm_s": ev.velocity * 1e3,
-        "max_force_mN": ev.max_force * 1e3,
+        **_edge_values(ev),
         "stable": sp.point.stable,
         "multiplicity": ev.multiplicity,
         "multipliers": [[float(m.real), float(m.imag)] for m in ev.multipliers],
@@ -181,14 +188,8 @@ def _box(args):
 
 
 def _orbit_record(ev) -> dict:
-    return {
-        "period_ms": float(ev.parameters[0]) * 1e3,
-        "duty": float(ev.parameters[1]),
-        "force_mN": float(ev.parameters[2]) * 1e3,
-        "velocity_mm_s": ev.velocity * 1e3,
-        "max_force_mN": ev.max_force * 1e3,
-        "stable": bool(np.max(np.abs(ev.multipliers)) < 1.0),
-    }
+    """JSON object of one orbit (edge units) with its stability."""
+    return _edge_values(ev) | {"stable": ev.stable}
 
 
 def _curve_rows(curves) -> list[dict]:

@@ -39,10 +39,6 @@ class OperatingPoint:
     orbit: MapEvaluation
 
 
-def _stable(ev: MapEvaluation) -> bool:
-    return bool(np.max(np.abs(ev.multipliers)) < 1.0)
-
-
 def _attractor(shooting, period, duty, force) -> MapEvaluation | None:
     try:
         return orbit_from_steady_state(shooting, np.array([period, duty, force]))
@@ -81,11 +77,11 @@ def optimise(
     (tlo, thi), (dlo, dhi) = bounds
     grid = attractor_grid(shooting, bounds, force)
     if max_force is not None:
-        feasible = [e for e in grid if e.max_force <= max_force and _stable(e)]
+        feasible = [e for e in grid if e.max_force <= max_force and e.stable]
         score = lambda e: e.velocity  # noqa: E731
         kind, level, of, sign = "max_force", max_force, "velocity", 1.0
     else:
-        feasible = [e for e in grid if _stable(e)]
+        feasible = [e for e in grid if e.stable]
         kind, level, of, sign = "velocity", velocity, "max_force", -1.0
         score = lambda e: -e.max_force  # noqa: E731
     candidates: list[MapEvaluation] = []
@@ -93,12 +89,12 @@ def optimise(
         candidates.extend(feasible)
     seeds = sorted(grid, key=lambda e: abs(_level(e, kind) - level))[:SEEDS]
     for curve in follow_level(shooting, kind, level, force, bounds, seeds):
-        stable = [e for e in curve.points if _stable(e)]
+        stable = [e for e in curve.points if e.stable]
         if not stable:
             continue
         problem = CurveProblem(shooting, kind, level, force, curve.points[0].multiplicity)
         best = problem.locate_extremum(curve, of, sign)
-        if best is not None and _stable(best):
+        if best is not None and best.stable:
             candidates.append(best)
         candidates.append(max(stable, key=score))
     if max_force is not None and feasible:
@@ -109,14 +105,14 @@ def optimise(
             if not (tlo <= period <= thi and dlo <= duty <= dhi):
                 return 1.0
             ev = _attractor(shooting, period, duty, force)
-            if ev is None or ev.max_force > max_force or not _stable(ev):
+            if ev is None or ev.max_force > max_force or not ev.stable:
                 return 1.0
             return -ev.velocity
 
         res = minimize(objective, [start.parameters[0] / PERIOD_SCALE, start.parameters[1]], method="Nelder-Mead",
                        options={"xatol": 1e-7, "fatol": 1e-12, "maxiter": 400})
         ev = _attractor(shooting, res.x[0] * PERIOD_SCALE, res.x[1], force)
-        if ev is not None and ev.max_force <= max_force and _stable(ev):
+        if ev is not None and ev.max_force <= max_force and ev.stable:
             candidates.append(ev)
     if max_force is not None:
         candidates = [e for e in candidates if e.max_force <= max_force * (1 + 1e-9)]

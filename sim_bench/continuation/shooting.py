@@ -103,6 +103,11 @@ class MapEvaluation:
         return mu[np.argsort(-np.abs(mu))]
 
     @property
+    def stable(self) -> bool:
+        """All Floquet multipliers inside the unit circle."""
+        return bool(np.max(np.abs(self.multipliers)) < 1.0)
+
+    @property
     def mode_names(self) -> tuple[str, ...]:
         """Table 1 names of the mode sequence."""
         return tuple(mode_name(code) for code in self.modes)
