@@ -71,7 +71,7 @@ class BranchPoint:
     @property
     def stable(self) -> bool:
         """All Floquet multipliers inside the unit circle."""
-        return bool(np.max(np.abs(self.multipliers)) < 1.0)
+        return self.evaluation.stable
 
     @property
     def velocity(self) -> float:
@@ -182,7 +182,7 @@ class Continuation:
             else:
                 break
             y, ev, res, jac, merit = y_try, ev_try, res_try, jac_try, merit_try
-        if float(np.max(np.abs(ev.residual / ev.scales))) < ACCEPT_TOL and abs(float(normal @ (y - y_pred))) < 1e-6:
+        if ev.residual_norm < ACCEPT_TOL and abs(float(normal @ (y - y_pred))) < 1e-6:
             return ev
         raise OrbitError("pseudo-arclength corrector did not converge")
 
@@ -357,7 +357,7 @@ class Continuation:
             step = np.linalg.solve(np.vstack([jac, grad]), -np.append(res, g))
             y = y + step
         ev = self.evaluate(y)
-        if float(np.max(np.abs(ev.residual / ev.scales))) < ACCEPT_TOL:
+        if ev.residual_norm < ACCEPT_TOL:
             return ev
         raise OrbitError("no orbit found across the grazing boundary")
 

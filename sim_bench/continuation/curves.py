@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_bench.continuation.branch import ACCEPT_TOL, NEWTON_TOL, PARAMETER_SCALES
+from sim_bench.continuation.branch import ACCEPT_TOL, MAX_HALVINGS, NEWTON_TOL, PARAMETER_SCALES
 from sim_bench.continuation.shooting import MapEvaluation, OrbitError, ShootingMap
 
 CONDITIONS = ("grazing_k1", "grazing_k2", "fold", "max_force", "velocity")
@@ -105,7 +105,7 @@ class CurveProblem:
             if merit < NEWTON_TOL:
                 return y, ev
             step = np.linalg.solve(np.vstack([jac, normal]), -np.append(res, normal @ (y - y_pred)))
-            for _ in range(30):
+            for _ in range(MAX_HALVINGS):
                 y_try = y + step
                 try:
                     ev_try = self.evaluate(y_try)
@@ -122,7 +122,7 @@ class CurveProblem:
             y, ev = y_try, ev_try
             res, jac = self.system(y, ev)
             merit = merit_try
-        if float(np.max(np.abs(ev.residual / ev.scales))) < ACCEPT_TOL and abs(self.h(ev)) < 1e-8:
+        if ev.residual_norm < ACCEPT_TOL and abs(self.h(ev)) < 1e-8:
             return y, ev
         raise OrbitError(f"no orbit with {self.kind} = {self.value:g} near (T, D)={ev.parameters[:2]}")
 
@@ -135,7 +135,7 @@ class CurveProblem:
             if merit < NEWTON_TOL:
                 break
             step = -np.linalg.lstsq(jac, res, rcond=None)[0]
-            for _ in range(30):
+            for _ in range(MAX_HALVINGS):
                 try:
                     ev_try = self.evaluate(y + step)
                     res_try = np.append(ev_try.residual / ev_try.scales, self.h(ev_try))
@@ -150,7 +150,7 @@ class CurveProblem:
             y, ev = y + step, ev_try
             res, jac = self.system(y, ev)
             merit = float(np.max(np.abs(res)))
-        if float(np.max(np.abs(ev.residual / ev.scales))) < ACCEPT_TOL and abs(self.h(ev)) < 1e-8:
+        if ev.residual_norm < ACCEPT_TOL and abs(self.h(ev)) < 1e-8:
             return y, ev
         raise OrbitError(f"no orbit with {self.kind} = {self.value:g} near (T, D)={ev.parameters[:2]}")
 
