@@ -28,10 +28,8 @@ class FrameTap:
     def __getattr__(self, name: str):
         return getattr(self.inner, name)
 
-    def start(self) -> None:
-        self.inner.start()
-
     def stop(self):
+        """Stop the inner camera, keep the last of the frames it hands over, and return them all."""
         frames = self.inner.stop()
         if frames:
             last = frames[-1]
@@ -44,9 +42,6 @@ class FrameTap:
         """The tracked position in the kept frame (``x_px``, ``y_px``, ``x_mm``, ``t_s``, ``trial``)."""
         with self._lock:
             self._position = dict(position)
-
-    def close(self) -> None:
-        self.inner.close()
 
     def latest_jpeg(self) -> bytes | None:
         """The kept frame as JPEG, with the tracked position marked when it is known:
