@@ -63,15 +63,11 @@ class EventHub:
         with self._lock:
             self._closed = True
             subscribers = tuple(self._subscribers)
-        closing = RigEvent(0, CLOSED_KIND, {})
-        for subscriber in subscribers:
-            try:
-                subscriber.loop.call_soon_threadsafe(subscriber.offer, closing)
-            except RuntimeError:
-                self._discard(subscriber)
+        self._deliver(subscribers, RigEvent(0, CLOSED_KIND, {}))
 
     @property
     def closed(self) -> bool:
+        """True once :meth:`close` has been called."""
         return self._closed
 
     def publish(self, kind: str, data: dict[str, Any]) -> RigEvent:
@@ -80,12 +76,16 @@ class EventHub:
             event = RigEvent(next(self._seq), kind, dict(data))
             self._latest[kind] = event
             subscribers = tuple(self._subscribers)
+        self._deliver(subscribers, event)
+        return event
+
+    def _deliver(self, subscribers: tuple[_Subscriber, ...], event: RigEvent) -> None:
+        """Hand ``event`` to each subscriber's loop; one whose loop has closed is dropped."""
         for subscriber in subscribers:
             try:
                 subscriber.loop.call_soon_threadsafe(subscriber.offer, event)
             except RuntimeError:
                 self._discard(subscriber)
-        return event
 
     def latest(self, kind: str) -> RigEvent | None:
         """The most recent event of ``kind``, or None."""

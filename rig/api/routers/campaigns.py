@@ -66,6 +66,7 @@ def _summary(row: CampaignRow, done: int, current: int | None = None) -> Campaig
 
 
 def _sweep(view: CampaignView) -> Sweep | None:
+    """The parameter the plan varies most, its range and the others' commonest values (edge units)."""
     specs = [spec.to_edge() for spec in view.specs]
     if not specs:
         return None
