@@ -37,8 +37,8 @@ class SafetyLimits(BaseModel):
 
     period_min_ms: float = Field(10.0, gt=0, description="shortest excitation period [ms]")
     period_max_ms: float = Field(200.0, gt=0, description="longest excitation period [ms]")
-    duty_min: float = Field(0.05, gt=0, lt=1)
-    duty_max: float = Field(0.95, gt=0, lt=1)
+    duty_min: float = Field(0.05, gt=0, lt=1, description="smallest duty cycle [-]")
+    duty_max: float = Field(0.95, gt=0, lt=1, description="largest duty cycle [-]")
     voltage_min_V: float = Field(0.6, ge=0, description="lowest supply voltage the amplifier follows [V]")
     voltage_max_V: float = Field(25.0, gt=0, description="highest supply voltage [V]")
     current_max_A: float = Field(2.0, gt=0, description="highest steady coil current V/R [A]")
@@ -99,6 +99,7 @@ def trial_drive(trial: TrialSpec, coil: ForceToVoltage, limits: SafetyLimits) ->
 
 
 def _range(value: float, low: float, high: float) -> bool:
+    """``low <= value <= high`` with a 1e-12 allowance for values converted between units."""
     return low - 1e-12 <= value <= high + 1e-12
 
 

@@ -17,6 +17,7 @@ MAX_PLAN_BYTES = 1_000_000
 
 
 def _parse_plan_text(text: str, filename: str) -> dict:
+    """The plan mapping from TOML or JSON text (JSON when the name says so, or the text starts with ``{``)."""
     as_json = filename.lower().endswith(".json") or (not filename.lower().endswith(".toml") and text.lstrip().startswith("{"))
     try:
         data = json.loads(text) if as_json else tomllib.loads(text)
@@ -34,7 +35,7 @@ async def read_plan(request: Request) -> Plan:
     if content_type == "application/json":
         body = await request.body()
         if len(body) > MAX_PLAN_BYTES:
-            raise ApiError(413, "too_large", f"a plan may be at most {MAX_PLAN_BYTES} bytes")
+            raise ApiError(413, "too_large", f"body: a plan may be at most {MAX_PLAN_BYTES} bytes")
         try:
             data = _parse_plan_text(body.decode("utf-8"), "body.json")
         except UnicodeDecodeError:
@@ -50,7 +51,7 @@ async def read_plan(request: Request) -> Plan:
             raise InvalidInput("upload the plan file as the form field 'file'", [FieldError(field="file", allowed="a .toml or .json file", message="missing", location="form")])
         raw = await upload.read(MAX_PLAN_BYTES + 1)
         if len(raw) > MAX_PLAN_BYTES:
-            raise ApiError(413, "too_large", f"a plan file may be at most {MAX_PLAN_BYTES} bytes")
+            raise ApiError(413, "too_large", f"file: a plan file may be at most {MAX_PLAN_BYTES} bytes")
         try:
             data = _parse_plan_text(raw.decode("utf-8"), upload.filename or "plan")
         except UnicodeDecodeError:
