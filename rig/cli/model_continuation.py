@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 
 import numpy as np
 
 from rig.cli.groups import subgroup
-from rig.cli.model import ArgumentError, _check_output, check_excitation, load_params, parse_number
+from rig.cli.model import ArgumentError, _check_output, _guarded, check_excitation, load_params, parse_number
 
 EDGE = {"period": ("period_ms", 1e3), "duty": ("duty", 1.0), "force": ("force_mN", 1e3)}
 OPTIONS = {"period": "--period-ms", "duty": "--duty", "force": "--force-mN"}
@@ -52,6 +51,17 @@ def _excitation(args):
     return name, bounds, Excitation(period=values["period"], duty=values["duty"], force=values["force"])
 
 
+def _edge_values(ev) -> dict:
+    """An orbit's (T, D, P_d), V_avg and A_f in edge units (ms, -, mN, mm/s, mN)."""
+    return {
+        "period_ms": float(ev.parameters[0]) * 1e3,
+        "duty": float(ev.parameters[1]),
+        "force_mN": float(ev.parameters[2]) * 1e3,
+        "velocity_mm_s": ev.velocity * 1e3,
+        "max_force_mN": ev.max_force * 1e3,
+    }
+
+
 def special_record(sp, parameter: str) -> dict:
     """JSON object of one special point (edge units)."""
     name, scale = EDGE[parameter]
@@ -59,11 +69,7 @@ def special_record(sp, parameter: str) -> dict:
     rec = {
         "kind": sp.kind,
         name: sp.value * scale,
-        "period_ms": float(ev.parameters[0]) * 1e3,
-        "duty": float(ev.parameters[1]),
-        "force_mN": float(ev.parameters[2]) * 1e3,
-        "velocity_mm_s": ev.velocity * 1e3,
-        "max_force_mN": ev.max_force * 1e3,
+        **_edge_values(ev),
         "stable": sp.point.stable,
         "multiplicity": ev.multiplicity,
         "multipliers": [[float(m.real), float(m.imag)] for m in ev.multipliers],
@@ -182,14 +188,8 @@ def _box(args):
 
 
 def _orbit_record(ev) -> dict:
-    return {
-        "period_ms": float(ev.parameters[0]) * 1e3,
-        "duty": float(ev.parameters[1]),
-        "force_mN": float(ev.parameters[2]) * 1e3,
-        "velocity_mm_s": ev.velocity * 1e3,
-        "max_force_mN": ev.max_force * 1e3,
-        "stable": bool(np.max(np.abs(ev.multipliers)) < 1.0),
-    }
+    """JSON object of one orbit (edge units) with its stability."""
+    return _edge_values(ev) | {"stable": ev.stable}
 
 
 def _curve_rows(curves) -> list[dict]:
@@ -319,17 +319,6 @@ def run_optimise(args, parser) -> int:
         raise ArgumentError(f"{'--max-force-mN' if cap is not None else '--velocity-mm-s'}: {exc}") from None
     print(json.dumps(_orbit_record(best.orbit), indent=2))
     return 0
-
-
-def _guarded(handler):
-    def run(args, parser) -> int:
-        try:
-            return handler(args, parser)
-        except ArgumentError as exc:
-            print(f"capsule-rig model {args.model_command}: error: {exc}", file=sys.stderr)
-            return 2
-
-    return run
 
 
 def _box_arguments(p) -> None:
