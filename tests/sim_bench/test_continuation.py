@@ -80,8 +80,7 @@ def test_branch_points_stable_agree_with_steady_state_unstable_are_fixed_points(
         xr, vr = ev.z[0] + 1e-9 * ev.scales[0], ev.z[1] + 1e-9 * ev.scales[1]
         x0 = np.array([xr, vr + ev.z[2], 0.0, ev.z[2]])
         ss = steady_state(PARAMS, Excitation(period=lam[0], duty=lam[1], force=lam[2]), x0)
-        # steady_state may count a period-1 orbit twice when its closure error sits at its tolerance
-        assert ss.converged and ss.multiplicity % ev.multiplicity == 0
+        assert ss.converged and ss.multiplicity == ev.multiplicity
         assert ss.velocity == pytest.approx(ev.velocity, rel=1e-6, abs=1e-12)
         assert ss.max_force == pytest.approx(ev.max_force, rel=1e-6)
     for p in unstable:
@@ -100,6 +99,23 @@ def test_continuation_in_force_and_duty():
         assert all(p.evaluation.residual_norm < 1e-10 for p in main.points)
         for _, sp in res.special_points:
             assert sp.condition is not None and abs(sp.condition) < 1e-8
+        if parameter == "force":
+            # at P_d = 6.8059 mN the k2 contact's onset flips a multiplier across -1 within 1e-9 m of
+            # penetration: one grazing point carrying the period doubling, not a period doubling beside it
+            induced = [sp for _, sp in res.special_points if sp.induced == "period_doubling"]
+            assert len(induced) == 1 and induced[0].kind == "grazing" and induced[0].constraint == "k2"
+            assert induced[0].value == pytest.approx(6.80586e-3, abs=1e-8)
+            _assert_jump_across(induced[0], -1.0)
+            assert not [sp for _, sp in res.special_points
+                        if sp.kind == "period_doubling" and abs(sp.value - induced[0].value) < 1e-6]
+
+
+def _assert_jump_across(sp, target):
+    """The multipliers either side of sp's grazing layer lie on opposite sides of target; the crossing is within it."""
+    before, after = (np.real(np.prod(np.array(side) - target)) for side in sp.multiplier_jump)
+    assert before * after < 0, sp.multiplier_jump
+    crossing = sp.crossing.evaluation
+    assert 0.0 < -(crossing.xr_min + PARAMS.gap2) <= 1e-9 or 0.0 < crossing.xr_max - PARAMS.gap1 <= 1e-9
 
 
 def test_fold_curves_keep_a_multiplier_at_one(result):
@@ -127,6 +143,14 @@ def test_special_points_found_and_defining_conditions_hold(result):
     for sp in folds:
         mu = sp.point.evaluation.multipliers
         assert np.min(np.abs(mu - 1.0)) < 1e-8
+    # the k2 contact's onset at grazing flips a multiplier across +1 at T = 25.996 and 45.387 ms
+    # (the branch turns at its corner there) and across -1 at T = 32.030 ms
+    induced = [sp for _, sp in result.special_points if sp.induced is not None]
+    assert [(sp.kind, sp.constraint, sp.induced) for sp in induced] == [
+        ("grazing", "k2", "fold"), ("grazing", "k2", "period_doubling"), ("grazing", "k2", "fold")]
+    assert [sp.value for sp in induced] == pytest.approx([25.9963e-3, 32.0298e-3, 45.3868e-3], abs=1e-7)
+    for sp in induced:
+        _assert_jump_across(sp, -1.0 if sp.induced == "period_doubling" else 1.0)
     # the capsule at rest starts to move where A_f = Pf
     start = [sp for _, sp in result.special_points if sp.kind == "stick_boundary" and sp.point.velocity == 0.0]
     assert start and abs(start[0].point.max_force - PARAMS.friction_force) < 1e-8
@@ -134,16 +158,35 @@ def test_special_points_found_and_defining_conditions_hold(result):
 
 def test_period_two_branch_from_each_period_doubling(result):
     doubled = [br for br in result.branches if br.multiplicity == 2]
-    pds = [sp for br in result.branches if br.multiplicity == 1 for sp in br.special if sp.kind == "period_doubling"]
-    assert pds and doubled
-    for sp in pds:
+    # smooth period doublings and those induced by grazing alike
+    pds = [sp.doubling_orbit for br in result.branches if br.multiplicity == 1 for sp in br.special
+           if sp.doubling_orbit is not None]
+    assert len(pds) == 2 and doubled
+    for orbit in pds:
         ends = [v for br in doubled for v in (br.points[0].value, br.points[-1].value)]
-        assert min(abs(e - sp.value) for e in ends) < 0.1e-3
+        assert min(abs(e - orbit.value) for e in ends) < 0.1e-3
     for br in doubled:
         for p in br.points[1:]:
             half = ShootingMap(PARAMS).evaluate(p.evaluation.z, p.evaluation.parameters, 1)
             assert half.residual_norm > 1e-7  # a true period-2 orbit
             assert p.evaluation.residual_norm < 1e-10
+
+
+def test_period_two_branch_switched_onto_at_a_grazing_induced_period_doubling(result):
+    """From the induced period doubling at T = 32.03 ms alone, the period-2 branch is found that ends at 28.74 ms."""
+    from sim_bench.continuation.analysis import switch_period_doubling
+    from sim_bench.continuation.branch import Continuation, StepControl
+
+    sm = ShootingMap(PARAMS)
+    sp = next(sp for _, sp in result.special_points if sp.induced == "period_doubling")
+    branch = switch_period_doubling(sm, Continuation(sm, "period", result.fixed, 1), sp, result.bounds, StepControl())
+    assert branch is not None and branch.multiplicity == 2
+    assert abs(branch.points[0].value - sp.crossing.value) < 0.1e-3
+    smooth = next(sp for _, sp in result.special_points if sp.kind == "period_doubling")
+    assert abs(branch.points[-1].value - smooth.value) < 0.1e-3
+    for p in branch.points[1:]:
+        assert sm.evaluate(p.evaluation.z, p.evaluation.parameters, 1).residual_norm > 1e-7
+        assert p.evaluation.residual_norm < 1e-10
 
 
 def test_grazing_curve_passes_through_one_parameter_grazing_points(result):
