@@ -110,9 +110,14 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
             self.transport.write(command.encode("ascii") + b"\n")
 
     def ask(self, command: str) -> str:
+        """Send a query and read its reply line; stale input is dropped first and a late or
+        garbled reply is waited out and dropped (``SerialTransport.query``), so that no
+        later query reads it."""
         with self._lock:
-            self.transport.write(command.encode("ascii") + b"\n")
-            line = self.transport.read_line()
+            return self.transport.query(command.encode("ascii") + b"\n", lambda: self._reply_line(command))
+
+    def _reply_line(self, command: str) -> str:
+        line = self.transport.read_line()
         if line is None:
             raise ReplyTimeout(f"{self.name}: no reply to {command!r} within {self.transport.timeout_s} s")
         try:

@@ -3,9 +3,12 @@
 9600 8N1, ASCII commands without terminator, fixed-length replies (5 characters for
 set-points and read-backs, one status byte), at least 50 ms between commands or the
 supply merges them into one it does not understand. Some firmware versions send one
-extra byte after the ``ISET1?`` reply; the driver discards it. Every setting is read
-back and compared (``ReadbackMismatch``); any error and ``close()`` switch the output
-off first.
+extra byte after the ``ISET1?`` reply; the driver discards it. Replies carry no
+reference to their query, so every query first drops stale input, and a late, short or
+garbled reply is waited out and dropped before the error is raised (see
+``SerialTransport.query``): a retry reads its own reply, never an earlier one. Every
+setting is read back and compared (``ReadbackMismatch``); any error and ``close()``
+switch the output off first.
 """
 
 from __future__ import annotations
@@ -24,16 +27,6 @@ COMMAND_GAP_S = 0.05
 EXTRA_BYTE_WAIT_S = 0.03
 STATUS_CV = 0x01
 STATUS_OUTPUT = 0x40
-
-
-def _decimal(pattern: str):
-    regex = re.compile(pattern)
-
-    def parse(reply: str) -> float:
-        if not regex.fullmatch(reply):
-            raise ValueError(f"expected the form {pattern}")
-        return float(reply)
-    return parse
 
 
 @dataclass(frozen=True)
@@ -62,15 +55,17 @@ class Ka3005pSupply(Instrument):
     VOLTAGE_RANGE_V = (0.0, 30.0)
     CURRENT_RANGE_A = (0.0, 5.0)
     REPLY_BYTES = {"VSET1?": 5, "ISET1?": 5, "VOUT1?": 5, "IOUT1?": 5, "STATUS?": 1}
+    REPLY_FORMS = {"VSET1?": r"\d\d\.\d\d", "ISET1?": r"\d\.\d\d\d", "VOUT1?": r"\d\d\.\d\d", "IOUT1?": r"\d\.\d\d\d",
+                   "STATUS?": r"[\x00-\xff]"}
 
     voltage_setpoint = control("VSET1?", "VSET1:%05.2f", "Output voltage set-point [V], read back after setting.",
-                               values=VOLTAGE_RANGE_V, unit="V", get_process=_decimal(r"\d\d\.\d\d"), verify=0.0051)
+                               values=VOLTAGE_RANGE_V, unit="V", verify=0.0051)
     current_limit = control("ISET1?", "ISET1:%05.3f", "Current limit [A], read back after setting.",
-                            values=CURRENT_RANGE_A, unit="A", get_process=_decimal(r"\d\.\d\d\d"), verify=0.00051)
+                            values=CURRENT_RANGE_A, unit="A", verify=0.00051)
     output_enabled = control("STATUS?", "OUT%d", "Output switched on (bool), checked in the status byte.",
                              get_process=_status_output, set_process=int, verify=0)
-    voltage = measurement("VOUT1?", "Measured output voltage [V].", get_process=_decimal(r"\d\d\.\d\d"))
-    current = measurement("IOUT1?", "Measured output current [A].", get_process=_decimal(r"\d\.\d\d\d"))
+    voltage = measurement("VOUT1?", "Measured output voltage [V].")
+    current = measurement("IOUT1?", "Measured output current [A].")
 
     def __init__(self, url: str, timeout_s: float = 0.5, switch_off_on_connect: bool = True):
         self.transport = SerialTransport(url, BAUDRATE, timeout_s, min_gap_s=COMMAND_GAP_S, name=self.name)
@@ -99,21 +94,22 @@ class Ka3005pSupply(Instrument):
             self.transport.write(command.encode("ascii"))
 
     def ask(self, command: str) -> str:
-        """Send a query and read its fixed-length reply (``REPLY_BYTES``); a query and its
-        reply are one step, so another thread (an emergency stop) never takes its bytes."""
+        """Send a query and read its fixed-length reply (``REPLY_BYTES``, of the form
+        ``REPLY_FORMS``), aligned with the query (see the module docstring); a query and
+        its reply are one step, so another thread (an emergency stop) never takes its bytes."""
         with self._io_lock:
-            self.write(command)
-            reply = self.transport.read_exact(self.REPLY_BYTES[command], what=f"reply to {command!r}")
-            if command == "ISET1?":
-                extra = self.transport.read_available(EXTRA_BYTE_WAIT_S)
-                if len(extra) > 1:
-                    raise GarbledReply(f"{self.name}: {len(extra)} unexpected bytes after the ISET1? reply: {extra!r}")
-        if command == "STATUS?":
-            return reply.decode("latin-1")
-        try:
-            return reply.decode("ascii")
-        except UnicodeDecodeError as error:
-            raise GarbledReply(f"{self.name}: reply {reply!r} to {command!r} is not ASCII") from error
+            return self.transport.query(command.encode("ascii"), lambda: self._reply_to(command))
+
+    def _reply_to(self, command: str) -> str:
+        reply = self.transport.read_exact(self.REPLY_BYTES[command], what=f"reply to {command!r}")
+        if command == "ISET1?":
+            extra = self.transport.read_available(EXTRA_BYTE_WAIT_S)
+            if len(extra) > 1:
+                raise GarbledReply(f"{self.name}: {len(extra)} unexpected bytes after the ISET1? reply: {extra!r}")
+        text = reply.decode("latin-1")
+        if not re.fullmatch(self.REPLY_FORMS[command], text):
+            raise GarbledReply(f"{self.name}: reply {reply!r} to {command!r} is not of the form {self.REPLY_FORMS[command]}")
+        return text
 
     def _identify_and_switch_off(self) -> str:
         identity = self.identify()
@@ -123,8 +119,10 @@ class Ka3005pSupply(Instrument):
     def identify(self) -> str:
         """The ``*IDN?`` string (variable length, ended by silence)."""
         with self._io_lock:
-            self.write("*IDN?")
-            reply = self.transport.read_exact(1, what="reply to '*IDN?'") + self.transport.read_available(0.05)
+            return self.transport.query(b"*IDN?", self._identity_reply)
+
+    def _identity_reply(self) -> str:
+        reply = self.transport.read_exact(1, what="reply to '*IDN?'") + self.transport.read_available(0.05)
         text = reply.decode("ascii", "replace")
         if not text.isprintable():
             raise GarbledReply(f"{self.name}: garbled identity {reply!r}")

@@ -3,18 +3,25 @@
 Works for device paths (``/dev/ttyACM0``), pty paths of the simulators and URLs
 (``socket://127.0.0.1:5025``). Enforces an optional minimum gap between commands and
 turns every pyserial or OS failure into ``PortError`` and every late reply into
-``ReplyTimeout``.
+``ReplyTimeout``. :meth:`SerialTransport.query` keeps the replies of a protocol without
+request ids aligned with their queries: a reply that comes after its timeout is
+dropped, never read as the reply to a later query.
 """
 
 from __future__ import annotations
 
+import logging
 import socket
 import threading
 import time
+from typing import Callable, TypeVar
 
 import serial
 
-from rig.instruments.errors import PortError, ReplyTimeout
+from rig.instruments.errors import GarbledReply, PortError, ReplyTimeout
+
+log = logging.getLogger(__name__)
+Reply = TypeVar("Reply")
 
 
 class SerialTransport:
@@ -123,11 +130,46 @@ class SerialTransport:
             data += chunk
 
     def discard_input(self) -> None:
-        """Drop whatever has been received and not read."""
+        """Drop whatever has been received and not read (a partial line too)."""
+        self._partial.clear()
         try:
             self._port.reset_input_buffer()
         except (serial.SerialException, OSError) as error:
             raise self._fail("flushing", error) from error
+
+    def drain(self, quiet_s: float, max_s: float) -> bytes:
+        """Wait until the line has been quiet for ``quiet_s`` [s] (at most ``max_s`` [s]),
+        then drop all input; returns the bytes dropped."""
+        dropped = bytearray()
+        deadline = time.monotonic() + max_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            self._set_timeout(min(quiet_s, remaining))
+            chunk = self._read(1)
+            if not chunk and remaining > quiet_s:
+                break
+            dropped += chunk
+        self.discard_input()
+        return bytes(dropped)
+
+    def query(self, data: bytes, read: Callable[[], Reply], quiet_s: float | None = None) -> Reply:
+        """Send ``data`` and return ``read()``, its reply, kept aligned with the query.
+
+        Input left from earlier exchanges is dropped before ``data`` is sent. When
+        ``read`` raises ``ReplyTimeout`` or ``GarbledReply`` the rest of a late or
+        broken reply is waited out — until the line has been quiet for ``quiet_s`` [s]
+        (default: the reply timeout), at most ten times that — and dropped before the
+        error propagates, so that a retry reads its own reply.
+        """
+        quiet_s = self.timeout_s if quiet_s is None else quiet_s
+        self.discard_input()
+        self.write(data)
+        try:
+            return read()
+        except (ReplyTimeout, GarbledReply):
+            dropped = self.drain(quiet_s, 10 * quiet_s)
+            if dropped:
+                log.warning("%s: dropped %r that came after a failed reply to %r", self.name, dropped, data)
+            raise
 
     def close(self) -> None:
         if self.is_open:
