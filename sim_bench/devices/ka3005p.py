@@ -2,7 +2,12 @@
 
 Commands have no terminator: the simulator takes everything received until the line
 has been quiet for ``merge_window_s`` as one command, so commands sent too close
-together merge into one unknown string and are ignored, as on the real supply.
+together merge into one unknown string and are ignored, as on the real supply. Its
+serving thread shares the host's processor, though: when it was late (it did not look
+at the line for longer than the window, or read bytes after the moment the buffer
+should have been taken) it cannot tell whether the host sent too fast, so such a
+buffer is split into the commands it consists of, and ignored only when it is no
+exact sequence of commands.
 ``ISET1?`` is answered with one extra byte (``iset_extra_byte``), as some firmware
 versions do. The output is a resistive load ``load_ohm`` behind constant-voltage /
 constant-current regulation.
@@ -28,6 +33,10 @@ from sim_bench.devices.pty_port import PtyPort
 from sim_bench.devices.served_device import ServedDevice
 
 IDENTITY = b"KORAD KA3005P V5.8 SN:03379314"
+SET_VOLTAGE = r"VSET1:(\d{1,2}(?:\.\d{1,2})?)"
+SET_CURRENT = r"ISET1:(\d(?:\.\d{1,3})?)"
+FIXED_COMMANDS = ("OUT1", "OUT0", "VSET1?", "ISET1?", "VOUT1?", "IOUT1?", "STATUS?", "*IDN?")
+ANY_COMMAND = re.compile("|".join([SET_VOLTAGE, SET_CURRENT, *map(re.escape, FIXED_COMMANDS)]).encode())
 VOLTAGE_MAX_V = 31.0
 CURRENT_MAX_A = 5.1
 
@@ -45,12 +54,29 @@ class SupplyState:
 @dataclass
 class SupplyFaults:
     """``drop_replies``/``garble_replies``: that many next replies lost or corrupted;
-    ``voltage_readback_offset_V``/``current_readback_offset_A``: added to ``VSET1?``/``ISET1?``."""
+    ``voltage_readback_offset_V``/``current_readback_offset_A``: added to ``VSET1?``/``ISET1?``;
+    ``stalls``: that many next times the serving thread receives bytes it stops for
+    ``stall_s`` [s], as a thread the host starves of processor time does (a query then
+    gets its reply ``stall_s`` late, commands sent meanwhile are read together)."""
 
     drop_replies: int = 0
     garble_replies: int = 0
     voltage_readback_offset_V: float = 0.0
     current_readback_offset_A: float = 0.0
+    stalls: int = 0
+    stall_s: float = 0.0
+
+
+def split_commands(data: bytes) -> list[bytes] | None:
+    """``data`` cut into the supply's commands when it is exactly a sequence of them, else None."""
+    commands, position = [], 0
+    while position < len(data):
+        match = ANY_COMMAND.match(data, position)
+        if match is None:
+            return None
+        commands.append(match[0])
+        position = match.end()
+    return commands
 
 
 class SimulatedKa3005p(ServedDevice):
@@ -105,18 +131,40 @@ class SimulatedKa3005p(ServedDevice):
     # -- protocol ----------------------------------------------------------------------------
 
     def _serve_port(self) -> None:
-        buffer, last_rx = bytearray(), 0.0
+        window = self.merge_window_s
+        poll_s = window / 3
+        buffer, last_rx, late = bytearray(), 0.0, False
+        last_look = time.monotonic()
         while not self._closing.is_set():
-            wait = self.merge_window_s - (time.monotonic() - last_rx) if buffer else 0.05
-            if self.port.wait_readable(max(wait, 0.0)):
+            wait = min(poll_s, window - (time.monotonic() - last_rx)) if buffer else poll_s
+            readable = self.port.wait_readable(max(wait, 0.0))
+            now = time.monotonic()
+            overdue = now - last_look > window or (bool(buffer) and now - last_rx > window)
+            last_look = now
+            if readable:
                 data = self.port.read()
                 if data:
                     buffer += data
                     last_rx = time.monotonic()
+                    late = late or overdue
+                    self._stall_if_asked()
                 continue
-            if buffer and time.monotonic() - last_rx >= self.merge_window_s:
-                self._execute(bytes(buffer))
+            if buffer and now - last_rx >= window:
+                self._take(bytes(buffer), late)
                 buffer.clear()
+                late = False
+
+    def _stall_if_asked(self) -> None:
+        if self.faults.stalls:
+            self.faults.stalls -= 1
+            time.sleep(self.faults.stall_s)
+
+    def _take(self, received: bytes, late: bool) -> None:
+        """Execute what was received as one command, or, when it was gathered late, as the
+        commands it consists of."""
+        commands = split_commands(received) if late else None
+        for command in commands or [received]:
+            self._execute(command)
 
     def _change(self, **fields) -> None:
         with self._lock:
@@ -141,10 +189,10 @@ class SimulatedKa3005p(ServedDevice):
     def _execute(self, command: bytes) -> None:
         text = command.decode("ascii", "replace")
         state = self.state
-        if match := re.fullmatch(r"VSET1:(\d{1,2}(?:\.\d{1,2})?)", text):
+        if match := re.fullmatch(SET_VOLTAGE, text):
             if float(match[1]) <= VOLTAGE_MAX_V:
                 return self._change(voltage_set_V=round(float(match[1]), 2))
-        elif match := re.fullmatch(r"ISET1:(\d(?:\.\d{1,3})?)", text):
+        elif match := re.fullmatch(SET_CURRENT, text):
             if float(match[1]) <= CURRENT_MAX_A:
                 return self._change(current_limit_A=round(float(match[1]), 3))
         elif text in ("OUT1", "OUT0"):

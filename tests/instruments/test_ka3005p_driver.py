@@ -6,6 +6,7 @@ import pytest
 
 from rig.instruments.errors import GarbledReply, PortError, ReadbackMismatch, ReplyTimeout, SettingOutOfRange
 from rig.instruments.ka3005p import Ka3005pSupply
+from rig.rig import retried
 from sim_bench.devices.ka3005p import SimulatedKa3005p
 
 
@@ -105,3 +106,38 @@ def test_connect_that_fails_still_switches_off_an_output_left_on(supply_sim):
     with pytest.raises(ReplyTimeout):
         Ka3005pSupply(supply_sim.path, timeout_s=0.2)
     assert not supply_sim.state.output_on
+
+
+def test_a_reply_later_than_the_timeout_is_never_taken_for_a_later_query(supply_sim):
+    with Ka3005pSupply(supply_sim.path, timeout_s=0.2) as supply:
+        supply.set_voltage(12.0)
+        supply.set_current_limit(1.0)
+        supply_sim.faults.stalls, supply_sim.faults.stall_s = 1, 0.3
+        with pytest.raises(ReplyTimeout):
+            supply.voltage_setpoint
+        assert supply.voltage == 0.0
+        assert (supply.voltage_setpoint, supply.current_limit) == (12.0, 1.0)
+        supply.output_on()
+        supply_sim.faults.stalls = 1
+        assert retried(supply.measure) == (0.0, 0.0)
+        assert not supply_sim.state.output_on
+        supply_sim.faults.stalls = 1
+        assert retried(lambda: supply.voltage_setpoint) == 12.0
+        assert not supply.status().output_on
+
+
+def test_a_starved_supply_executes_well_spaced_commands_and_ignores_what_it_cannot_split(supply_sim):
+    with Ka3005pSupply(supply_sim.path) as supply:
+        supply_sim.faults.stalls, supply_sim.faults.stall_s = 1, 0.3
+        supply.write("VSET1:05.00")
+        supply.write("OUT1")
+        assert supply.voltage_setpoint == 5.0
+        assert supply.status().output_on
+        assert supply_sim.ignored() == []
+        supply_sim.faults.stalls = 1
+        supply.write("VSET1:07.00")
+        supply.write("VSET1:7.5.0")
+        time.sleep(0.5)
+        assert supply.voltage_setpoint == 5.0
+    assert [command for _, command in supply_sim.ignored()] == [b"VSET1:07.00VSET1:7.5.0"]
+    assert [(s.voltage_set_V, s.output_on) for s in supply_sim.history()][1:3] == [(5.0, False), (5.0, True)]
