@@ -117,9 +117,10 @@ class Rig:
     ``warm_ups`` are ``(what, action)`` steps the engine runs once before the first
     trial, while nothing is energised, so that no trial waits for them (the twin
     compiles its world's integrator); ``before_trial`` runs just before the supply
-    output goes on (the twin puts the capsule back on its start mark); ``truth(t0, t1)`` gives the twin's true
-    trajectory rows (t [s], X_c [m], X_r [m], force [N]); ``twin`` holds the simulated
-    devices and world by name (empty on the bench).
+    output goes on (the twin puts the capsule back on its start mark);
+    ``truth(t0, t1)`` gives the twin's true trajectory rows (t [s], X_c [m], X_r [m],
+    force [N]); ``twin`` holds the simulated devices and world by name (empty on the
+    bench).
     """
 
     kind: str
