@@ -32,7 +32,7 @@ def test_protocol_and_timing_checks_pass_under_webassembly_micropython(capsys):
     node = shutil.which("node")
     wasm = Path(os.environ.get("MICROPYTHON_WASM", DEFAULT_WASM))
     require(node is not None, "node is not installed")
-    require(wasm.is_file(), f"{WASM_PACKAGE} is not installed at {wasm}")
+    require(wasm.is_file(), f"{WASM_PACKAGE} is not installed at {wasm} (npm ci --prefix .ci)")
     result = subprocess.run([node, str(HERE / "micropython_runner.mjs"), str(wasm), str(FIRMWARE),
                              str(HERE / "micropython_checks.py"), str(HERE / "manual_clock.py")], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stdout + result.stderr
