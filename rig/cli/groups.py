@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import argparse
 
+GROUP_HELP = {
+    "model": "capsule model: steady states, sweeps, (T, D) maps, path-following and optimisation",
+    "sim": "the digital twin: simulated devices and synthetic bench data",
+}
+
 _GROUPS: dict[int, dict[str, argparse._SubParsersAction]] = {}
 
 
-def subgroup(commands: argparse._SubParsersAction, name: str, help: str) -> argparse._SubParsersAction:
-    """The subcommands of group ``name`` under ``commands``, created on first use."""
+def subgroup(commands: argparse._SubParsersAction, name: str) -> argparse._SubParsersAction:
+    """The subcommands of group ``name`` (a key of ``GROUP_HELP``) under ``commands``, created on first use."""
     groups = _GROUPS.setdefault(id(commands), {})
     if name not in groups:
+        help = GROUP_HELP[name]
         parser = commands.add_parser(name, help=help, description=help)
         groups[name] = parser.add_subparsers(dest=f"{name}_command", required=True, metavar="COMMAND")
     return groups[name]

@@ -394,7 +394,7 @@ def _excitation_arguments(p: argparse.ArgumentParser, ranges: bool) -> None:
 
 def register(commands) -> None:
     """Add ``model point``, ``model sweep`` and ``model map``."""
-    group = subgroup(commands, "model", "capsule model: steady states, sweeps and (T, D) maps")
+    group = subgroup(commands, "model")
 
     point = group.add_parser("point", help="steady state at one (T, D, P_d)", description="Steady state of the capsule model from rest.")
     _excitation_arguments(point, ranges=False)

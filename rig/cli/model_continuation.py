@@ -335,7 +335,7 @@ def _box_arguments(p) -> None:
 
 def register(commands) -> None:
     """Add ``model continue``, ``model curve`` and ``model optimise``."""
-    group = subgroup(commands, "model", "capsule model: steady states, sweeps and (T, D) maps")
+    group = subgroup(commands, "model")
 
     cont = group.add_parser(
         "continue",

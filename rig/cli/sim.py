@@ -13,7 +13,7 @@ from sim_bench.devices.function_generator import IDENTITIES as GENERATOR_IDENTIT
 
 
 def register(commands: argparse._SubParsersAction) -> None:
-    sim = subgroup(commands, "sim", "Run parts of the digital twin of the bench.")
+    sim = subgroup(commands, "sim")
     devices = sim.add_parser(
         "devices", help="Start the simulated PWM board, supply and function generator and print where they are.",
         description="Start the simulated PWM board (real firmware), KA3005P supply and SCPI function generator "

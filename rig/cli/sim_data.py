@@ -11,7 +11,6 @@ from rig.cli.groups import subgroup
 from sim_bench.calibration_data import FRICTION_FORMS, KINDS, generate
 from sim_bench.params import ModelParams
 
-SIM_HELP = "the digital twin: simulated devices and synthetic bench data"
 
 
 def _seed(text: str) -> int:
@@ -47,7 +46,7 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add ``sim calibration-data``."""
-    sim = subgroup(commands, "sim", SIM_HELP)
+    sim = subgroup(commands, "sim")
     text = "write synthetic bench calibration data (known truth, noise, offsets, drift, outliers) as CSV"
     parser = sim.add_parser("calibration-data", help=text, description=text)
     parser.add_argument("kind", choices=KINDS, help="which bench test")
