@@ -38,7 +38,7 @@ class ProgressPrinter:
         d = event.data
         with self._lock:
             if event.kind == "trial_started":
-                self._head = (f"trial {d['trial'] + 1:>3}/{self.total}  T = {d['period_ms']:6.2f} ms  D = {d['duty']:.3f}  "
+                self._head = (f"trial {d['trial']:>3} ({d['trial'] + 1}/{self.total})  T = {d['period_ms']:6.2f} ms  D = {d['duty']:.3f}  "
                               f"P_d = {d['force_mN']:5.2f} mN  ({d['voltage_V']:.2f} V)")
                 self._write(self._head + "  running", final=False)
             elif event.kind == "preparing":

@@ -37,9 +37,9 @@ def test_small_campaign_on_the_twin(tmp_path):
     run = capsule_rig("run", plan, "--rig", "sim", "--out", out)
     stdout, stderr = run.communicate(timeout=170)
     assert run.returncode == 0, stderr
-    assert len(re.findall(r"^trial +\d/4 .* v = ", stdout, re.M)) == 4
+    assert len(re.findall(r"^trial +\d \(\d/4\) .* v = ", stdout, re.M)) == 4
     compiled = stdout.index("preparing: the model's kernels ready in")
-    assert stdout.index("preparing: the twin world's integrator ready in") < compiled < stdout.index("trial   1/4")
+    assert stdout.index("preparing: the twin world's integrator ready in") < compiled < stdout.index("trial   0 (1/4)")
     assert "completed" in stdout and "report:" in stdout
 
     store = RunStore(out)
