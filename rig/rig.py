@@ -144,8 +144,10 @@ class Rig:
 
     def deenergise(self) -> list[str]:
         """Stop the PWM and switch the supply output off, each tried up to three times;
-        returns the failures (empty when safe)."""
+        returns the failures (empty when safe). An interrupt (Ctrl-C, SIGTERM) during one
+        step does not skip the other: it is raised once both have been tried."""
         failures = []
+        interrupt: BaseException | None = None
         with self._safe_lock:
             for what, action in (("stop the PWM", self.pwm.stop), ("switch the supply output off", self.supply.output_off)):
                 try:
@@ -153,6 +155,10 @@ class Rig:
                 except Exception as error:
                     failures.append(f"could not {what}: {error}")
                     log.error("could not %s: %s", what, error)
+                except BaseException as error:
+                    interrupt = interrupt or error
+        if interrupt is not None:
+            raise interrupt
         return failures
 
     def identities(self) -> dict:

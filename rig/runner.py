@@ -116,6 +116,7 @@ class CampaignEngine:
         self._resume.set()
         self._abort = threading.Event()
         self._emergency = threading.Event()
+        self._energising = threading.Lock()
         self._thread: threading.Thread | None = None
         self._active = False
         self._epoch = time.monotonic()
@@ -197,12 +198,14 @@ class CampaignEngine:
         """De-energise the coil now, from any thread, and end the campaign.
 
         Returns once the PWM is stopped and the supply output is off (the failures of
-        either step, if any, are returned and also raised in the engine thread).
+        either step, if any, are returned and also raised in the engine thread); an
+        output-on or PWM start already under way completes first, and none follows.
         """
         self._emergency.set()
         self._abort.set()
         self._resume.set()
-        failures = self.rig.deenergise()
+        with self._energising:
+            failures = self.rig.deenergise()
         with self._lock:
             campaign_id = self._status.campaign_id
         if campaign_id:
@@ -276,10 +279,16 @@ class CampaignEngine:
             state, message = "failed", f"{type(error).__name__}: {error}"
             log.exception("campaign %s failed", campaign_id)
         finally:
-            failures = self.rig.deenergise()
-            if failures:
-                state, message = "failed", f"{message}; COIL NOT CONFIRMED SAFE: {'; '.join(failures)}"
-            self._finish(recorder, state, message)
+            try:
+                failures = self.rig.deenergise()
+            except BaseException:
+                state, message = "aborted", f"{message}; interrupted while de-energising".lstrip("; ")
+                raise
+            else:
+                if failures:
+                    state, message = "failed", f"{message}; COIL NOT CONFIRMED SAFE: {'; '.join(failures)}"
+            finally:
+                self._finish(recorder, state, message)
 
     def _finish(self, recorder: CampaignRecorder, state: str, message: str) -> None:
         try:
@@ -366,6 +375,13 @@ class CampaignEngine:
         if self._emergency.is_set():
             raise EmergencyStop("emergency stop")
 
+    def _energise(self, action: Callable[[], object]) -> None:
+        """Run ``action`` (a step that energises the coil) unless an emergency stop has
+        been requested; exclusive with :meth:`emergency_stop`, so none runs after it."""
+        with self._energising:
+            self._check_emergency()
+            action()
+
     # -- one trial -----------------------------------------------------------------------
 
     def _trial(self, recorder: CampaignRecorder, trial: TrialSpec) -> tuple[dict, bool]:
@@ -443,16 +459,15 @@ class CampaignEngine:
         self._check_emergency()
         if rig.before_trial is not None:
             rig.before_trial()
-        retried(rig.supply.output_on)
+        self._energise(lambda: retried(rig.supply.output_on))
         self._readback(recorder, trial, drive.voltage, check_voltage=True)
         with self._lock:
             self._pwm_events = []
         rig.camera.start()
         filming = True
         try:
-            self._check_emergency()
             t_start = time.monotonic()
-            rig.pwm.start()
+            self._energise(rig.pwm.start)
             recorder.write("/pwm/event", self._pwm_message(trial, "started", cycles=0))
             deadline = t_start + trial.duration + STOP_GRACE_S
             next_readback = 0.0

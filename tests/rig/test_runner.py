@@ -160,3 +160,41 @@ def test_a_lost_supply_reply_mid_trial_fails_the_trial_rather_than_record_an_unp
     assert status.state == "failed" and status.trials_done == 1
     assert status.results[0]["status"] == "failed" and "output off" in status.results[0]["message"]
     assert coil_is_safe(session.rig)
+
+
+def test_an_emergency_stop_just_before_the_output_goes_on_keeps_the_coil_off(session):
+    rig, engine = session.rig, session.engine
+    supply = rig.twin["supply"]
+    reset = rig.before_trial
+    stopped_at = []
+
+    def stop_from_another_thread():
+        reset()
+        stopper = threading.Thread(target=engine.emergency_stop)
+        stopper.start()
+        stopper.join(5)
+        stopped_at.append(len(supply.history()))
+
+    rig.before_trial = stop_from_another_thread
+    status = engine.run(plan("estop-race", [30]))
+    assert status.state == "aborted" and status.message == "emergency stop"
+    assert not any(state.output_on for state in supply.history()[stopped_at[0]:])
+    assert rig.twin["board"].output_runs() == []
+
+
+def test_interrupts_while_stopping_the_pwm_still_switches_the_supply_off_and_ends_the_campaign(session):
+    rig, engine = session.rig, session.engine
+    pwm_stop = rig.pwm.stop
+
+    def interrupted_stop():
+        pwm_stop()
+        raise KeyboardInterrupt
+
+    rig.pwm.stop = interrupted_stop
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            engine.run(plan("ctrl-c-in-stop", [30]))
+    finally:
+        rig.pwm.stop = pwm_stop
+    assert coil_is_safe(rig)
+    assert engine.status().state == "aborted" and not engine.busy
