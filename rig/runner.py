@@ -21,6 +21,7 @@ or from a server (background thread)::
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.metadata
 import json
 import logging
@@ -28,7 +29,6 @@ import math
 import platform
 import threading
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import cv2
@@ -65,7 +65,7 @@ class TrialFailed(RuntimeError):
     """A trial could not complete; the message says why."""
 
 
-@dataclass
+@dataclasses.dataclass
 class CampaignStatus:
     """A consistent snapshot of the engine's campaign."""
 
@@ -76,16 +76,9 @@ class CampaignStatus:
     trials_total: int = 0
     trials_done: int = 0
     current_trial: int | None = None
-    results: list[dict] = field(default_factory=list)
+    results: list[dict] = dataclasses.field(default_factory=list)
     mcap_path: str | None = None
     report_path: str | None = None
-
-    def to_json(self) -> dict:
-        return {
-            "campaign_id": self.campaign_id, "name": self.name, "state": self.state, "message": self.message,
-            "trials_total": self.trials_total, "trials_done": self.trials_done, "current_trial": self.current_trial,
-            "results": list(self.results), "mcap_path": self.mcap_path, "report_path": self.report_path,
-        }
 
 
 def software_versions() -> dict[str, str]:
@@ -214,8 +207,7 @@ class CampaignEngine:
 
     def status(self) -> CampaignStatus:
         with self._lock:
-            status = self._status
-            return CampaignStatus(**{**status.__dict__, "results": list(status.results)})
+            return dataclasses.replace(self._status, results=list(self._status.results))
 
     @property
     def busy(self) -> bool:
