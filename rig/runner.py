@@ -162,7 +162,7 @@ class CampaignEngine:
         return self.status()
 
     def wait(self, timeout: float | None = None) -> bool:
-        """Wait for a submitted campaign to end; True when it has."""
+        """Wait up to ``timeout`` [s] (None: for ever) for a submitted campaign to end; True when it has."""
         thread = self._thread
         if thread is not None:
             thread.join(timeout)
@@ -223,6 +223,7 @@ class CampaignEngine:
                 raise CampaignBusy(self._status.campaign_id or "")
             self._active = True
             campaign_id = new_campaign_id(plan.name)
+            self._epoch = time.monotonic()
             self._resume.set()
             self._abort.clear()
             self._emergency.clear()
@@ -237,6 +238,7 @@ class CampaignEngine:
         return campaign_id, trials
 
     def _now(self) -> float:
+        """Rig clock [s]: time since the campaign began (the ``t_s`` the recording's topics carry)."""
         return time.monotonic() - self._epoch
 
     def _publish(self, kind: str, **data) -> None:
