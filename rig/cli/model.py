@@ -245,7 +245,7 @@ def run_sweep(args, parser) -> int:
     """``model sweep``: one swept excitation parameter, three branches."""
     from sim_bench.model import sweep
 
-    values = excitation_values(args, ranges=("period_ms", "duty", "force_mN"))
+    values = excitation_values(args, ranges=SWEEP_RANGES)
     ranged = [k for k, v in values.items() if v.size > 1 or ":" in getattr(args, k)]
     if len(ranged) != 1:
         raise ArgumentError(
@@ -340,7 +340,7 @@ def run_map(args, parser) -> int:
     """``model map``: steady states over a (period, duty) grid."""
     from sim_bench.model import map as model_map
 
-    values = excitation_values(args, ranges=("period_ms", "duty"))
+    values = excitation_values(args, ranges=MAP_RANGES)
     periods, duties, force = values["period_ms"], values["duty"], values["force_mN"]
     workers = None
     if args.workers is not None:
@@ -384,12 +384,30 @@ def _guarded(handler):
     return run
 
 
-def _excitation_arguments(p: argparse.ArgumentParser, ranges: bool) -> None:
-    what = "value or start:stop:step" if ranges else "value"
-    p.add_argument("--period-ms", required=True, metavar="T", help=f"excitation period [ms] ({what})")
-    p.add_argument("--duty", required=True, metavar="D", help=f"duty cycle in (0, 1) ({what})")
-    p.add_argument("--force-mN", required=True, metavar="P", help=f"force amplitude P_d [mN] ({what})")
+def excitation_arguments(
+    p: argparse.ArgumentParser, ranged: tuple[str, ...] = (), range_form: str = "start:stop:step"
+) -> None:
+    """Add --period-ms, --duty, --force-mN and --params to ``p``; the help of the options
+    whose attribute is in ``ranged`` says they also take a ``range_form`` range."""
+
+    def what(attr: str) -> str:
+        return f"value or {range_form}" if attr in ranged else "value"
+
+    p.add_argument("--period-ms", required=True, metavar="T", help=f"excitation period [ms] ({what('period_ms')})")
+    p.add_argument("--duty", required=True, metavar="D", help=f"duty cycle in (0, 1) ({what('duty')})")
+    p.add_argument("--force-mN", required=True, metavar="P", help=f"force amplitude P_d [mN] ({what('force_mN')})")
     p.add_argument("--params", metavar="FILE", help="model parameter or calibration file (JSON); Table 2 otherwise")
+
+
+def _output_arguments(p: argparse.ArgumentParser, rows: str, plot: str) -> None:
+    """Add --out (CSV, one row per ``rows``), --plot (PNG of ``plot``) and --no-progress."""
+    p.add_argument("--out", metavar="CSV", help=f"write one row per {rows}")
+    p.add_argument("--plot", metavar="PNG", help=plot)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+SWEEP_RANGES = ("period_ms", "duty", "force_mN")
+MAP_RANGES = ("period_ms", "duty")
 
 
 def register(commands) -> None:
@@ -397,7 +415,7 @@ def register(commands) -> None:
     group = subgroup(commands, "model")
 
     point = group.add_parser("point", help="steady state at one (T, D, P_d)", description="Steady state of the capsule model from rest.")
-    _excitation_arguments(point, ranges=False)
+    excitation_arguments(point)
     point.add_argument("--json", action="store_true", help="print one JSON object")
     point.set_defaults(handler=_guarded(run_point))
 
@@ -406,11 +424,9 @@ def register(commands) -> None:
         help="steady states along T, D or P_d (rest, forward and backward continuation)",
         description="Exactly one of --period-ms, --duty, --force-mN is a start:stop:step range (stop included).",
     )
-    _excitation_arguments(sweep, ranges=True)
+    excitation_arguments(sweep, SWEEP_RANGES)
     sweep.add_argument("--branches", default="rest,forward,backward", help="comma-separated subset of rest,forward,backward")
-    sweep.add_argument("--out", metavar="CSV", help="write one row per point and branch")
-    sweep.add_argument("--plot", metavar="PNG", help="plot V_avg and A_f against the swept parameter")
-    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _output_arguments(sweep, "point and branch", "plot V_avg and A_f against the swept parameter")
     sweep.set_defaults(handler=_guarded(run_sweep))
 
     grid = group.add_parser(
@@ -418,11 +434,9 @@ def register(commands) -> None:
         help="steady states over a (T, D) grid, in parallel",
         description="--period-ms and --duty are values or start:stop:step ranges; every point starts from rest.",
     )
-    _excitation_arguments(grid, ranges=True)
+    excitation_arguments(grid, MAP_RANGES)
     workers = grid.add_mutually_exclusive_group()
     workers.add_argument("--workers", metavar="N", help="local worker processes (default: one per core)")
     workers.add_argument("--dask", metavar="ADDRESS", help="dask.distributed scheduler address, e.g. tcp://host:8786")
-    grid.add_argument("--out", metavar="CSV", help="write one row per grid point")
-    grid.add_argument("--plot", metavar="PNG", help="V_avg and A_f heat maps with the impact boundary")
-    grid.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _output_arguments(grid, "grid point", "V_avg and A_f heat maps with the impact boundary")
     grid.set_defaults(handler=_guarded(run_map))

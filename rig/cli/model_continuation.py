@@ -8,7 +8,15 @@ import json
 import numpy as np
 
 from rig.cli.groups import subgroup
-from rig.cli.model import ArgumentError, _check_output, _guarded, check_excitation, load_params, parse_number
+from rig.cli.model import (
+    ArgumentError,
+    _check_output,
+    _guarded,
+    check_excitation,
+    excitation_arguments,
+    load_params,
+    parse_number,
+)
 
 EDGE = {"period": ("period_ms", 1e3), "duty": ("duty", 1.0), "force": ("force_mN", 1e3)}
 OPTIONS = {"period": "--period-ms", "duty": "--duty", "force": "--force-mN"}
@@ -342,10 +350,7 @@ def register(commands) -> None:
         help="bifurcation diagram: periodic orbits continued in T, D or P_d",
         description="Exactly one of --period-ms, --duty, --force-mN is a start:stop range.",
     )
-    cont.add_argument("--period-ms", required=True, metavar="T", help="period [ms] (value or start:stop)")
-    cont.add_argument("--duty", required=True, metavar="D", help="duty cycle in (0, 1) (value or start:stop)")
-    cont.add_argument("--force-mN", required=True, metavar="P", help="force amplitude [mN] (value or start:stop)")
-    cont.add_argument("--params", metavar="FILE", help="model parameter or calibration file (JSON)")
+    excitation_arguments(cont, ("period_ms", "duty", "force_mN"), range_form="start:stop")
     cont.add_argument("--max-multiplicity", type=int, default=4, help="follow period doublings up to this period")
     cont.add_argument("--out", metavar="CSV", help="one row per branch point")
     cont.add_argument("--plot", metavar="PNG", help="V_avg and A_f bifurcation diagram")

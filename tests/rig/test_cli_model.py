@@ -94,6 +94,7 @@ def test_map_50_by_50_csv_and_plot(tmp_path):
         (["sweep", "--period-ms", "20:50:1", "--duty", "0.1:0.5:0.1", "--force-mN", "6.8"], "--period-ms/--duty"),
         (["map", "--period-ms", "20:50:1", "--duty", "0:0.5:0.1", "--force-mN", "6.8"], "--duty"),
         (["map", "--period-ms", "20:50:1", "--duty", "0.5", "--force-mN", "6.8", "--workers", "0"], "--workers"),
+        (["map", "--period-ms", "20:50:1", "--duty", "0.5", "--force-mN", "1:2:1"], "--force-mN"),
     ],
 )
 def test_bad_arguments_get_one_line_and_exit_2(args, names, capsys):
@@ -102,6 +103,15 @@ def test_bad_arguments_get_one_line_and_exit_2(args, names, capsys):
     captured = capsys.readouterr()
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and names in lines[0] and not captured.out
+
+
+def test_map_help_offers_a_range_only_where_one_is_accepted(capsys):
+    with pytest.raises(SystemExit):
+        main(["model", "map", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "period [ms] (value or start:stop:step)" in text
+    assert "(0, 1) (value or start:stop:step)" in text
+    assert "P_d [mN] (value)" in text
 
 
 def test_params_file_with_a_wrong_field(tmp_path):
