@@ -29,11 +29,15 @@ def _window(text: str) -> tuple[float, float]:
     return t0, t1
 
 
-def _angle(text: str) -> float:
+def _number(name: str, text: str) -> float:
     try:
-        value = float(text)
+        return float(text)
     except ValueError:
-        raise ValueError(f"--axis-deg {text!r} is not a number") from None
+        raise ValueError(f"{name} {text!r} is not a number") from None
+
+
+def _angle(text: str) -> float:
+    value = _number("--axis-deg", text)
     if not -180.0 <= value <= 180.0:
         raise ValueError(f"--axis-deg {value} must be in [-180, 180]")
     return value
@@ -54,20 +58,14 @@ def _target(text: str) -> tuple[int, int, float]:
 def _positive(name: str, text: str | None) -> float | None:
     if text is None:
         return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"{name} {text!r} is not a number") from None
+    value = _number(name, text)
     if not value > 0:
         raise ValueError(f"{name} {value} must be > 0")
     return value
 
 
 def _fraction(name: str, text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"{name} {text!r} is not a number") from None
+    value = _number(name, text)
     if not 0.0 < value < 1.0:
         raise ValueError(f"{name} {value} must be in (0, 1)")
     return value
@@ -131,10 +129,10 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if args.plot:
             result.plot(args.plot)
     except (ValueError, OSError) as exc:
-        bar.close()
         print(f"capsule-rig track: error: {exc}", file=sys.stderr)
         return 2
-    bar.close()
+    finally:
+        bar.close()
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, allow_nan=False, default=_plain))
