@@ -23,6 +23,8 @@ METHOD = "inverse-compositional Lucas-Kanade (translation, affine lighting), coa
 # see (interpolation, light changing over the capsule as it moves), RMS measured on
 # rendered films of known truth.
 _SYSTEMATIC_PX = 0.03
+# A frame off both neighbours by more than _SPIKE_K frame-to-frame sigmas, and at least
+# _SPIKE_FLOOR_PX [px], is a false match (see ``_spikes``).
 _SPIKE_K = 8.0
 _SPIKE_FLOOR_PX = 2.0
 
@@ -121,10 +123,7 @@ def _spikes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     neighbours agree with each other: a false match, not motion."""
     flags = np.zeros(len(x), bool)
     for series in (x, y):
-        d2 = series[2:] - 2 * series[1:-1] + series[:-2]
-        finite = d2[np.isfinite(d2)]
-        sigma = 1.4826 * np.median(np.abs(finite - np.median(finite))) / np.sqrt(6.0) if finite.size >= 5 else 0.0
-        limit = max(_SPIKE_K * sigma, _SPIKE_FLOOR_PX)
+        limit = max(_SPIKE_K * _scatter_sigma(series), _SPIKE_FLOOR_PX)
         left, right = series[1:-1] - series[:-2], series[1:-1] - series[2:]
         with np.errstate(invalid="ignore"):
             spike = (np.sign(left) == np.sign(right)) & (np.minimum(np.abs(left), np.abs(right)) > limit)
