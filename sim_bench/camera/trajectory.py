@@ -25,7 +25,8 @@ class Trajectory:
         if t.ndim != 1 or t.shape != x.shape or t.size < 1:
             raise ValueError(f"t_s and xc_m must be 1-D arrays of equal length, got shapes {t.shape} and {x.shape}")
         if np.any(np.diff(t) <= 0):
-            raise ValueError("t_s must be strictly increasing")
+            i = int(np.argmax(np.diff(t) <= 0))
+            raise ValueError(f"t_s must be strictly increasing, got t_s[{i}] = {t[i]:g} s then t_s[{i + 1}] = {t[i + 1]:g} s")
         self.t_s, self.xc_m = t, x
         if sync is None or callable(sync):
             self._sync_fn = sync
@@ -53,11 +54,15 @@ class Trajectory:
             raise ValueError("a live trajectory made from functions cannot be extended with samples")
         t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
         x = np.atleast_1d(np.asarray(xc_m, dtype=np.float64))
-        if t.shape != x.shape or np.any(np.diff(np.concatenate([self.t_s[-1:], t])) <= 0):
-            raise ValueError("extend needs t_s and xc_m of equal length, strictly after the last sample")
+        if t.shape != x.shape:
+            raise ValueError(f"extend needs t_s and xc_m of equal length, got shapes {t.shape} and {x.shape}")
+        if np.any(np.diff(np.concatenate([self.t_s[-1:], t])) <= 0):
+            raise ValueError(
+                f"extend needs t_s increasing strictly after the last sample {self.t_s[-1]:g} s, got t_s from {t[0]:g} s"
+            )
         if self._sync is not None:
             if sync is None or np.shape(sync) != t.shape:
-                raise ValueError(f"sync must have the shape of t_s {t.shape}")
+                raise ValueError(f"sync must have the shape of t_s {t.shape}, got {np.shape(sync)}")
             self._sync = np.concatenate([self._sync, np.asarray(sync, dtype=bool)])
         self.t_s, self.xc_m = np.concatenate([self.t_s, t]), np.concatenate([self.xc_m, x])
 
