@@ -54,8 +54,11 @@ def write_video(
     """Film ``trajectory`` into ``path`` with OpenCV's writer.
 
     ``codec`` is a FourCC among :data:`CODECS` (MJPG and MP4V are lossy, FFV1 lossless);
-    ``quality`` (1..100) is the JPEG quality for MJPG. ``truth_csv`` defaults to the
-    video path with ``.truth.csv``.
+    ``quality`` (1..100) is the JPEG quality for MJPG. The film runs ``duration_s`` [s]
+    from ``t_start`` [s] (default: to the trajectory's last sample); ``occlusions`` are
+    ``(t0, t1)`` intervals [s] in which something covers the capsule. ``truth_csv``
+    defaults to the video path with ``.truth.csv``; ``progress(frames_written)`` is
+    called after each frame.
     """
     codec = codec.upper()
     if codec not in CODECS:
