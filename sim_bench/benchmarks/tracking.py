@@ -19,6 +19,7 @@ import argparse
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -28,30 +29,34 @@ from tracking import track_video
 from tracking.video import VideoFile
 
 
-def _decode_only(path: Path) -> tuple[int, float, float]:
-    """Frames, wall and CPU time [s] of decoding to BGR, as ``cv2.VideoCapture.read`` gives it."""
+def _timed(count_frames: Callable[[], int]) -> tuple[int, float, float]:
+    """Frames ``count_frames()`` handled, and the wall and CPU time [s] it took."""
     wall, cpu = time.perf_counter(), time.process_time()
-    cap = cv2.VideoCapture(str(path))
+    n = count_frames()
+    return n, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def _read_all(cap: cv2.VideoCapture) -> int:
     n = 0
     while cap.read()[0]:
         n += 1
     cap.release()
-    return n, time.perf_counter() - wall, time.process_time() - cpu
+    return n
+
+
+def _decode_only(path: Path) -> tuple[int, float, float]:
+    """Frames, wall and CPU time [s] of decoding to BGR, as ``cv2.VideoCapture.read`` gives it."""
+    return _timed(lambda: _read_all(cv2.VideoCapture(str(path))))
 
 
 def _decode_luma(path: Path) -> tuple[int, float, float]:
     """Frames, wall and CPU time [s] of decoding to the luma plane (no colour conversion)."""
-    wall, cpu = time.perf_counter(), time.process_time()
-    video = VideoFile(path, luma=True)
-    n = sum(1 for _ in video)
-    return n, time.perf_counter() - wall, time.process_time() - cpu
+    return _timed(lambda: sum(1 for _ in VideoFile(path, luma=True)))
 
 
 def _track(path: Path) -> tuple[int, float, float]:
     """Frames, wall and CPU time [s] of the whole ``track_video`` call."""
-    wall, cpu = time.perf_counter(), time.process_time()
-    result = track_video(path)
-    return result.frames, time.perf_counter() - wall, time.process_time() - cpu
+    return _timed(lambda: track_video(path).frames)
 
 
 def _spread(values) -> str:
