@@ -52,10 +52,10 @@ def _excitation(args):
         if b is not None:
             free.append((name, (a / scale, b / scale)))
     if len(free) != 1:
-        raise ArgumentError("exactly one of --period-ms, --duty, --force-mN must be a start:stop range")
+        raise ArgumentError(
+            f"--period-ms/--duty/--force-mN: exactly one must be a start:stop range, got {len(free)}"
+        )
     name, bounds = free[0]
-    if name == "duty" and not (0 < bounds[0] and bounds[1] < 1):
-        raise ArgumentError("--duty: range must lie inside (0, 1)")
     return name, bounds, Excitation(period=values["period"], duty=values["duty"], force=values["force"])
 
 
