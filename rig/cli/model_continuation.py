@@ -14,11 +14,13 @@ from rig.cli.model import (
     _guarded,
     check_excitation,
     excitation_arguments,
+    USER_UNITS,
     load_params,
     parse_number,
 )
 
-EDGE = {"period": ("period_ms", 1e3), "duty": ("duty", 1.0), "force": ("force_mN", 1e3)}
+EDGE = {name: (edge_name, factor) for name, (edge_name, factor, _) in USER_UNITS.items()}
+"""SI parameter name -> (user-edge name, factor from SI)."""
 OPTIONS = {"period": "--period-ms", "duty": "--duty", "force": "--force-mN"}
 
 BRANCH_COLUMNS = (
