@@ -21,7 +21,7 @@ class WrittenVideo:
     """A film on disk and what it shows."""
 
     path: Path
-    truth_csv: Path | None
+    truth_csv: Path
     fps: float
     frames: int
     truth: list[FrameTruth]
