@@ -14,6 +14,16 @@ from rig.api.auth import ApiToken
 from rig.api.server import ApiServer
 
 TOKEN = "test-token-0123456789"
+FINAL_STATES = {"completed", "failed", "aborted", "stopped"}
+LONG_PLAN_TOML = """
+name = "api-long"
+[defaults]
+duty = 0.8
+force_mN = 6.8
+cycles = 400
+[[trials]]
+period_ms = 30.0
+"""
 
 
 class LiveServer:

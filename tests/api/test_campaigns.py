@@ -12,6 +12,8 @@ from mcap.reader import make_reader
 from rig.api.frames import MARK_COLOUR
 
 from tests.api.conftest import (
+    FINAL_STATES as FINAL,
+    LONG_PLAN_TOML,
     EventReader,
     coil_deenergised,
     twin_devices,
@@ -24,16 +26,6 @@ SWEEP_PLAN = {
     "defaults": {"duty": 0.8, "force_mN": 6.8, "cycles": 30, "settle_s": 0.3, "repeats": 1, "rest_s": 0.2},
     "grid": {"period_ms": {"start": 25.0, "stop": 35.0, "step": 5.0}},
 }
-LONG_PLAN_TOML = b"""
-name = "api-long"
-[defaults]
-duty = 0.8
-force_mN = 6.8
-cycles = 400
-[[trials]]
-period_ms = 30.0
-"""
-FINAL = {"completed", "failed", "aborted", "stopped"}
 
 
 def test_whole_campaign_submit_events_pause_resume_recording_report(twin_server):
@@ -109,7 +101,7 @@ def test_whole_campaign_submit_events_pause_resume_recording_report(twin_server)
 def test_second_campaign_is_409_and_emergency_stop_mid_trial_deenergises(twin_server):
     board, supply = twin_devices(twin_server.service)
     with twin_server.client() as client:
-        reply = client.post("/campaigns", files={"file": ("long.toml", LONG_PLAN_TOML, "application/toml")})
+        reply = client.post("/campaigns", files={"file": ("long.toml", LONG_PLAN_TOML.encode(), "application/toml")})
         assert reply.status_code == 202, reply.text
         campaign_id = reply.json()["id"]
 

@@ -6,7 +6,7 @@ import shutil
 
 import pytest
 
-from tests.api.conftest import TOKEN, coil_deenergised, twin_devices, wait_for_state, wait_until
+from tests.api.conftest import FINAL_STATES as FINAL, LONG_PLAN_TOML, TOKEN, coil_deenergised, twin_devices, wait_for_state, wait_until
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -24,16 +24,6 @@ rest_s = 0.1
 [grid]
 period_ms = [25.0, 35.0]
 """
-LONG_TOML = """
-name = "console-long"
-[defaults]
-duty = 0.8
-force_mN = 6.8
-cycles = 400
-[[trials]]
-period_ms = 30.0
-"""
-FINAL = {"completed", "failed", "aborted", "stopped"}
 
 pytestmark = pytest.mark.skipif(shutil.which(CHROMIUM) is None, reason="Debian's chromium package is not installed")
 
@@ -92,7 +82,7 @@ def test_console_runs_a_campaign_plots_it_and_its_stop_button_deenergises(page, 
         assert wait_for_state(client, campaign_id, FINAL)["state"] == "completed"
 
     board, supply = twin_devices(twin_server.service)
-    long_id = _submit(page, tmp_path, "long.toml", LONG_TOML)
+    long_id = _submit(page, tmp_path, "long.toml", LONG_PLAN_TOML)
     wait_until(lambda: supply.state.output_on and board.output_runs() and board.output_runs()[-1].t_stop_s is None, 30)
     page.click("#stop")
     page.wait_for_selector("#stop.done")

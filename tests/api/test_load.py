@@ -13,13 +13,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tests.api.conftest import twin_devices, wait_for_state, wait_until
+from tests.api.conftest import FINAL_STATES as FINAL, twin_devices, wait_for_state, wait_until
 
 CLIENTS = 50
 POLL_INTERVAL_S = 0.1
 EDGE_TOLERANCE_S = 1e-9
 TRIAL = {"name": "api-timing", "defaults": {"duty": 0.8, "force_mN": 6.8, "cycles": 60, "settle_s": 0.3}, "trials": [{"period_ms": 30.0}]}
-FINAL = {"completed", "failed", "aborted", "stopped"}
 
 
 def _run_trial(client) -> tuple[str, dict]:
