@@ -94,6 +94,14 @@ class Camera(Protocol):
 
 
 TRANSIENT = (ReplyTimeout, GarbledReply, ReadbackMismatch)
+STOP_PWM = "stop the PWM"
+SUPPLY_OFF = "switch the supply output off"
+
+
+def steps_done(failures: list[str]) -> tuple[bool, bool]:
+    """Whether :meth:`Rig.deenergise` stopped the PWM and switched the supply off, from its failures."""
+    return (not any(STOP_PWM in failure for failure in failures),
+            not any(SUPPLY_OFF in failure for failure in failures))
 RETRY_PAUSE_S = 0.1
 
 
@@ -149,7 +157,7 @@ class Rig:
         failures = []
         interrupt: BaseException | None = None
         with self._safe_lock:
-            for what, action in (("stop the PWM", self.pwm.stop), ("switch the supply output off", self.supply.output_off)):
+            for what, action in ((STOP_PWM, self.pwm.stop), (SUPPLY_OFF, self.supply.output_off)):
                 try:
                     retried(action, attempts=3)
                 except Exception as error:

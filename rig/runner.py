@@ -37,7 +37,7 @@ from rig.analysis import Predictor, TrackedTrial, Tracker
 from rig.events import EventBus
 from rig.plan import Plan, TrialSpec, expand
 from rig.recording import CampaignRecorder
-from rig.rig import Frame, Rig, retried
+from rig.rig import Frame, Rig, retried, steps_done
 from rig.safety import check_plan, trial_drive
 from rig.store import RunStore, new_campaign_id
 
@@ -47,6 +47,7 @@ MONITOR_INTERVAL_S = 0.25
 STOP_GRACE_S = 2.0
 CAMERA_TAIL_S = 0.15
 READBACK_TOLERANCE_V = 0.1
+IDLE_READBACK_S = 1.0
 
 
 class CampaignBusy(RuntimeError):
@@ -115,6 +116,7 @@ class CampaignEngine:
         self._epoch = time.monotonic()
         self._wall_offset = time.time() - time.monotonic()
         self._pwm_events: list = []
+        self._recorder: CampaignRecorder | None = None
         self._warm_lock = threading.Lock()
         self._warm = False
         rig.pwm.add_listener(self._on_pwm)
@@ -192,13 +194,14 @@ class CampaignEngine:
 
         Returns once the PWM is stopped and the supply output is off (the failures of
         either step, if any, are returned and also raised in the engine thread); an
-        output-on or PWM start already under way completes first, and none follows.
+        output-on or PWM start already under way completes first, and none follows. The
+        power-down is recorded on ``/rig/power`` when a campaign is running.
         """
         self._emergency.set()
         self._abort.set()
         self._resume.set()
         with self._energising:
-            failures = self.rig.deenergise()
+            failures = self._power_down(reason)
         with self._lock:
             campaign_id = self._status.campaign_id
         if campaign_id:
@@ -258,6 +261,7 @@ class CampaignEngine:
             with self._lock:
                 self._active = False
             raise
+        self._recorder = recorder
         state, message = "failed", "the campaign ended unexpectedly"
         try:
             self._start_recording(recorder, campaign_id, plan, trials)
@@ -271,10 +275,11 @@ class CampaignEngine:
             raise
         except BaseException as error:
             state, message = "failed", f"{type(error).__name__}: {error}"
-            log.exception("campaign %s failed", campaign_id)
+            log.error("campaign %s failed: %s", campaign_id, message, exc_info=log.isEnabledFor(logging.DEBUG))
         finally:
             try:
-                failures = self.rig.deenergise()
+                failures = self._power_down(f"campaign {state}: {message}")
+                self._idle_readback()
             except BaseException:
                 state, message = "aborted", f"{message}; interrupted while de-energising".lstrip("; ")
                 raise
@@ -287,6 +292,7 @@ class CampaignEngine:
     def _finish(self, recorder: CampaignRecorder, state: str, message: str) -> None:
         try:
             recorder.log(logging.INFO if state == "completed" else logging.ERROR, f"campaign {state}: {message}".rstrip(": "))
+            self._recorder = None
             recorder.close()
         except Exception as error:
             log.error("closing the recording: %s", error)
@@ -333,6 +339,7 @@ class CampaignEngine:
             if not self._checkpoint():
                 break
             result, fatal = self._trial(recorder, trial)
+            self._idle_readback()
             if fatal:
                 return "failed", f"trial {trial.index} failed: {result['message']}"
             if result["status"] == "aborted":
@@ -348,18 +355,61 @@ class CampaignEngine:
         return "completed", f"{len(trials)} trial(s)" + (f", {failed} failed in the analysis" if failed else "")
 
     def _checkpoint(self) -> bool:
-        """Trial boundary: wait while paused; False when the campaign must end."""
+        """Trial boundary: wait while paused, reading the supply back every second; False
+        when the campaign must end."""
         if not self._resume.is_set():
             self._set_state("paused")
-            while not self._resume.wait(0.1):
-                pass
+            while not self._resume.wait(IDLE_READBACK_S):
+                self._idle_readback()
             if not self._abort.is_set():
                 self._set_state("running")
         return not self._abort.is_set()
 
     def _rest(self, seconds: float) -> None:
-        """Coil de-energised between trials; cut short by abort or emergency stop."""
-        self._abort.wait(seconds)
+        """Coil de-energised between trials, the supply read back every second; cut short
+        by abort or emergency stop."""
+        end = time.monotonic() + seconds
+        while not self._abort.wait(min(IDLE_READBACK_S, max(0.0, end - time.monotonic()))):
+            if time.monotonic() >= end:
+                return
+            self._idle_readback()
+
+    def _power_down(self, reason: str) -> list[str]:
+        """:meth:`Rig.deenergise`, recorded on ``/rig/power`` with its times and outcome
+        while a campaign records; the failures."""
+        began = self._now()
+        failures = self.rig.deenergise()
+        recorder = self._recorder
+        if recorder is not None:
+            pwm_stopped, supply_off = steps_done(failures)
+            with self._lock:
+                trial = self._status.current_trial
+            try:
+                recorder.write("/rig/power", {"trial": trial, "t_s": began, "done_t_s": self._now(), "reason": reason,
+                                              "pwm_stopped": pwm_stopped, "supply_output_off": supply_off,
+                                              "failures": failures})
+            except RuntimeError as error:
+                log.warning("the power-down was not recorded: %s", error)
+        return failures
+
+    def _idle_readback(self) -> None:
+        """Read the de-energised supply back between trials, so that what is published (and
+        recorded) is the supply's state now; a failed read is logged, never fatal."""
+        try:
+            volts, amps = self.rig.supply.measure()
+            on = bool(self.rig.supply.status().output_on)
+        except Exception as error:
+            log.warning("reading the supply back between trials: %s", error)
+            return
+        message = {"trial": None, "t_s": self._now(), "voltage_V": volts, "current_A": amps, "output_on": on,
+                   "set_voltage_V": 0.0}
+        recorder = self._recorder
+        if recorder is not None:
+            try:
+                recorder.write("/supply/readback", message)
+            except RuntimeError:
+                pass
+        self._publish("supply_readback", **message)
 
     def _on_pwm(self, event) -> None:
         with self._lock:
@@ -406,7 +456,7 @@ class CampaignEngine:
             self._record_result(recorder, result)
             raise
         except Exception as error:
-            log.exception("trial %d failed", trial.index)
+            log.error("trial %d failed: %s: %s", trial.index, type(error).__name__, error, exc_info=log.isEnabledFor(logging.DEBUG))
             result.update(status="failed", message=f"{type(error).__name__}: {error}")
             fatal = True
         else:
@@ -416,7 +466,7 @@ class CampaignEngine:
                 log.exception("analysis of trial %d failed", trial.index)
                 result.update(status="failed", message=f"analysis: {type(error).__name__}: {error}")
         finally:
-            failures = self.rig.deenergise()
+            failures = self._power_down(f"end of trial {trial.index} ({result['status']})")
             if failures:
                 result.update(status="failed", message=f"{result['message']}; {'; '.join(failures)}".lstrip("; "))
                 fatal = True
@@ -483,9 +533,10 @@ class CampaignEngine:
                     raise TrialFailed(f"the PWM source did not finish {trial.cycles} cycles within {trial.duration + STOP_GRACE_S:.1f} s")
                 time.sleep(min(MONITOR_INTERVAL_S, max(0.02, deadline - now)))
             cycles_done = status.cycles
-            failures = rig.deenergise()
+            failures = self._power_down(f"trial {trial.index}: excitation done")
             if failures:
                 raise TrialFailed("; ".join(failures))
+            self._idle_readback()
             with self._lock:
                 events = list(self._pwm_events)
             stopped = [e for e in events if e.kind == "stopped"]

@@ -123,12 +123,25 @@ PWM_EVENT = _schema(
 SUPPLY_READBACK = _schema(
     "capsule_rig.SupplyReadback",
     {
-        "trial": _INT,
+        "trial": {"type": ["integer", "null"], "minimum": 0, "description": "null between trials and while paused"},
         "t_s": _NUM,
         "voltage_V": _NUM,
         "current_A": _NUM,
         "output_on": {"type": "boolean"},
         "set_voltage_V": _NUM,
+    },
+)
+
+POWER_DOWN = _schema(
+    "capsule_rig.PowerDown",
+    {
+        "trial": {"type": ["integer", "null"], "minimum": 0, "description": "the trial it ended, null between trials"},
+        "t_s": {**_NUM, "description": "rig clock when de-energising began"},
+        "done_t_s": {**_NUM, "description": "rig clock when both steps had been tried"},
+        "reason": {"type": "string", "description": "what de-energised the coil"},
+        "pwm_stopped": {"type": "boolean"},
+        "supply_output_off": {"type": "boolean"},
+        "failures": {"type": "array", "items": {"type": "string"}},
     },
 )
 
@@ -193,6 +206,7 @@ TOPICS: dict[str, dict] = {
     "/trial/spec": TRIAL_SPEC,
     "/pwm/event": PWM_EVENT,
     "/supply/readback": SUPPLY_READBACK,
+    "/rig/power": POWER_DOWN,
     "/camera/image": FOXGLOVE_COMPRESSED_IMAGE,
     "/tracking/capsule": TRACKING_CAPSULE,
     "/trial/result": TRIAL_RESULT,

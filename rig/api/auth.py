@@ -2,8 +2,9 @@
 
 The token comes from ``CAPSULE_RIG_TOKEN`` when set, else from a token file in the data
 folder, created with owner-only permissions (0600) on first start. Endpoints that move
-hardware or change state always need it; read-only endpoints are open to clients on
-the loopback interface and need it from anywhere else.
+hardware or change state always need it, except the emergency stop, which loopback
+clients may send with any credentials or none; read-only endpoints are open to clients
+on the loopback interface and need it from anywhere else.
 """
 
 from __future__ import annotations
@@ -106,6 +107,17 @@ def require_token(
 ) -> None:
     """Dependency of every endpoint that moves hardware or changes state."""
     _check(request, credentials)
+
+
+def allow_stop(
+    request: Request, credentials: HTTPAuthorizationCredentials | None = Depends(bearer_scheme)
+) -> None:
+    """Dependency of the emergency stop: from loopback accepted whatever credentials it
+    carries (none, stale or wrong: a stop is never refused for them); from elsewhere the
+    token is needed."""
+    client = request.client.host if request.client else None
+    if not is_loopback(client):
+        _check(request, credentials)
 
 
 def allow_read(

@@ -33,6 +33,7 @@ class SupplyReadback(BaseModel):
     output_on: bool | None = None
     set_voltage_V: float | None = None
     time_s: float | None = Field(None, description="when read, seconds since the epoch")
+    age_s: float | None = Field(None, description="how old the reading was when this status was made [s]")
 
 
 class PwmStatus(BaseModel):
@@ -42,13 +43,18 @@ class PwmStatus(BaseModel):
 
 
 class StopReport(BaseModel):
-    """What the emergency stop did; sent only once PWM and supply output are off."""
+    """What the emergency stop did. The stop that de-energises answers once PWM and supply
+    output are off (or says which failed); a stop that arrives while another is under way
+    answers at once with that one's outcome, or with ``state`` ``stopping``."""
 
-    stopped: bool = True
-    pwm_stopped: bool
-    supply_output_off: bool
+    state: Literal["stopped", "stopping", "incomplete"] = Field(
+        description="stopped: PWM stopped and supply off; stopping: another stop is de-energising now; incomplete: a step failed")
+    stopped: bool = Field(description="PWM stopped and supply output off, both confirmed")
+    pwm_stopped: bool | None = Field(description="null while another stop is still de-energising")
+    supply_output_off: bool | None = Field(description="null while another stop is still de-energising")
+    joined: bool = Field(False, description="this request found a stop already under way and did not repeat it")
     campaign_id: str | None = Field(None, description="the campaign that was running, now stopped")
-    time_s: float
+    time_s: float = Field(description="when the stop was done (or requested, while stopping), seconds since the epoch")
     message: str
 
 

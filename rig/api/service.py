@@ -11,6 +11,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
@@ -25,6 +26,7 @@ from rig.api.schemas import CalibrationFit, CalibrationState, DeviceInfo, Health
 from rig.campaign import Session, open_session
 from rig.config import ConfigError, RigConfig, load_rig_config
 from rig.plan import Plan, PlanError, TrialSpec, expand
+from rig.rig import steps_done
 from rig.runner import CampaignBusy, CampaignEngine
 from rig.safety import PlanRefused
 from rig.store import FINAL_STATES, STATES as CAMPAIGN_STATES, CampaignRow, RunStore, UnknownCampaign, validate_campaign_id
@@ -89,6 +91,9 @@ class RigService:
         self._fault: str | None = None
         self._connecting = False
         self._last_stop: StopReport | None = None
+        self._stopper = ThreadPoolExecutor(max_workers=1, thread_name_prefix="emergency-stop")
+        self._stop_claim = threading.Lock()
+        self._stop_running: Future[StopReport] | None = None
         self.live = LiveState(self.hub, self._publish_rig, lambda: self._wake.set(), self._mark_frame, self._progress)
         self._closing = threading.Event()
         self._wake = threading.Event()
@@ -161,7 +166,7 @@ class RigService:
             connected=rig is not None,
             devices=devices,
             safety_limits=(rig.limits if rig is not None else self.config.limits).model_dump(),
-            supply=self.live.supply,
+            supply=_aged(self.live.supply),
             pwm=self.live.pwm,
             active_campaign_id=self._active_campaign_id(),
             last_stop=self._last_stop,
@@ -273,8 +278,19 @@ class RigService:
                 engine.emergency_stop("the server is shutting down")
                 engine.wait(30)
             self._release()
+        self._stopper.shutdown(wait=True)
 
     # -- emergency stop ----------------------------------------------------------------------
+
+    def request_stop(self) -> tuple[Future[StopReport], bool]:
+        """The emergency stop under way, or one started now on the stop's own thread; and
+        whether it was started by this call. Concurrent stops never queue behind each other."""
+        with self._stop_claim:
+            running = self._stop_running
+            if running is not None and not running.done():
+                return running, False
+            self._stop_running = self._stopper.submit(self.emergency_stop)
+            return self._stop_running, True
 
     def emergency_stop(self) -> StopReport:
         """Stop the PWM and switch the supply off now; returns once both are done (or failed)."""
@@ -296,8 +312,7 @@ class RigService:
             self._fault = None if not failures else "emergency stop incomplete: " + report.message
         self._last_stop = report
         self.live.stopped(report)
-        if campaign_id is None:
-            self._read_idle()
+        self._wake.set()
         return report
 
     # -- campaigns ---------------------------------------------------------------------------
@@ -456,11 +471,21 @@ class RigService:
         return status.trials_done, status.trials_total
 
 
+def _aged(reading: SupplyReadback) -> SupplyReadback:
+    """The reading with its age now."""
+    if reading.time_s is None:
+        return reading
+    return reading.model_copy(update={"age_s": max(0.0, time.time() - reading.time_s)})
+
+
 def _stop_report(failures: list[str], campaign_id: str | None, done: str) -> StopReport:
     """What a de-energising did, from the failures of its two steps (PWM, supply)."""
+    pwm_stopped, supply_off = steps_done(failures)
     return StopReport(
-        pwm_stopped=not any("PWM" in failure for failure in failures),
-        supply_output_off=not any("supply" in failure for failure in failures),
+        state="stopped" if not failures else "incomplete",
+        stopped=not failures,
+        pwm_stopped=pwm_stopped,
+        supply_output_off=supply_off,
         campaign_id=campaign_id,
         time_s=time.time(),
         message="; ".join(failures) if failures else done,

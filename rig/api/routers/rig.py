@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import asyncio
-from concurrent.futures import ThreadPoolExecutor
+import time
 
 from fastapi import APIRouter, Depends, Response
 from starlette.concurrency import run_in_threadpool
 
-from rig.api.auth import allow_read, require_token
+from rig.api.auth import allow_read, allow_stop, require_token
 from rig.api.deps import get_service
 from rig.api.errors import ErrorBody
 from rig.api.schemas import RigStatus, StopReport
@@ -16,7 +16,7 @@ from rig.api.service import RigService
 
 router = APIRouter(prefix="/rig", tags=["rig"])
 
-_STOPPER = ThreadPoolExecutor(max_workers=2, thread_name_prefix="api-emergency-stop")
+JOIN_WAIT_S = 0.3
 
 
 @router.get("", response_model=RigStatus, summary="Rig state, devices, safety limits, live supply readback", dependencies=[Depends(allow_read)])
@@ -53,12 +53,25 @@ async def rig_disconnect(service: RigService = Depends(get_service)) -> RigStatu
     description=(
         "Always accepted, in any state, and idempotent. Stops a running campaign. The reply is "
         "sent only after the PWM is stopped and the supply output is off (or says which of the two "
-        "failed). Open to loopback clients without a token; other hosts need the token."
+        "failed). A stop that arrives while another is de-energising does not queue: it answers "
+        f"within {JOIN_WAIT_S:g} s with that stop's outcome (`joined`), or with `state` `stopping`. "
+        "From loopback it is accepted whatever credentials it carries (none, stale or wrong); "
+        "other hosts need the token."
     ),
-    dependencies=[Depends(allow_read)],
+    dependencies=[Depends(allow_stop)],
 )
 async def rig_stop(service: RigService = Depends(get_service)) -> StopReport:
-    return await asyncio.wrap_future(_STOPPER.submit(service.emergency_stop))
+    requested = time.time()
+    running, started_here = service.request_stop()
+    if started_here:
+        return await asyncio.wrap_future(running)
+    try:
+        report = await asyncio.wait_for(asyncio.shield(asyncio.wrap_future(running)), JOIN_WAIT_S)
+    except TimeoutError:
+        return StopReport(state="stopping", stopped=False, pwm_stopped=None, supply_output_off=None, joined=True,
+                          campaign_id=None, time_s=requested,
+                          message="an emergency stop is de-energising the coil now; this one joins it")
+    return report.model_copy(update={"joined": True, "message": f"already stopped by a stop under way: {report.message}"})
 
 
 @router.get(

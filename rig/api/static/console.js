@@ -217,7 +217,7 @@ function onEvent(kind, data) {
       $("progress-text").textContent = ($("progress").value || 0) + " / " + $("progress").max + " trials  (trial " + data.trial + ": " + fmt(data.elapsed_s, 1) + " / " + fmt(data.duration_s, 1) + " s)";
       return;
     case "stop":
-      log("emergency stop: " + data.message, data.pwm_stopped && data.supply_output_off ? "" : "fault");
+      log("emergency stop: " + data.message, data.stopped ? "" : "fault");
       pollRig();
       return;
     case "fault":
