@@ -27,9 +27,9 @@ Drive the capsule bench (or its digital twin) over HTTP.
 * Endpoints that **move hardware or change state** need the rig's bearer token: press
   *Authorize* and paste the token from `CAPSULE_RIG_TOKEN` or from the token file whose
   path `capsule-rig serve` prints. `POST /rig/stop` (emergency stop) is always accepted
-  from loopback, with or without a token.
-* Requests that change state from a web page of another origin, and (on loopback) requests
-  naming another host, are refused.
+  from loopback, whatever token it carries or none.
+* Requests that change state from a web page of another origin, and requests naming a host
+  that is not one of the server's names, are refused.
 * Units are in the names: `period_ms`, `force_mN`, `velocity_mm_s`, `voltage_V`.
 * Errors are JSON: `error` (a code), `message`, and for invalid input `errors`, each with
   the `field`, the `value` given and the `allowed` range.
@@ -45,14 +45,14 @@ def create_app(
     service: RigService,
     token: ApiToken,
     connect_on_start: bool = False,
-    allowed_hosts: tuple[str, ...] | None = LOOPBACK_NAMES,
+    allowed_hosts: tuple[str, ...] = LOOPBACK_NAMES,
 ) -> FastAPI:
     """A FastAPI app over ``service``, guarded by ``token``; the service is closed on shutdown.
 
     With ``connect_on_start`` the rig is connected as the server starts; a failure leaves
     the server up with the rig in state ``fault`` and the reason in ``GET /rig``.
-    ``allowed_hosts`` are the names the ``Host`` header may carry (None: any, for a
-    server listening beyond loopback).
+    ``allowed_hosts`` are the names the ``Host`` header may carry
+    (:func:`rig.api.guard.server_names`).
     """
 
     @asynccontextmanager

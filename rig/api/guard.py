@@ -1,14 +1,16 @@
 """Refuse requests a browser was tricked into sending: foreign Host names, cross-site writes.
 
 A web page the operator happens to open cannot reach the rig through the browser: a
-``Host`` header that is not one of the server's names (DNS rebinding) is refused, and so
-is any request that changes state while carrying an ``Origin`` other than the server's
-own. Clients that are not browsers send no ``Origin`` and are unaffected.
+``Host`` header that is not one of the server's names (DNS rebinding) is refused, on
+loopback and beyond it, and so is any request that changes state while carrying an
+``Origin`` other than the server's own. Clients that are not browsers send no ``Origin``
+and are unaffected.
 """
 
 from __future__ import annotations
 
 import json
+import socket
 from urllib.parse import urlsplit
 
 from starlette.types import ASGIApp, Receive, Scope, Send
@@ -22,12 +24,31 @@ def _host_name(host: str) -> str:
     return (urlsplit(f"//{host}").hostname or "").lower()
 
 
-class RequestGuard:
-    """ASGI middleware; ``allowed_hosts`` None accepts any ``Host`` (the server listens beyond loopback)."""
+def server_names(bind_host: str, extra: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The ``Host`` names a server bound to ``bind_host`` answers to: the loopback names,
+    and beyond loopback also the bound address, this machine's host name, its fully
+    qualified name and their addresses, plus ``extra`` (``--allowed-host``)."""
+    names = list(LOOPBACK_NAMES)
+    wildcard = bind_host in ("0.0.0.0", "::", "")
+    if not wildcard:
+        names.append(bind_host)
+    if wildcard or bind_host not in LOOPBACK_NAMES:
+        hostname = socket.gethostname()
+        names += [hostname, socket.getfqdn()]
+        try:
+            names += [info[4][0] for info in socket.getaddrinfo(hostname, None)]
+        except OSError:
+            pass
+    names += list(extra)
+    return tuple(dict.fromkeys(_host_name(name) or name.lower() for name in names if name))
 
-    def __init__(self, app: ASGIApp, allowed_hosts: tuple[str, ...] | None) -> None:
+
+class RequestGuard:
+    """ASGI middleware refusing a ``Host`` not in ``allowed_hosts`` and cross-origin writes."""
+
+    def __init__(self, app: ASGIApp, allowed_hosts: tuple[str, ...]) -> None:
         self.app = app
-        self.allowed_hosts = None if allowed_hosts is None else {name.lower() for name in allowed_hosts}
+        self.allowed_hosts = {name.lower() for name in allowed_hosts}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -35,8 +56,10 @@ class RequestGuard:
             return
         headers = {key.decode("latin-1"): value.decode("latin-1") for key, value in scope["headers"]}
         host = headers.get("host", "")
-        if self.allowed_hosts is not None and _host_name(host) not in self.allowed_hosts:
-            await _refuse(send, 400, "invalid_host", f"Host {host!r} is not a name of this server")
+        if _host_name(host) not in self.allowed_hosts:
+            await _refuse(send, 400, "invalid_host",
+                          f"Host {host!r} is not a name of this server; allowed: {', '.join(sorted(self.allowed_hosts))} "
+                          "(more with capsule-rig serve --allowed-host NAME)")
             return
         origin = headers.get("origin")
         if scope["method"] not in SAFE_METHODS and origin is not None:

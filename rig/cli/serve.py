@@ -33,6 +33,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--rig", choices=("sim", "bench"), default="sim", help="the digital twin or the real bench (default: sim)")
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1, loopback only)")
+    parser.add_argument("--allowed-host", action="append", default=[], metavar="NAME",
+                        help="a further name the Host header may carry (repeatable), e.g. the name operators browse to when bound beyond loopback")
     parser.add_argument("--port", type=_port, default=8000, help="TCP port (default: 8000)")
     parser.add_argument("--config", type=Path, help="rig configuration file (TOML); required for --rig bench")
     parser.add_argument("--data", type=Path, default=None, help="data folder: recordings, run index, token file (default: $CAPSULE_RIG_DATA or ./runs)")
@@ -60,7 +62,7 @@ def _fail(message: str) -> int:
 
 def run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from rig.api import create_app
-    from rig.api.guard import LOOPBACK_NAMES
+    from rig.api.guard import server_names
     from rig.api.server import ApiServer
     from rig.api.service import RigService, ServiceConfigError
     from rig.cli.run import default_data_dir
@@ -83,10 +85,11 @@ def run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         print(f"capsule-rig serve: bearer token from {TOKEN_ENV}", flush=True)
     else:
         print(f"capsule-rig serve: bearer token in {token.path.resolve()}", flush=True)
+    allowed_hosts = server_names(args.host, tuple(args.allowed_host))
     if not is_loopback(args.host):
-        print(f"capsule-rig serve: listening beyond loopback on {args.host}; every endpoint needs the token from other hosts", flush=True)
+        print(f"capsule-rig serve: listening beyond loopback on {args.host}; every endpoint but the emergency stop needs "
+              f"the token from other hosts; Host names accepted: {', '.join(allowed_hosts)}", flush=True)
     print(f"capsule-rig serve: console http://{host_shown}:{args.port}/  API docs http://{host_shown}:{args.port}/docs", flush=True)
-    allowed_hosts = LOOPBACK_NAMES if is_loopback(args.host) else None
     app = create_app(service, token, connect_on_start=not args.no_connect, allowed_hosts=allowed_hosts)
     server = ApiServer(app, log_level="info", timeout_graceful_shutdown=5)
     with sock:

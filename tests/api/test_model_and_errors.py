@@ -75,3 +75,27 @@ def test_console_page_and_its_assets_are_served(server):
     assert page.status_code == 200 and "text/html" in page.headers["content-type"]
     assert 'id="stop"' in page.text and "/static/console.js" in page.text
     assert script.status_code == 200 and "EventSource" not in script.text
+
+
+def test_beyond_loopback_the_host_check_stays_on_with_the_names_allowed(data_dir):
+    import socket
+
+    from rig.api import create_app
+    from rig.api.auth import ApiToken
+    from rig.api.guard import server_names
+    from tests.api.conftest import TOKEN, LiveServer
+
+    names = server_names("0.0.0.0", ("rig-pc.lab.example",))
+    assert {"127.0.0.1", "localhost", socket.gethostname().lower(), "rig-pc.lab.example"} <= set(names)
+    live = LiveServer(create_app(RigService("sim", data_dir), ApiToken(TOKEN, None), allowed_hosts=names)).start()
+    try:
+        with live.client(token=None) as client:
+            rebound = client.get("/rig", headers={"Host": f"attacker.example:{live.port}"})
+            assert rebound.status_code == 400 and rebound.json()["error"] == "invalid_host"
+            assert "--allowed-host" in rebound.json()["message"]
+            stop = client.post("/rig/stop", headers={"Host": "attacker.example"})
+            assert stop.status_code == 400
+            assert client.get("/rig", headers={"Host": f"rig-pc.lab.example:{live.port}"}).status_code == 200
+            assert client.get("/health", headers={"Host": f"{socket.gethostname()}:{live.port}"}).status_code == 200
+    finally:
+        live.stop()
