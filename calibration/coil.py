@@ -21,7 +21,9 @@ import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import least_squares
 
+from calibration import quantities
 from calibration.errors import CalibrationError
+from calibration.quantities import Range
 from calibration.result import Estimate, FitResult, data_and_residual_axes, source_fields
 from calibration.robust import robust_sigma
 from calibration.table import BenchTable
@@ -40,6 +42,11 @@ GEOMETRY_NAMES = {
     "coil_turns": ("turns", "1"),
 }
 """Calibration value name -> (SolenoidGeometry field, unit)."""
+
+FORCE = Range(0.0)
+"""A wanted pull [N]: finite and >= 0."""
+VOLTAGE = Range(0.0)
+"""A supply voltage [V]: finite and >= 0."""
 
 
 def zero_corrected_lift(current: np.ndarray, mass: np.ndarray, g: float, where: str = "") -> tuple[np.ndarray, np.ndarray]:
@@ -72,6 +79,36 @@ def drive_from_values(values: dict[str, float]) -> CoilDrive:
     return CoilDrive(geometry=geometry, magnet=magnet, axial_offset=values.get("coil_axial_offset", 0.0),
                      resistance=values.get("coil_resistance"), inductance=values.get("coil_inductance"),
                      amplifier_drop=values.get("amplifier_drop", 0.0))
+
+
+def check_drive(drive: CoilDrive) -> CoilDrive:
+    """``drive`` when its resistance, inductance, moment, amplifier drop and winding are
+    physically possible; :class:`CalibrationError` names the first that is not."""
+    values = {
+        "coil_resistance": drive.coil_resistance, "coil_inductance": drive.coil_inductance,
+        "coil_moment": drive.magnet.moment, "magnet_length": drive.magnet.length,
+        "coil_axial_offset": drive.axial_offset, "amplifier_drop": drive.amplifier_drop,
+    }
+    values.update({name: getattr(drive.geometry, attribute) for name, (attribute, _) in GEOMETRY_NAMES.items()})
+    for name, value in values.items():
+        quantities.check(name, value, "coil drive: ")
+    return drive
+
+
+def supply_voltage(drive: CoilDrive, force_N: float, position_m: float, **options) -> float:
+    """:meth:`CoilDrive.voltage_for_force` [V] for a finite ``force_N`` >= 0 N at a finite
+    ``position_m`` [m], refused unless the voltage is finite and >= 0 V."""
+    if not FORCE.contains(force_N):
+        raise CalibrationError(f"force {force_N * 1e3:g} mN is outside the allowed range: a finite force >= 0 mN")
+    quantities.check("coil_magnet_position", position_m)
+    voltage = float(drive.voltage_for_force(force_N, position_m, **options))
+    if not VOLTAGE.contains(voltage):
+        raise CalibrationError(
+            f"force {force_N * 1e3:g} mN at {position_m * 1e3:g} mm needs {voltage:g} V by the coil calibration, "
+            f"outside the allowed supply voltage range {VOLTAGE.text('V')} (check coil_resistance, coil_inductance, "
+            f"coil_moment and amplifier_drop)"
+        )
+    return voltage
 
 
 def _force_per_amp(unit: CoilDrive, q: np.ndarray, covariance: np.ndarray, position: float) -> tuple[float, float]:
@@ -232,7 +269,11 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
 def coil_from_table(table: BenchTable, **options) -> FitResult:
     """Fit a balance file: columns position, current, mass (and optionally voltage)."""
     position = table.get("position", "m")
-    current = table.require("current", "A", np.isfinite, "is not a current")
+    current = table.require("current", "A", lambda i: i >= 0,
+                            "is not a drive current (must be >= 0 A: the supply drives the coil in one polarity)")
     mass = table.require("mass", "kg", lambda m: m > 0, "is not a balance reading (must be > 0 g)")
-    voltage = table.get("voltage", "V") if table.has("voltage") else None
+    voltage = None
+    if table.has("voltage"):
+        voltage = table.require("voltage", "V", lambda v: (v >= 0) | (current < ZERO_CURRENT),
+                                "is not the voltage of a driven coil (must be >= 0 V where the current is > 0 A)")
     return fit_coil(position, current, mass, voltage=voltage, source=table, **options)

@@ -24,6 +24,7 @@ import math
 import numpy as np
 from scipy.optimize import least_squares
 
+from calibration import quantities
 from calibration.errors import CalibrationError
 from calibration.result import Estimate, FitResult, data_and_residual_axes, source_fields
 from calibration.robust import robust_sigma, spikes
@@ -176,10 +177,8 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     where = f"{source.path}: " if source else ""
     t = np.asarray(time, dtype=float)
     x = np.asarray(displacement, dtype=float)
-    if not (mass > 0 and math.isfinite(mass)):
-        raise CalibrationError(f"the vibrating mass must be > 0 kg, got {mass} kg")
-    if mass_uncertainty < 0:
-        raise CalibrationError(f"the mass uncertainty must be >= 0 kg, got {mass_uncertainty} kg")
+    quantities.check("mass", mass, "the vibrating ")
+    quantities.check("mass_uncertainty", mass_uncertainty, "the vibrating ")
     if t.size < MIN_SAMPLES:
         raise CalibrationError(f"{where}{t.size} samples, at least {MIN_SAMPLES} are needed")
     if np.any(np.diff(t) <= 0):

@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from calibration.coil import drive_from_values
 from calibration.errors import CalibrationError
+from calibration.quantities import QUANTITIES, problem as out_of_range
 from calibration.result import FitResult
 from sim_bench.coil import CoilDrive
 from sim_bench.params import ModelParams
@@ -32,14 +33,7 @@ from sim_bench.params import ModelParams
 FORMAT = "capsule-rig-calibration"
 VERSION = 1
 
-EXPECTED_UNITS: dict[str, str] = {
-    "m_magnet": "kg", "m_capsule": "kg", "mu": "1", "gap1": "m", "gap2": "m",
-    "k": "N/m", "k1": "N/m", "k2": "N/m", "c": "N s/m", "g": "m/s^2",
-    "k_contact_offset": "m", "k1_contact_offset": "m", "k2_contact_offset": "m",
-    "coil_moment": "A m^2", "coil_axial_offset": "m", "coil_resistance": "ohm", "coil_inductance": "H",
-    "coil_inner_radius": "m", "coil_outer_radius": "m", "coil_length": "m", "coil_turns": "1",
-    "magnet_length": "m", "coil_magnet_position": "m", "coil_force_per_amp": "N/A", "amplifier_drop": "V",
-}
+EXPECTED_UNITS: dict[str, str] = {name: quantity.unit for name, quantity in QUANTITIES.items()}
 """The SI unit each known value must carry."""
 
 
@@ -78,6 +72,9 @@ class CalibrationFile(BaseModel):
             expected = EXPECTED_UNITS.get(name)
             if expected is not None and entry.unit != expected:
                 raise ValueError(f"value {name!r} has unit {entry.unit!r}, it must be {expected!r}")
+            reason = out_of_range(name, entry.value)
+            if reason is not None:
+                raise ValueError(f"value {reason}")
         params = {n: e.value for n, e in values.items() if n in ModelParams.model_fields}
         try:
             ModelParams(**params)
@@ -115,7 +112,8 @@ class CalibrationFile(BaseModel):
             field = ".".join(str(part) for part in problem["loc"]) or "file"
             value = problem.get("input")
             shown = "" if isinstance(value, dict) else f" (value {value!r})"
-            raise CalibrationError(f"{path}: field '{field}'{shown}: {problem['msg']}") from None
+            reason = str(problem["ctx"]["error"]) if problem["type"] == "value_error" else problem["msg"]
+            raise CalibrationError(f"{path}: field '{field}'{shown}: {reason}") from None
 
     @classmethod
     def load_or_nominal(cls, path: str | Path | None) -> "CalibrationFile":

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
+import annotated_types
 from pydantic import BaseModel, ConfigDict, Field
 
+from calibration.quantities import Range
 from sim_bench.coil import AxialMagnet, SolenoidGeometry
 
 Kind = Literal["spring", "damping", "friction", "coil"]
@@ -26,7 +28,7 @@ class FitOptionError(ValueError):
 class FitOptions(BaseModel):
     """What a fit needs beyond the CSV file, in edge units; each kind reads its own."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     name: Literal["k", "k1", "k2"] = Field("k", description="spring: the stiffness measured (helical spring k, constraint k1 or k2)")
     mass_g: float | None = Field(None, gt=0, le=10_000, description="damping: the vibrating mass [g] (required)")
@@ -34,12 +36,27 @@ class FitOptions(BaseModel):
     inner_radius_mm: float | None = Field(None, gt=0, le=1_000, description="coil: winding inner radius [mm]")
     outer_radius_mm: float | None = Field(None, gt=0, le=1_000, description="coil: winding outer radius [mm]")
     length_mm: float | None = Field(None, gt=0, le=1_000, description="coil: winding length [mm]")
-    turns: int | None = Field(None, gt=0, le=1_000_000, description="coil: number of turns")
+    turns: int | None = Field(None, ge=1, le=1_000_000, description="coil: number of turns")
     magnet_length_mm: float = Field(AxialMagnet().length * 1e3, ge=0, le=1_000, description="coil: magnet length [mm]")
     resistance_ohm: float | None = Field(None, gt=0, le=1e6, description="coil: measured resistance [ohm]")
     inductance_mH: float | None = Field(None, gt=0, le=1e6, description="coil: measured inductance [mH]")
     magnet_position_mm: float | None = Field(None, ge=-1_000, le=1_000, description="coil: magnet position on the bench [mm]")
     amplifier_drop_V: float | None = Field(None, ge=0, le=100, description="coil: amplifier voltage drop [V]")
+
+    @classmethod
+    def allowed(cls, name: str) -> Range:
+        """The range field ``name`` accepts (its bounds as declared above)."""
+        bounds = {"low": -float("inf"), "high": float("inf"), "low_open": False, "high_open": False}
+        for constraint in cls.model_fields[name].metadata:
+            if isinstance(constraint, annotated_types.Gt):
+                bounds.update(low=float(constraint.gt), low_open=True)
+            elif isinstance(constraint, annotated_types.Ge):
+                bounds.update(low=float(constraint.ge), low_open=False)
+            elif isinstance(constraint, annotated_types.Lt):
+                bounds.update(high=float(constraint.lt), high_open=True)
+            elif isinstance(constraint, annotated_types.Le):
+                bounds.update(high=float(constraint.le), high_open=False)
+        return Range(**bounds)
 
     def for_kind(self, kind: Kind) -> dict[str, Any]:
         """The fit's keyword options, SI. :class:`FitOptionError` names a missing or impossible option."""

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from calibration.quantities import check_estimates
+
 NORMAL_COVERAGE_95 = 1.959963984540054
 """Coverage factor of the 95 % interval for a normal distribution (large dof)."""
 
@@ -55,6 +57,7 @@ class FitResult:
     ``estimates`` lists the values to store, headline first; ``details`` holds the
     quantities a person reads beside them (R^2, hysteresis, cross-checks), JSON-ready;
     ``method`` names the procedure; ``source`` is the input file and its SHA-256.
+    An estimate outside its physical range (:mod:`calibration.quantities`) is refused.
     """
 
     kind: str
@@ -64,6 +67,9 @@ class FitResult:
     source_file: str | None = None
     source_sha256: str | None = None
     draw: Callable[[Any], None] | None = None
+
+    def __post_init__(self) -> None:
+        check_estimates(self.estimates, f"{self.source_file}: " if self.source_file else "")
 
     @property
     def headline(self) -> Estimate:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from calibration import CalibrationError, quantities
+from calibration.coil import FORCE, check_drive, supply_voltage
 from sim_bench.coil import CoilDrive
 
 
@@ -22,16 +24,29 @@ class CoilCalibration:
     force_min: float
     force_max: float
 
+    def __post_init__(self) -> None:
+        check_drive(self.drive)
+        quantities.check("coil_magnet_position", self.position, "coil calibration: ")
+        if not (FORCE.contains(self.force_min) and FORCE.contains(self.force_max) and self.force_min <= self.force_max):
+            raise CalibrationError(
+                f"coil calibration: force range [{self.force_min * 1e3:g}, {self.force_max * 1e3:g}] mN must be "
+                f"finite, >= 0 mN and ordered"
+            )
+
     @property
     def coil_resistance(self) -> float:
         return self.drive.coil_resistance
 
     def voltage_for_force(self, force: float, period: float, duty: float) -> float:
-        """Supply voltage [V] for mean on-phase force ``force`` [N] at period [s], duty [-]."""
+        """Supply voltage [V] for mean on-phase force ``force`` [N] at period [s], duty [-].
+
+        A force that is not finite and >= 0, or one the calibration turns into a voltage
+        that is not finite and >= 0, raises :class:`ValueError` naming the force.
+        """
         if force == 0:
             return 0.0
-        return self.drive.voltage_for_force(force, self.position, on_time_s=duty * period, period_s=period,
-                                            supply_range_V=None)
+        return supply_voltage(self.drive, force, self.position, on_time_s=duty * period, period_s=period,
+                              supply_range_V=None)
 
     def force_range(self) -> tuple[float, float]:
         return (self.force_min, self.force_max)

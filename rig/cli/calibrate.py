@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -22,26 +23,34 @@ def _fail(args: argparse.Namespace, message: str) -> int:
     return 2
 
 
-def _number(text: str, low: float, high: float, low_open: bool, allowed: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (value > low if low_open else value >= low) or not value < high:
-        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range {allowed}")
-    return value
+class _OneLineParser(argparse.ArgumentParser):
+    """A parser whose errors are one line naming the option (no usage block)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message.removeprefix('argument ')}\n")
 
 
-def _positive(text: str) -> float:
-    return _number(text, 0.0, float("inf"), True, "> 0")
+def _number(unit: str, low: float = -math.inf, high: float = math.inf, low_open: bool = False,
+            high_open: bool = False, field: str | None = None, integer: bool = False):
+    """An argparse type: a finite number (an integer when ``integer``) in the range given,
+    or in that of :class:`calibration.options.FitOptions` field ``field``."""
 
+    def parse(text: str) -> float:
+        from calibration.options import FitOptions
+        from calibration.quantities import Range
 
-def _non_negative(text: str) -> float:
-    return _number(text, 0.0, float("inf"), False, ">= 0")
+        allowed = FitOptions.allowed(field) if field else Range(low, high, low_open, high_open)
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            kind = "an integer" if integer else "a number"
+            raise argparse.ArgumentTypeError(f"{text} is not {kind} (allowed: {allowed.text(unit)})") from None
+        reason = allowed.problem(value, unit)
+        if reason is not None:
+            raise argparse.ArgumentTypeError(reason)
+        return value
 
-
-def _duty(text: str) -> float:
-    return _number(text, 0.0, 1.0, True, "0 < duty < 1")
+    return parse
 
 
 def _plot_path(text: str) -> Path:
@@ -132,15 +141,16 @@ def _run_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 def _run_voltage(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from calibration import CalibrationError, CalibrationFile
+    from calibration.coil import check_drive, supply_voltage
 
     try:
         calibration = CalibrationFile.load_or_nominal(args.file)
-        drive = calibration.coil()
+        drive = check_drive(calibration.coil())
         position = (args.magnet_position_mm * 1e-3 if args.magnet_position_mm is not None
                     else calibration.magnet_position(NOMINAL_MAGNET_POSITION))
         on_time = args.period_ms * 1e-3 * args.duty
-        voltage = drive.voltage_for_force(args.force_mN * 1e-3, position, on_time_s=on_time,
-                                          period_s=args.period_ms * 1e-3, basis=args.basis)
+        voltage = supply_voltage(drive, args.force_mN * 1e-3, position, on_time_s=on_time,
+                                 period_s=args.period_ms * 1e-3, basis=args.basis)
     except (CalibrationError, ValueError) as exc:
         return _fail(args, str(exc))
     current = voltage / drive.coil_resistance
@@ -159,7 +169,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     group = commands.add_parser(
         "calibrate", help="fit bench calibration data; show the calibration file",
         description="Fit bench calibration data (CSV with unit-suffixed headers) and manage the calibration file.",
-    ).add_subparsers(dest="calibrate_command", required=True, metavar="COMMAND")
+    ).add_subparsers(dest="calibrate_command", required=True, metavar="COMMAND", parser_class=_OneLineParser)
     helps = {
         "spring": "stiffness k, k1 or k2 from a force-deflection test (displacement, force[, time])",
         "damping": "damping c from a free-vibration test (time, displacement) by the logarithmic decrement",
@@ -176,22 +186,22 @@ def register(commands: argparse._SubParsersAction) -> None:
             parser.add_argument("--name", choices=("k", "k1", "k2"), default="k",
                                 help="which stiffness this test measures (default k, the helical spring)")
         if kind == "damping":
-            parser.add_argument("--mass-g", type=_positive, required=True, help="vibrating mass [g]")
-            parser.add_argument("--mass-uncertainty-g", type=_non_negative, default=0.0,
+            parser.add_argument("--mass-g", type=_number("g", field="mass_g"), required=True, help="vibrating mass [g]")
+            parser.add_argument("--mass-uncertainty-g", type=_number("g", field="mass_uncertainty_g"), default=0.0,
                                 help="standard uncertainty of the mass [g] (default 0)")
         if kind == "coil":
-            parser.add_argument("--inner-radius-mm", type=_positive, help="winding inner radius [mm]")
-            parser.add_argument("--outer-radius-mm", type=_positive, help="winding outer radius [mm]")
-            parser.add_argument("--length-mm", type=_positive, help="winding length [mm]")
-            parser.add_argument("--turns", type=int, help="number of turns (default 912)")
-            parser.add_argument("--magnet-length-mm", type=_non_negative, default=AxialMagnet().length * 1e3,
+            parser.add_argument("--inner-radius-mm", type=_number("mm", field="inner_radius_mm"), help="winding inner radius [mm]")
+            parser.add_argument("--outer-radius-mm", type=_number("mm", field="outer_radius_mm"), help="winding outer radius [mm]")
+            parser.add_argument("--length-mm", type=_number("mm", field="length_mm"), help="winding length [mm]")
+            parser.add_argument("--turns", type=_number("", field="turns", integer=True), help="number of turns (default 912)")
+            parser.add_argument("--magnet-length-mm", type=_number("mm", field="magnet_length_mm"), default=AxialMagnet().length * 1e3,
                                 help="length of the magnetised body [mm] (0: point dipole)")
-            parser.add_argument("--resistance-ohm", type=_positive,
+            parser.add_argument("--resistance-ohm", type=_number("ohm", field="resistance_ohm"),
                                 help="measured coil resistance [ohm] (used when the file has no voltage column)")
-            parser.add_argument("--inductance-mH", type=_positive, help="measured coil inductance [mH]")
-            parser.add_argument("--magnet-position-mm", type=float,
+            parser.add_argument("--inductance-mH", type=_number("mH", field="inductance_mH"), help="measured coil inductance [mH]")
+            parser.add_argument("--magnet-position-mm", type=_number("mm", field="magnet_position_mm"),
                                 help="magnet position in the capsule on the bench [mm], balance datum")
-            parser.add_argument("--amplifier-drop-V", type=_non_negative,
+            parser.add_argument("--amplifier-drop-V", type=_number("V", field="amplifier_drop_V"),
                                 help="supply voltage the power amplifier loses at the drive current [V]")
         parser.set_defaults(handler=_run_fit, kind=kind)
 
@@ -205,10 +215,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         description="Supply voltage for a wanted force P_d at the magnet's position, RL rise included.",
     )
     voltage.add_argument("file", type=Path, nargs="?", help="calibration file (default: nominal coil)")
-    voltage.add_argument("--force-mN", type=_positive, required=True, help="wanted force P_d [mN]")
-    voltage.add_argument("--period-ms", type=_positive, required=True, help="excitation period T [ms]")
-    voltage.add_argument("--duty", type=_duty, required=True, help="duty cycle D (0 < D < 1)")
-    voltage.add_argument("--magnet-position-mm", type=float, help="magnet position [mm] (default: calibrated)")
+    voltage.add_argument("--force-mN", type=_number("mN", 0.0, low_open=True), required=True, help="wanted force P_d [mN]")
+    voltage.add_argument("--period-ms", type=_number("ms", 0.0, low_open=True), required=True, help="excitation period T [ms]")
+    voltage.add_argument("--duty", type=_number("", 0.0, 1.0, True, True), required=True, help="duty cycle D (0 < D < 1)")
+    voltage.add_argument("--magnet-position-mm", type=_number("mm", field="magnet_position_mm"), help="magnet position [mm] (default: calibrated)")
     voltage.add_argument("--basis", choices=("mean", "final"), default="mean",
                          help="mean: force averaged over the on-phase (default); final: settled force")
     voltage.add_argument("--json", action="store_true", help="print one JSON object")

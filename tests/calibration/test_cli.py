@@ -76,7 +76,7 @@ def test_bad_input_is_one_line_with_exit_code_2(tmp_path):
     (["calibrate", "friction", "f.csv", "--plot", "fit.xyz"], "--plot", ".png, .pdf, .svg"),
     (["sim", "calibration-data", "coil", "--out", "c.csv", "--seed", "-1"], "--seed", ">= 0"),
     (["calibrate", "damping", "d.csv", "--mass-g", "0"], "--mass-g", "> 0"),
-    (["calibrate", "voltage", "--force-mN", "5", "--period-ms", "30", "--duty", "1.5"], "--duty", "0 < duty < 1"),
+    (["calibrate", "voltage", "--force-mN", "5", "--period-ms", "30", "--duty", "1.5"], "--duty", "> 0 and < 1"),
 ])
 def test_argument_errors_name_the_option_and_the_allowed_values(tmp_path, monkeypatch, capsys, argv, option, allowed):
     monkeypatch.chdir(tmp_path)

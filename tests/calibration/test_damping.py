@@ -73,7 +73,7 @@ def test_refuses_bad_data():
     backwards[100] = backwards[99]
     with pytest.raises(CalibrationError, match="time does not increase at sample 100"):
         fit_damping(backwards, x, 5e-3)
-    with pytest.raises(CalibrationError, match="mass must be > 0"):
+    with pytest.raises(CalibrationError, match="mass = 0 kg is outside the allowed range > 0"):
         fit_damping(t, x, 0.0)
     rng = np.random.default_rng(1)
     with pytest.raises(CalibrationError):

@@ -74,7 +74,7 @@ def entry(value, unit):
     ({"format": "capsule-rig-calibration", "version": 1, "values": {"k": entry(62.0, "N/mm")}},
      "value 'k' has unit 'N/mm', it must be 'N/m'"),
     ({"format": "capsule-rig-calibration", "version": 1, "values": {"k": entry(-5.0, "N/m")}},
-     "value 'k' = -5.0: Input should be greater than 0"),
+     "value k = -5 N/m is outside the allowed range > 0"),
     ({"format": "capsule-rig-calibration", "version": 1, "values": {"c": {**entry(0.01, "N s/m"), "uncertainty": -1}}},
      "field 'values.c.uncertainty' (value -1)"),
     ({"format": "capsule-rig-calibration", "version": 1, "values": {"k": {"value": 62.0}}}, "values.k.unit"),
