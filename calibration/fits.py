@@ -10,7 +10,7 @@ from calibration.errors import CalibrationError
 from calibration.friction import friction_from_table
 from calibration.result import FitResult
 from calibration.spring import spring_from_table
-from calibration.table import read_bench_csv
+from calibration.table import BenchTable, read_bench_csv
 
 FITS = {
     "spring": spring_from_table,
@@ -21,8 +21,18 @@ FITS = {
 """Kind -> fit of a :class:`calibration.table.BenchTable`; options are the fit's keywords."""
 
 
-def fit_file(kind: str, path: str | Path, **options) -> FitResult:
-    """Read the bench CSV at ``path`` and run the ``kind`` fit on it with ``options``."""
+def _fit(kind: str):
     if kind not in FITS:
         raise CalibrationError(f"calibration kind must be one of {', '.join(FITS)}, got {kind!r}")
-    return FITS[kind](read_bench_csv(path), **options)
+    return FITS[kind]
+
+
+def fit_table(kind: str, table: BenchTable, **options) -> FitResult:
+    """Run the ``kind`` fit with ``options`` on a bench table."""
+    return _fit(kind)(table, **options)
+
+
+def fit_file(kind: str, path: str | Path, **options) -> FitResult:
+    """Read the bench CSV at ``path`` and run the ``kind`` fit on it with ``options``."""
+    fit = _fit(kind)
+    return fit(read_bench_csv(path), **options)

@@ -141,16 +141,23 @@ def _column_specs(header: list[str], path: Path) -> list[tuple[str, str, float]]
 
 
 def read_bench_csv(path: str | Path) -> BenchTable:
-    """Read a bench CSV with unit-suffixed headers into SI columns.
-
-    Blank lines and lines starting with ``#`` are skipped. Every cell must be a finite
-    number; the error names the file, column, row (as a spreadsheet numbers it) and value.
-    """
+    """Read a bench CSV with unit-suffixed headers into SI columns (see :func:`parse_bench_csv`)."""
     path = Path(path)
     try:
         raw = path.read_bytes()
     except OSError as exc:
         raise CalibrationError(f"{path}: cannot read the file ({exc.strerror or exc})") from exc
+    return parse_bench_csv(raw, path)
+
+
+def parse_bench_csv(raw: bytes, path: str | Path) -> BenchTable:
+    """The bench CSV ``raw`` (its bytes), known as ``path``, in SI columns.
+
+    Blank lines and lines starting with ``#`` are skipped. Every cell must be a finite
+    number; the error names the file (as ``path``), column, row (as a spreadsheet numbers
+    it) and value.
+    """
+    path = Path(path)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

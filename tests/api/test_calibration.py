@@ -64,3 +64,50 @@ def test_damping_needs_the_mass_and_bad_csv_names_the_problem(server, tmp_path):
         assert unknown.status_code == 422 and unknown.json()["errors"][0]["field"] == "kind"
     with server.client(token=None) as anonymous:
         assert anonymous.post("/calibration/friction", files={"file": ("x.csv", content, "text/csv")}).status_code == 401
+
+
+def _negated_voltages(content: bytes) -> bytes:
+    lines = content.decode().splitlines()
+    out = []
+    for line in lines:
+        cells = line.split(",")
+        if line.startswith("#") or not cells[-1][:1].isdigit():
+            out.append(line)
+        else:
+            out.append(",".join([*cells[:-1], repr(-float(cells[-1]))]))
+    return ("\n".join(out) + "\n").encode()
+
+
+def _uploads(data_dir):
+    folder = data_dir / "calibration-data"
+    return sorted(p.name for p in folder.iterdir()) if folder.exists() else []
+
+
+def test_rejected_uploads_are_not_kept_and_errors_name_the_upload_not_server_paths(server, tmp_path):
+    content, _ = _csv("coil", tmp_path)
+    with server.client() as client:
+        for name, body, words in (("neg-balance.csv", _negated_voltages(content), "voltage_V"),
+                                  ("../../x.csv", b"displacement_mm,force_N\n1,zz\n", "zz")):
+            kind = "coil" if name.startswith("neg") else "spring"
+            reply = client.post(f"/calibration/{kind}", files={"file": (name, body, "text/csv")})
+            assert reply.status_code == 422, reply.text
+            message = reply.json()["errors"][0]["message"]
+            assert words in message and name.rsplit("/", 1)[-1] in message
+            assert str(server.data_dir) not in reply.text and str(tmp_path) not in reply.text
+        assert _uploads(server.data_dir) == []
+        accepted = client.post("/calibration/coil", files={"file": ("balance.csv", content, "text/csv")})
+        assert accepted.status_code == 200, accepted.text
+        [kept] = _uploads(server.data_dir)
+        assert "-coil-" in kept and kept.endswith("balance.csv")
+        assert (server.data_dir / "calibration-data" / kept).read_bytes() == content
+
+
+def test_an_unreadable_calibration_file_is_reported_without_its_server_path(server, tmp_path):
+    content, _ = _csv("friction", tmp_path)
+    (server.data_dir / "calibration.json").write_text("{not json")
+    with server.client() as client:
+        state = client.get("/calibration")
+        assert state.status_code == 409 and "calibration.json" in state.text and str(server.data_dir) not in state.text
+        fit = client.post("/calibration/friction", files={"file": ("tilt.csv", content, "text/csv")})
+        assert fit.status_code == 422 and "not JSON" in fit.text and str(server.data_dir) not in fit.text
+    assert _uploads(server.data_dir) == []
