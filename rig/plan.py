@@ -11,12 +11,19 @@ import itertools
 import json
 import math
 import random
+import reprlib
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic_core import PydanticCustomError
+
+MAX_TRIALS = 2000
+MAX_PLAN_BYTES = 1_000_000
+MAX_RANGE_POINTS = 10_000
+STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
 
 class PlanError(ValueError):
@@ -26,7 +33,7 @@ class PlanError(ValueError):
 class Range(BaseModel):
     """An inclusive arithmetic range ``start, start+step, ... <= stop`` (edge units)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
 
     start: float
     stop: float
@@ -36,17 +43,29 @@ class Range(BaseModel):
     def _ordered(self) -> "Range":
         if self.stop < self.start:
             raise ValueError(f"stop={self.stop} is below start={self.start}; stop must be >= start")
-        if (self.stop - self.start) / self.step > 10_000:
-            raise ValueError(f"range from {self.start} to {self.stop} by {self.step} has more than 10000 points")
+        if (self.stop - self.start) / self.step >= MAX_RANGE_POINTS:
+            raise ValueError(f"range from {self.start} to {self.stop} by {self.step} has more than {MAX_RANGE_POINTS} points")
         return self
+
+    @property
+    def count(self) -> int:
+        """Number of points, the stop included when it lies on the grid."""
+        return int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
 
     def values(self) -> list[float]:
         """The points of the range, the stop included when it lies on the grid."""
-        count = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
-        return [round(self.start + i * self.step, 12) for i in range(count)]
+        return [round(self.start + i * self.step, 12) for i in range(self.count)]
 
 
 Axis = Range | list[float] | float
+
+
+def _axis_count(axis: Axis | None) -> int:
+    if axis is None:
+        return 1
+    if isinstance(axis, Range):
+        return axis.count
+    return len(axis) if isinstance(axis, list) else 1
 
 
 def _axis_values(axis: Axis | None) -> list[float] | None:
@@ -59,20 +78,44 @@ def _axis_values(axis: Axis | None) -> list[float] | None:
     return [float(axis)]
 
 
+DAY_S = 86_400.0
+
+
 class TrialSettings(BaseModel):
-    """Settings a trial may carry; every field may be left to the plan's defaults."""
+    """Settings a trial may carry; every field may be left to the plan's defaults. The
+    bounds are what a plan can express; the rig's safety limits narrow them further."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
 
-    period_ms: float | None = Field(None, gt=0, description="excitation period T [ms]")
+    period_ms: float | None = Field(None, gt=0, le=10_000, description="excitation period T [ms]")
     duty: float | None = Field(None, gt=0, lt=1, description="duty cycle D [-]")
-    force_mN: float | None = Field(None, ge=0, description="excitation amplitude P_d [mN]")
-    cycles: int | None = Field(None, gt=0, description="trial length in excitation periods")
-    duration_s: float | None = Field(None, gt=0, description="trial length [s] (alternative to cycles)")
-    settle_s: float | None = Field(None, ge=0, description="start of the trial excluded from v_avg [s]")
+    force_mN: float | None = Field(None, ge=0, le=10_000, description="excitation amplitude P_d [mN]")
+    cycles: int | None = Field(None, gt=0, le=10_000_000, description="trial length in excitation periods")
+    duration_s: float | None = Field(None, gt=0, le=DAY_S, description="trial length [s] (alternative to cycles)")
+    settle_s: float | None = Field(None, ge=0, le=DAY_S, description="start of the trial excluded from v_avg [s]")
     repeats: int | None = Field(None, gt=0, le=100, description="repetitions of each setting")
-    rest_s: float | None = Field(None, ge=0, description="pause after the trial, coil de-energised [s]")
+    rest_s: float | None = Field(None, ge=0, le=DAY_S, description="pause after the trial, coil de-energised [s]")
     label: str | None = Field(None, max_length=80, description="free text shown in reports")
+
+
+_BOUND_TEXT = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
+
+
+def _bounds(name: str) -> dict[str, float]:
+    """The numeric bounds TrialSettings declares for field ``name`` (``gt``, ``le``, ...)."""
+    return {key: getattr(item, key) for item in TrialSettings.model_fields[name].metadata
+            for key in _BOUND_TEXT if getattr(item, key, None) is not None}
+
+
+def bounds_text(bounds: dict[str, float]) -> str:
+    """``{"gt": 0, "lt": 1}`` → ``> 0 and < 1``."""
+    return " and ".join(f"{_BOUND_TEXT[key]} {value:g}" for key, value in bounds.items())
+
+
+def _within(value: float, bounds: dict[str, float]) -> bool:
+    checks = {"gt": value > bounds.get("gt", -math.inf), "ge": value >= bounds.get("ge", -math.inf),
+              "lt": value < bounds.get("lt", math.inf), "le": value <= bounds.get("le", math.inf)}
+    return all(checks.values())
 
 
 class Defaults(TrialSettings):
@@ -83,13 +126,25 @@ class Defaults(TrialSettings):
 
 
 class Grid(BaseModel):
-    """A full factorial grid; each axis is a range, a list, or one value (edge units)."""
+    """A full factorial grid; each axis is a range, a list, or one value (edge units),
+    every value within the bounds of the same field of a trial."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
 
     period_ms: Axis | None = None
     duty: Axis | None = None
     force_mN: Axis | None = None
+
+    @field_validator("period_ms", "duty", "force_mN")
+    @classmethod
+    def _in_bounds(cls, axis: Axis | None, info: ValidationInfo) -> Axis | None:
+        bounds = _bounds(info.field_name)
+        ends = [axis.start, axis.stop] if isinstance(axis, Range) else axis if isinstance(axis, list) else [axis]
+        for value in [] if axis is None else ends:
+            if not _within(value, bounds):
+                raise PydanticCustomError("out_of_range", "{value} is outside the allowed range {allowed}",
+                                          {"value": value, "allowed": bounds_text(bounds)})
+        return axis
 
     @model_validator(mode="after")
     def _not_empty(self) -> "Grid":
@@ -99,9 +154,10 @@ class Grid(BaseModel):
 
 
 class Plan(BaseModel):
-    """A campaign plan as written in a TOML or JSON file."""
+    """A campaign plan as written in a TOML or JSON file; it expands to at most
+    :data:`MAX_TRIALS` trials."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
 
     name: str = Field(min_length=1, max_length=120, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\- ]*$")
     description: str = ""
@@ -115,7 +171,22 @@ class Plan(BaseModel):
     def _has_trials(self) -> "Plan":
         if self.grid is None and not self.trials:
             raise ValueError("a plan needs a [grid] or at least one [[trials]] entry")
+        if (count := self.trial_count) > MAX_TRIALS:
+            raise PydanticCustomError("too_many_trials", "the plan expands to {count} trials; allowed: {allowed}",
+                                      {"count": count, "allowed": f"at most {MAX_TRIALS} trials"})
         return self
+
+    @property
+    def trial_count(self) -> int:
+        """Trials the plan expands to (settings times repeats), counted without expanding it."""
+        def repeats(trial: TrialSettings | None) -> int:
+            own = None if trial is None else trial.repeats
+            return own or self.defaults.repeats or 1
+
+        grid = 0
+        if self.grid is not None:
+            grid = math.prod(_axis_count(getattr(self.grid, name)) for name in _REQUIRED) * repeats(None)
+        return grid + sum(repeats(trial) for trial in self.trials)
 
     @property
     def effective_order(self) -> str:
@@ -265,14 +336,38 @@ def expand(plan: Plan) -> list[TrialSpec]:
     ]
 
 
+_SHOWN = reprlib.Repr()
+_SHOWN.maxlevel, _SHOWN.maxlist, _SHOWN.maxdict, _SHOWN.maxstring, _SHOWN.maxother = 2, 4, 4, 60, 60
+
+
+def shown_value(value: object) -> str:
+    """A short, always printable rendering of an input value (deep or huge ones cut)."""
+    return _SHOWN.repr(value)
+
+
 def _format_validation(error: ValidationError, source: str) -> str:
     problems = []
-    for item in error.errors():
+    for item in error.errors(include_url=False, include_input=True)[:10]:
         field = ".".join(str(p) for p in item["loc"]) or "(plan)"
         value = item.get("input")
-        shown = "" if isinstance(value, dict) else f" (got {value!r})"
+        shown = "" if isinstance(value, dict) else f" (got {shown_value(value)})"
         problems.append(f"{field}: {item['msg']}{shown}")
-    return f"{source}: " + "; ".join(problems)
+    more = error.error_count() - len(problems)
+    return f"{source}: " + "; ".join(problems) + (f"; and {more} more" if more > 0 else "")
+
+
+def parse_plan_text(text: str, as_json: bool, source: str) -> dict:
+    """The mapping of a plan's TOML or JSON text; :class:`PlanError` naming the source."""
+    kind = "JSON" if as_json else "TOML"
+    try:
+        data = json.loads(text) if as_json else tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as error:
+        raise PlanError(f"{source}: not valid {kind}: {error}") from None
+    except RecursionError:
+        raise PlanError(f"{source}: not a plan: nested too deeply") from None
+    if not isinstance(data, dict):
+        raise PlanError(f"{source}: a plan must be a table/object at the top level")
+    return data
 
 
 def parse_plan(data: dict, source: str = "plan") -> Plan:
@@ -281,21 +376,22 @@ def parse_plan(data: dict, source: str = "plan") -> Plan:
         return Plan.model_validate(data)
     except ValidationError as error:
         raise PlanError(_format_validation(error, source)) from None
+    except RecursionError:
+        raise PlanError(f"{source}: not a plan: nested too deeply") from None
 
 
 def load_plan(path: str | Path) -> Plan:
     """Read a TOML (``.toml``) or JSON plan file."""
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_PLAN_BYTES:
+            raise PlanError(f"{path}: a plan file may be at most {MAX_PLAN_BYTES} bytes")
         text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise PlanError(f"{path}: cannot read the plan file ({error.strerror})") from None
-    try:
-        data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as error:
-        raise PlanError(f"{path}: not valid {'JSON' if path.suffix.lower() == '.json' else 'TOML'}: {error}") from None
-    if not isinstance(data, dict):
-        raise PlanError(f"{path}: a plan must be a table/object at the top level")
+    except UnicodeDecodeError as error:
+        raise PlanError(f"{path}: not UTF-8 text (byte {error.start}); a plan is a UTF-8 TOML or JSON file") from None
+    data = parse_plan_text(text, path.suffix.lower() == ".json", str(path))
     plan = parse_plan(data, str(path))
     expand(plan)
     return plan

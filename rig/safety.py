@@ -8,6 +8,7 @@ lists every trial and field that broke a limit.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 from typing import Protocol, Sequence
 
@@ -143,16 +144,25 @@ def minute_heat(trials: Sequence[TrialSpec], drives: Sequence[TrialDrive | None]
     or ends at its end, for the trials run back to back with their rests (the worst case:
     time spent tracking between trials only cools the coil further)."""
     segments: list[tuple[float, float, float]] = []
-    t = 0.0
+    before: list[float] = []
+    t = total = 0.0
     for trial, drive in zip(trials, drives):
         power = drive.power if drive is not None else 0.0
         segments.append((t, t + trial.duration, power))
+        before.append(total)
+        total += power * trial.duration
         t += trial.duration + trial.rest
+    starts = [s for s, _, _ in segments]
 
-    def energy(a: float, b: float) -> float:
-        return sum(p * max(0.0, min(b, e) - max(a, s)) for s, e, p in segments)
+    def heat_until(time: float) -> float:
+        i = bisect.bisect_right(starts, time) - 1
+        if i < 0:
+            return 0.0
+        s, e, p = segments[i]
+        return before[i] + p * (min(time, e) - s)
 
-    return [max(energy(s, s + HEAT_WINDOW_S), energy(e - HEAT_WINDOW_S, e)) for s, e, _ in segments]
+    return [max(heat_until(s + HEAT_WINDOW_S) - heat_until(s), heat_until(e) - heat_until(e - HEAT_WINDOW_S))
+            for s, e, _ in segments]
 
 
 def check_plan(trials: Sequence[TrialSpec], coil: ForceToVoltage, limits: SafetyLimits) -> None:

@@ -85,7 +85,7 @@ def create_app(
     return app
 
 
-OPEN_ON_LOOPBACK_POSTS = {"/rig/stop"}
+OPEN_ON_LOOPBACK_POSTS = {"/rig/stop", "/campaigns/check"}
 
 
 def _open_on_loopback(schema: dict) -> list[dict]:

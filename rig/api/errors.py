@@ -2,28 +2,52 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from fastapi import FastAPI, Request, status
-from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ValidationError, field_validator
 from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from rig.plan import shown_value
 
 _BOUNDS = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
 _KINDS = {"float": "a number", "int": "an integer", "bool": "true or false", "string": "a string", "dict": "an object", "list": "an array"}
 _LOCATIONS = {"body", "query", "path", "header", "cookie", "form", "file"}
 
 
+def error_value(value: Any) -> Any:
+    """An input value as an error may carry it: finite numbers, short strings, booleans and
+    null as they are; anything else (NaN, infinities, bytes, nested or huge values) as a short text."""
+    if value is None or isinstance(value, bool) or (isinstance(value, int) and abs(value) < 2**53):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    if isinstance(value, str) and len(value) <= 200:
+        return value
+    if isinstance(value, (list, tuple)) and len(value) <= 10 and all(
+            item is None or isinstance(item, (bool, int, str)) or (isinstance(item, float) and math.isfinite(item)) for item in value):
+        return [error_value(item) for item in value]
+    if isinstance(value, bytes):
+        return shown_value(value.decode("utf-8", "replace"))
+    return shown_value(value)
+
+
 class FieldError(BaseModel):
-    """One rejected input."""
+    """One rejected input; ``value`` is kept JSON-safe (see :func:`error_value`)."""
 
     field: str
     value: Any = None
     allowed: str | None = None
     message: str
     location: str | None = None
+
+    @field_validator("value", mode="before")
+    @classmethod
+    def _json_safe(cls, value: Any) -> Any:
+        return error_value(value)
 
 
 class ErrorBody(BaseModel):
@@ -71,6 +95,8 @@ class InvalidInput(ApiError):
 def allowed_range(error_type: str, ctx: dict[str, Any] | None) -> str | None:
     """A readable statement of what the input may be, from a pydantic error's context."""
     ctx = ctx or {}
+    if isinstance(ctx.get("allowed"), str):
+        return ctx["allowed"]
     bounds = [f"{_BOUNDS[key]} {ctx[key]}" for key in ("gt", "ge", "lt", "le") if key in ctx]
     if bounds:
         return " and ".join(bounds)
@@ -184,7 +210,7 @@ def field_errors(errors: list[dict[str, Any]], declared: dict[tuple[str, str], s
         result.append(
             FieldError(
                 field=".".join(path) or (location or ""),
-                value=jsonable_encoder(err.get("input"), custom_encoder={bytes: lambda b: b.decode("utf-8", "replace")}),
+                value=err.get("input"),
                 allowed=_allowed(err, declared.get((location or "", ".".join(path)))),
                 message=str(err.get("msg", "")),
                 location=location,

@@ -103,6 +103,15 @@ class CampaignAccepted(BaseModel):
     trials: int
 
 
+class PlanChecked(BaseModel):
+    """A plan that passed validation and the safety check; nothing was started."""
+
+    name: str
+    trials: int = Field(ge=0, description="trials it expands to")
+    excitation_s: float = Field(ge=0, description="total excitation time of its trials [s]")
+    rest_s: float = Field(ge=0, description="total rest between trials [s]")
+
+
 class ControlAccepted(BaseModel):
     """A pause, resume or abort request; it takes effect at the next trial boundary."""
 

@@ -317,21 +317,41 @@ class RigService:
 
     # -- campaigns ---------------------------------------------------------------------------
 
+    def check(self, plan: Plan) -> list[TrialSpec]:
+        """Expand ``plan`` and check it against the connected rig's limits (the configured
+        rig's when none is connected); 422 lists every offending trial and field. Holds no lock."""
+        engine = self._engine
+        try:
+            if engine is not None:
+                return engine.prepare(plan)
+            from rig.assemble import coil_calibration
+            from rig.safety import check_plan
+
+            trials = expand(plan)
+            check_plan(trials, coil_calibration(self.config), self.config.limits)
+            return trials
+        except PlanError as error:
+            raise InvalidInput(str(error), _plan_field_errors(str(error))) from None
+        except PlanRefused as error:
+            raise InvalidInput(str(error), [_violation_error(v) for v in error.violations]) from None
+
     def submit(self, plan: Plan) -> tuple[str, int]:
-        """Start ``plan``; its id and the number of trials. 409 while another runs."""
+        """Start ``plan``; its id and the number of trials. 409 while another runs.
+
+        The plan is checked before the service's lock is taken, so that a large plan
+        never holds up the stop, the status or another request."""
+        engine = self._engine
+        if engine is None:
+            raise Conflict("rig_not_connected", "the rig is not connected; POST /rig/connect first")
+        if running := self._active_campaign_id():
+            raise _busy(running)
+        trials = self.check(plan)
         with self._lock:
-            engine = self._engine
-            if engine is None:
-                raise Conflict("rig_not_connected", "the rig is not connected; POST /rig/connect first")
+            if self._engine is not engine:
+                raise Conflict("rig_not_connected", "the rig was disconnected while the plan was checked; connect and submit again")
             running = self._active_campaign_id()
             if running:
                 raise _busy(running)
-            try:
-                trials = engine.prepare(plan)
-            except PlanError as error:
-                raise InvalidInput(str(error), _plan_field_errors(str(error))) from None
-            except PlanRefused as error:
-                raise InvalidInput(str(error), [_violation_error(v) for v in error.violations]) from None
             with self._device_lock:
                 try:
                     campaign_id = engine.submit(plan)

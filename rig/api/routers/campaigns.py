@@ -17,6 +17,7 @@ from rig.api.schemas import (
     CampaignDetail,
     CampaignSummary,
     ControlAccepted,
+    PlanChecked,
     Progress,
     Sweep,
     TrialEntry,
@@ -129,6 +130,25 @@ async def submit_campaign(request: Request, response: Response, service: RigServ
     response.headers["Location"] = url
     state = service.campaign(campaign_id).row.state
     return CampaignAccepted(id=campaign_id, url=url, state=state, trials=trials)
+
+
+@router.post(
+    "/check",
+    response_model=PlanChecked,
+    summary="Validate a plan and check it against the rig's safety limits, without running it",
+    description="The same checks a submission passes, with the same errors; nothing moves.",
+    openapi_extra={"requestBody": PLAN_BODY},
+    dependencies=[Depends(allow_read)],
+    responses={
+        413: {"model": ErrorBody, "description": "plan too large"},
+        415: {"model": ErrorBody, "description": "neither JSON nor a multipart upload"},
+    },
+)
+async def check_plan(request: Request, service: RigService = Depends(get_service)) -> PlanChecked:
+    plan = await read_plan(request)
+    trials = await run_in_threadpool(service.check, plan)
+    return PlanChecked(name=plan.name, trials=len(trials), excitation_s=sum(t.duration for t in trials),
+                       rest_s=sum(t.rest for t in trials[:-1]))
 
 
 @router.get("", response_model=list[CampaignSummary], summary="Recent campaigns, newest first", dependencies=[Depends(allow_read)])

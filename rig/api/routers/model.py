@@ -13,6 +13,7 @@ from rig.api.errors import FieldError, InvalidInput
 from rig.api.predictions import predict, sweep
 from rig.api.schemas import ModelPrediction, ModelSweepResult
 from rig.api.service import RigService
+from rig.plan import bounds_text
 
 router = APIRouter(prefix="/model", tags=["model"], dependencies=[Depends(allow_read)])
 
@@ -20,6 +21,7 @@ PERIOD_MS = {"ge": 1.0, "le": 1_000.0}
 DUTY = {"ge": 0.01, "le": 0.99}
 FORCE_MN = {"ge": 0.0, "le": 100.0}
 BOUNDS = {"period_ms": PERIOD_MS, "duty": DUTY, "force_mN": FORCE_MN}
+FINITE = {"allow_inf_nan": False}
 
 
 def _within(name: str, value: float) -> bool:
@@ -30,8 +32,7 @@ def _within(name: str, value: float) -> bool:
 
 def _describe(name: str) -> str:
     """The allowed range of query parameter ``name`` as text, e.g. ``>= 1 and <= 1000``."""
-    symbols = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
-    return " and ".join(f"{symbols[k]} {v:g}" for k, v in BOUNDS[name].items())
+    return bounds_text(BOUNDS[name])
 
 
 @router.get("/predict", response_model=ModelPrediction, summary="Steady-state V_avg and A_f for one excitation")
@@ -47,8 +48,8 @@ async def model_predict(
 @router.get("/sweep", response_model=ModelSweepResult, summary="Model curve over one swept parameter")
 async def model_sweep(
     parameter: Literal["period_ms", "duty", "force_mN"] = Query(description="the swept parameter"),
-    start: float = Query(description="first value of the swept parameter (its units)"),
-    stop: float = Query(description="last value of the swept parameter (its units)"),
+    start: float = Query(description="first value of the swept parameter (its units)", **FINITE),
+    stop: float = Query(description="last value of the swept parameter (its units)", **FINITE),
     points: int = Query(41, ge=2, le=201, description="number of evenly spaced values"),
     period_ms: float | None = Query(None, description="T [ms], unless swept", **PERIOD_MS),
     duty: float | None = Query(None, description="D [-], unless swept", **DUTY),
