@@ -54,7 +54,8 @@ def test_limit_breaking_plan_moves_nothing(session):
     assert session.store.campaigns() == []
 
 
-def test_board_port_vanishing_fails_the_trial_and_stops_safely(session):
+def test_board_port_vanishing_fails_the_trial_and_stops_safely(session, caplog):
+    caplog.set_level("INFO")
     events = session.engine.events.listen()
     campaign_id = session.engine.submit(plan("vanish", [30, 40], duration_s=3.0))
     board = session.rig.twin["board"]
@@ -72,6 +73,8 @@ def test_board_port_vanishing_fails_the_trial_and_stops_safely(session):
     while (event := events.get(0.5)) is not None:
         kinds.append(event.kind)
     assert kinds[-1] == "campaign_finished" and "trial_finished" in kinds
+    assert [r for r in caplog.records if r.exc_info] == [], "a vanished port is reported in one line, without a traceback"
+    assert any("trial 0 failed" in r.getMessage() and r.levelname == "ERROR" for r in caplog.records)
 
 
 def test_emergency_stop_from_another_thread_deenergises_at_once(session):
