@@ -80,3 +80,42 @@ def test_serve_errors_are_one_line_with_exit_code_2(tmp_path):
         taken = subprocess.run([sys.executable, "-m", "rig.cli", "serve", "--no-connect", "--port", str(port), "--data", str(tmp_path / "third")],
                                capture_output=True, text=True, env=_environment())
     assert taken.returncode == 2 and taken.stderr.count("\n") == 1 and "cannot listen" in taken.stderr
+
+
+EXPLODING_PLAN = (
+    '{"name":"x","defaults":{"force_mN":6.8,"cycles":10},'
+    '"grid":{"period_ms":{"start":20,"stop":119.99,"step":0.01},"duty":{"start":0.1,"stop":0.9,"step":0.00009}}}'
+)
+
+
+def _rss_kb(pid: int) -> int:
+    with open(f"/proc/{pid}/status") as status:
+        return next(int(line.split()[1]) for line in status if line.startswith("VmRSS:"))
+
+
+def test_an_exploding_plan_is_refused_at_once_and_the_server_still_obeys_sigterm(tmp_path):
+    port = _free_port()
+    env = {**_environment(), "CAPSULE_RIG_TOKEN": "fuzz-token"}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "rig.cli", "serve", "--rig", "sim", "--no-connect", "--port", str(port), "--data", str(tmp_path / "data")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+    )
+    try:
+        while "console http://" not in (line := process.stdout.readline()):
+            assert line
+        url = f"http://127.0.0.1:{port}"
+        wait_until(lambda: _get(url + "/rig") is not None, 60, 0.2)
+        before = _rss_kb(process.pid)
+        headers = {"Authorization": "Bearer fuzz-token", "content-type": "application/json"}
+        for path in ("/campaigns/check", "/campaigns"):
+            reply = httpx.post(url + path, content=EXPLODING_PLAN.encode(), headers=headers, timeout=10)
+            assert reply.status_code == 422, reply.text
+            assert "at most 2000 trials" in reply.json()["errors"][0]["allowed"]
+        assert _rss_kb(process.pid) - before < 50_000
+        assert _get(url + "/rig") is not None
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(30) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
