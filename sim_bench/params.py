@@ -1,8 +1,9 @@
-"""Model parameters (paper Table 2) and the rectangular excitation, in SI units."""
+"""Model parameters (paper Table 2) and the excitation (rectangle or RL coil current), in SI units."""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -59,15 +60,38 @@ class ModelParams(BaseModel):
 
 
 class Excitation(BaseModel):
-    """Rectangular force Fe(t) = force while (t mod period) < duty * period, else 0."""
+    """Force on the magnet from a rectangular coil voltage of period T and duty D.
+
+    ``time_constant`` = 0 (the paper's rectangle): Fe(t) = force while (t mod period) <
+    duty * period, else 0.  ``time_constant`` tau = L/R > 0: Fe follows the coil
+    current, rising as force + (Fe_on - force) exp(-(t - t_on) / tau) while the voltage
+    is on and decaying as Fe_off exp(-(t - t_off) / tau) while it is off, Fe_on and
+    Fe_off being its values at the switch instants.  ``force`` is then the asymptote
+    P_d, the force of the settled current V/R (V/R times the pull per ampere), not the
+    on-phase mean; the mean force over a period is duty * force either way.
+    """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     period: float = Field(gt=0, description="period T [s]")
     duty: float = Field(gt=0, lt=1, description="duty cycle D [-]")
-    force: float = Field(ge=0, description="amplitude P_d [N]")
+    force: float = Field(ge=0, description="amplitude P_d [N] (the settled-current force when time_constant > 0)")
+    time_constant: float = Field(0.0, ge=0, allow_inf_nan=False, description="coil time constant L/R [s]; 0: rectangle")
 
     @property
     def on_time(self) -> float:
         """Duration of the forcing-on phase D*T [s]."""
         return self.duty * self.period
+
+    @property
+    def periodic_forces(self) -> tuple[float, float]:
+        """Excitation force [N] of the periodic coil current at phase 0 and at the switch-off D*T.
+
+        The current of the square-wave drive in periodic steady state; (0, force) for the
+        rectangle.
+        """
+        tau = self.time_constant
+        if tau == 0.0:
+            return 0.0, self.force
+        on_end = self.force * math.expm1(-self.on_time / tau) / math.expm1(-self.period / tau)
+        return on_end * math.exp(-(self.period - self.on_time) / tau), on_end

@@ -11,6 +11,14 @@ recorded segments and composes, in closed form,
 * the jump terms of the forcing switches at t = jT + DT and t = jT, whose times
   move with T and D, and the end-time term of the map at t = nT.
 
+Under the RL excitation (tau > 0) Fe is continuous at the switches, so they carry
+no jump; instead Fe(t) = Fe_inf + A exp(-(t - t_phase) / tau) inside each phase
+depends on (T, D, P_d) through Fe_inf, the phase's start time t_phase and its
+start value A (from the periodic current, ``modes.periodic_drive``, and its
+derivatives).  Each parameter's dFe/dtheta is again constant plus exp(-t/tau)
+inside a segment, and its effect on the state is the mode's closed-form response
+to that forcing from rest.
+
 State ``u = (Xr, Vr, Xc, Vc)`` [m, m/s, m, m/s]; the map acts on the reduced
 state ``z = (Xr, Vr, Vc)``.  Sensitivity columns: z0 (three), then the
 parameters ``(T, D, P_d)`` [s, -, N].
@@ -24,10 +32,14 @@ from numba import njit
 from sim_bench.model.modes import (
     P_MM,
     P_MTOT,
+    P_TAU,
     STICK,
     capsule_acceleration,
     flow_jacobian,
+    periodic_drive,
+    periodic_drive_derivatives,
     propagate,
+    propagate_drive,
     relative_acceleration,
     saltation_matrix,
     start_jacobian,
@@ -111,11 +123,16 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
     jac_unused = np.eye(3)
     counts[0] = 0
     counts[1] = 0
+    tau = p[P_TAU]
+    fe0, fe1 = periodic_drive(force, period, duty, tau)
+    cur = np.zeros(1)
     new_stats(stats, u[0])
     for k in range(n):
         new_stats(part, u[0])
+        cur[0] = fe0
         status = advance_period(
-            p, period, duty, force, u, mode, k * period, period, part, jac_unused, False, True, segments, events, counts
+            p, period, duty, force, u, mode, cur, k * period, period, part, jac_unused, False, True, segments, events,
+            counts,
         )
         if status != OK:
             return status
@@ -147,6 +164,10 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
     field = np.empty(4)
     n_seg = counts[0]
     t_end = n * period
+    rl = tau > 0.0
+    drive = np.zeros((2, 3))
+    periodic_drive_derivatives(force, period, duty, tau, drive)
+    forced = np.empty(4)
     for s in range(n_seg):
         t_start = segments[s, 0]
         contact = int(segments[s, 5])
@@ -159,7 +180,31 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
             dt = 0.0
         _mode_jacobian(p, contact, slip, fe, dt, jac3, jac4)
         _left_multiply(jac4, sens, tmp)
-        if forcing == 1:
+        if rl:
+            # Fe = fe + a exp(-(t - t_phase) / tau) in this phase of period j
+            if forcing == 1:
+                j = np.floor((t_start - 0.5 * duty * period) / period + 0.5)
+                t_phase = j * period
+                a = fe0 - force
+                d_a = (drive[0, 0], drive[0, 1], drive[0, 2] - 1.0)
+                d_phase = (j, 0.0, 0.0)
+            else:
+                j = np.floor((t_start - 0.5 * (1.0 + duty) * period) / period + 0.5)
+                t_phase = (j + duty) * period
+                a = fe1
+                d_a = (drive[1, 0], drive[1, 1], drive[1, 2])
+                d_phase = (j + duty, period, 0.0)
+            decay = np.exp(-(t_start - t_phase) / tau)
+            propagate(p, contact, slip, 0.0, zero, dt, zero_n)
+            for c in range(3):
+                d_const = 1.0 if (c == 2 and forcing == 1) else 0.0
+                d_amp = (d_a[c] + a * d_phase[c] / tau) * decay
+                if d_const == 0.0 and d_amp == 0.0:
+                    continue
+                propagate_drive(p, contact, slip, d_const, d_amp, zero, dt, forced)
+                for i in range(4):
+                    sens[i, C_PERIOD + c] += forced[i] - zero_n[i]
+        elif forcing == 1:
             propagate(p, contact, slip, 1.0, zero, dt, one_n)
             propagate(p, contact, slip, 0.0, zero, dt, zero_n)
             for i in range(4):
@@ -168,7 +213,8 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
             next_slip = int(segments[s + 1, 6])
             next_forcing = int(segments[s + 1, 7])
             if slip != STICK and next_slip != slip:
-                saltation_matrix(p, contact, slip, next_slip, fe, segments[s + 1, 1], segments[s + 1, 2], salt3)
+                fe_event = segments[s + 1, 8] if rl else fe
+                saltation_matrix(p, contact, slip, next_slip, fe_event, segments[s + 1, 1], segments[s + 1, 2], salt3)
                 idx = (R_XR, R_VR, R_VC)
                 for i in range(4):
                     for j in range(4):
@@ -177,7 +223,7 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
                     for b in range(3):
                         salt4[idx[a], idx[b]] = salt3[a, b]
                 _left_multiply(salt4, sens, tmp)
-            if next_forcing != forcing:
+            if next_forcing != forcing and not rl:
                 # the switch instant tau moves with (T, D); the state after it
                 # gains (f_before - f_after) dtau = +-(P_d / Mm) e_Vr dtau
                 j_period = np.floor(t_stop / period + 0.5) if forcing == 0 else np.floor(t_stop / period)
@@ -189,7 +235,7 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
                     sens[R_VR, C_PERIOD] += jump * j_period
     # the map is read at t = nT, which moves with T
     last = n_seg - 1
-    _field(p, int(segments[last, 5]), int(segments[last, 6]), 0.0, u_end, field)
+    _field(p, int(segments[last, 5]), int(segments[last, 6]), fe0 if rl else 0.0, u_end, field)
     for i in range(4):
         sens[i, C_PERIOD] += field[i] * n
     return OK

@@ -42,7 +42,7 @@ def period_map(params: ModelParams, excitation: Excitation, z, n: int = 1) -> Ma
     z = np.asarray(z, dtype=float)
     if z.shape != (3,) or not np.all(np.isfinite(z)) or n < 1:
         raise ValueError(f"z must be three finite numbers (Xr, Vr, Vc) and n >= 1, got {z!r}, n={n}")
-    p = pack(params, excitation.force)
+    p = pack(params, excitation.force, excitation.time_constant)
     end = np.zeros(3)
     stats = np.zeros(N_STATS)
     jac = np.eye(3)

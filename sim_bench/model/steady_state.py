@@ -51,7 +51,7 @@ class SteadyState:
 
 def orbit_kernel_inputs(params: ModelParams, excitation: Excitation):
     """Packed parameters and (period, duty, force) for the kernels."""
-    return pack(params, excitation.force), excitation.period, excitation.duty, excitation.force
+    return pack(params, excitation.force, excitation.time_constant), excitation.period, excitation.duty, excitation.force
 
 
 def result_from_kernel(params: ModelParams, excitation: Excitation, out: np.ndarray) -> SteadyState:

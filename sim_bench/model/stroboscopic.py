@@ -11,6 +11,10 @@ A period-n closure is told from a period-d one (d < n) by scale, not by the
 absolute tolerance alone: the states d periods apart must differ by
 CLOSURE_SEPARATION times more than the n-period closure error and the
 event-location noise (``separated``).
+
+Under the RL excitation every period starts from the periodic current
+(``modes.periodic_drive``), which the current returns to after each period, so
+the map stays a map of z alone.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from sim_bench.model.modes import P_TOL_V, P_TOL_X, P_VSCALE, P_XSCALE, start_jacobian
+from sim_bench.model.modes import P_TAU, P_TOL_V, P_TOL_X, P_VSCALE, P_XSCALE, periodic_drive, start_jacobian
 from sim_bench.model.stepper import (
     N_STATS,
     OK,
@@ -118,15 +122,18 @@ def run_periods(p, period, duty, force, z, n, z_out, stats, jac, intermediate):
     mode = np.zeros(2, dtype=np.int64)
     initial_mode(p, u, mode)
     part = np.zeros(N_STATS)
-    dummy_seg = np.zeros((0, 8))
+    dummy_seg = np.zeros((0, 9))
     dummy_ev = np.zeros((0, 4))
     counts = np.zeros(2, dtype=np.int64)
+    cur = np.zeros(1)
+    fe0, _ = periodic_drive(force, period, duty, p[P_TAU])
     start_jacobian(mode[1], jac)
     new_stats(stats, u[0])
     for k in range(n):
         new_stats(part, u[0])
+        cur[0] = fe0
         status = advance_period(
-            p, period, duty, force, u, mode, 0.0, period, part, jac, True, False, dummy_seg, dummy_ev, counts
+            p, period, duty, force, u, mode, cur, 0.0, period, part, jac, True, False, dummy_seg, dummy_ev, counts
         )
         if status != OK:
             return status, 0.0
@@ -267,9 +274,11 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
     hist_xc[0] = u[2]
     no_stats = np.zeros(0)
     jac = np.eye(3)
-    dummy_seg = np.zeros((0, 8))
+    dummy_seg = np.zeros((0, 9))
     dummy_ev = np.zeros((0, 4))
     counts = np.zeros(2, dtype=np.int64)
+    cur = np.zeros(1)
+    fe0, _ = periodic_drive(force, period, duty, p[P_TAU])
     z_fix = np.zeros(3)
     orbit_stats = np.zeros(N_STATS)
     intermediate = np.zeros((max_mult, 3))
@@ -279,8 +288,9 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
     best_n = 1
     best_r = np.inf
     for k in range(1, max_periods + 1):
+        cur[0] = fe0
         status = advance_period(
-            p, period, duty, force, u, mode, 0.0, period, no_stats, jac, False, False, dummy_seg, dummy_ev, counts
+            p, period, duty, force, u, mode, cur, 0.0, period, no_stats, jac, False, False, dummy_seg, dummy_ev, counts
         )
         if status != OK:
             out[O_STATUS] = status

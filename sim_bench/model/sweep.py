@@ -49,7 +49,8 @@ class SolutionTable:
 class SweepResult:
     """A sweep over ``parameter`` (period [s], duty [-] or force [N]) at ``values``.
 
-    ``fixed`` holds the other two excitation values; ``branches`` maps ``rest``
+    ``fixed`` holds the other two excitation values and ``time_constant`` the coil's
+    L/R [s]; ``branches`` maps ``rest``
     (every point from rest), ``forward`` (continuation in increasing order of
     ``values``) and ``backward`` (decreasing order) to their solution tables, each
     indexed like ``values``.
@@ -59,10 +60,11 @@ class SweepResult:
     values: np.ndarray
     fixed: dict[str, float]
     branches: dict[str, SolutionTable]
+    time_constant: float = 0.0
 
     def excitation(self, i: int) -> Excitation:
         """The excitation at point i."""
-        return Excitation(**{self.parameter: float(self.values[i])}, **self.fixed)
+        return Excitation(**{self.parameter: float(self.values[i])}, **self.fixed, time_constant=self.time_constant)
 
 
 def _swept(period, duty, force) -> tuple[str, np.ndarray, dict[str, float]]:
@@ -84,13 +86,15 @@ def sweep(
     duty,
     force,
     *,
+    time_constant: float = 0.0,
     branches: tuple[str, ...] = BRANCHES,
     progress: Callable[[int], None] | None = None,
     **steady_kwargs,
 ) -> SweepResult:
     """Steady states along one excitation parameter.
 
-    Exactly one of ``period`` [s], ``duty`` [-], ``force`` [N] is a sequence.
+    Exactly one of ``period`` [s], ``duty`` [-], ``force`` [N] is a sequence;
+    ``time_constant`` [s] is the coil's L/R (0: the rectangle, see ``Excitation``).
     ``rest`` starts every point from rest; ``forward`` and ``backward`` start each
     point from the previous point's orbit, so coexisting branches show as
     hysteresis.  ``progress(n)`` is called after every n computed points;
@@ -100,7 +104,7 @@ def sweep(
     unknown = set(branches) - set(BRANCHES)
     if unknown:
         raise ValueError(f"unknown branch {sorted(unknown)}; allowed: {', '.join(BRANCHES)}")
-    excitations = [Excitation(**{name: float(v)}, **fixed) for v in values]
+    excitations = [Excitation(**{name: float(v)}, **fixed, time_constant=time_constant) for v in values]
     tables = {}
     for branch in branches:
         order = range(len(values)) if branch != "backward" else range(len(values) - 1, -1, -1)
@@ -112,4 +116,4 @@ def sweep(
             if progress is not None:
                 progress(1)
         tables[branch] = SolutionTable.from_states(states)
-    return SweepResult(parameter=name, values=values, fixed=fixed, branches=tables)
+    return SweepResult(parameter=name, values=values, fixed=fixed, branches=tables, time_constant=float(time_constant))
