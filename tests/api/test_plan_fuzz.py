@@ -177,11 +177,23 @@ def test_a_huge_expansion_is_refused_by_name_before_it_is_expanded(plain_server,
     assert error["allowed"] == "at most 2000 trials" and "2403801 trials" in error["message"]
 
 
-def test_a_json_body_over_the_cap_is_refused_while_it_arrives(plain_server):
-    def chunks():
-        for _ in range(100):
-            yield b" " * 100_000
+@pytest.mark.parametrize("declared", [False, True], ids=["chunked", "content-length"])
+def test_a_json_body_over_the_cap_is_refused_while_it_arrives(plain_server, declared):
+    """The server answers 413 once the cap is passed, without waiting for the rest of a
+    50 MB body that the client has not even sent."""
+    import socket
 
-    with plain_server.client(token=TOKEN) as client:
-        reply = client.post("/campaigns", content=chunks(), headers={"content-type": "application/json"})
-    assert reply.status_code == 413 and reply.json()["error"] == "too_large"
+    length = f"Content-Length: {50_000_000}\r\n" if declared else "Transfer-Encoding: chunked\r\n"
+    head = (f"POST /campaigns HTTP/1.1\r\nHost: 127.0.0.1:{plain_server.port}\r\nAuthorization: Bearer {TOKEN}\r\n"
+            f"Content-Type: application/json\r\n{length}\r\n").encode()
+    piece = b" " * 100_000
+    with socket.create_connection(("127.0.0.1", plain_server.port), timeout=10) as sock:
+        sock.sendall(head)
+        for _ in range(12):
+            sock.sendall(piece if declared else b"%x\r\n" % len(piece) + piece + b"\r\n")
+        sock.settimeout(5)
+        answer = ""
+        while "too_large" not in answer and (data := sock.recv(65536)):
+            answer += data.decode("latin-1")
+    assert answer.startswith("HTTP/1.1 413"), answer[:200]
+    assert '"too_large"' in answer
