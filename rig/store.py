@@ -8,12 +8,16 @@ Layout of a data folder::
 
 Every write is its own transaction (WAL journal), so the index stays consistent when the
 process is killed. :meth:`RunStore.reconcile` closes campaigns whose process died: their
-MCAP file is repaired and the index is rebuilt from the trials it holds.
+MCAP file is repaired and the index is rebuilt from the trials it holds. Every read
+reconciles first (one query when no runner has died), so no reader sees a dead
+campaign as running. A store opened with ``create=False`` (the reading commands) needs
+an existing data folder and creates nothing in it.
 """
 
 from __future__ import annotations
 
 import csv
+import fcntl
 import io
 import json
 import os
@@ -28,9 +32,11 @@ from pathlib import Path
 from typing import Iterator
 
 DATA_ENV = "CAPSULE_RIG_DATA"
+RECONCILE_LOCK = ".reconcile.lock"
 CAMPAIGN_ID = re.compile(r"^[0-9]{8}T[0-9]{6}Z-[a-z0-9][a-z0-9-]{0,40}-[0-9a-f]{6}$")
 STATES = ("queued", "running", "paused", "completed", "failed", "aborted")
 FINAL_STATES = ("completed", "failed", "aborted")
+OPEN_STATES = tuple(state for state in STATES if state not in FINAL_STATES)
 
 RESULT_COLUMNS = (
     "trial", "setting", "repeat", "period_ms", "duty", "force_mN", "actual_period_ms", "actual_duty",
@@ -92,6 +98,14 @@ class UnknownCampaign(KeyError):
         return f"no campaign {self.args[0]!r} in the run index"
 
 
+class NoDataFolder(FileNotFoundError):
+    """A data folder opened for reading that does not exist."""
+
+    def __init__(self, root: Path) -> None:
+        super().__init__(f"no data folder at {root} (nothing was recorded there; a campaign run creates it)")
+        self.root = root
+
+
 def new_campaign_id(name: str, now: float | None = None) -> str:
     """A sortable, path-safe id: UTC time, the plan's name as a slug, 6 random hex digits."""
     when = datetime.fromtimestamp(time.time() if now is None else now, tz=timezone.utc)
@@ -142,18 +156,37 @@ def _pid_alive(pid: int | None) -> bool:
 
 
 class RunStore:
-    """The data folder: campaign directories and the SQLite index. Safe to share between threads."""
+    """The data folder: campaign directories and the SQLite index. Safe to share between threads.
 
-    def __init__(self, root: str | Path):
+    ``create`` False opens an existing folder (:class:`NoDataFolder` otherwise) without
+    creating anything in it: a folder without an index reads as holding no campaigns, and
+    no campaign can be registered.
+    """
+
+    def __init__(self, root: str | Path, create: bool = True):
         self.root = Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
         self.index_path = self.root / "index.sqlite"
+        self.create = create
+        if not create:
+            if not self.root.is_dir():
+                raise NoDataFolder(self.root)
+            return
+        self.root.mkdir(parents=True, exist_ok=True)
         with self._db() as db:
             db.executescript(_SCHEMA)
 
+    def _connect(self) -> sqlite3.Connection:
+        if self.create:
+            return sqlite3.connect(self.index_path, timeout=30)
+        if not self.index_path.exists():
+            db = sqlite3.connect(":memory:")
+            db.executescript(_SCHEMA)
+            return db
+        return sqlite3.connect(f"{self.index_path.resolve().as_uri()}?mode=rw", uri=True, timeout=30)
+
     @contextmanager
     def _db(self) -> Iterator[sqlite3.Connection]:
-        db = sqlite3.connect(self.index_path, timeout=30)
+        db = self._connect()
         db.row_factory = sqlite3.Row
         db.execute("PRAGMA journal_mode=WAL")
         db.execute("PRAGMA synchronous=FULL")
@@ -169,6 +202,8 @@ class RunStore:
 
     def create_campaign(self, campaign_id: str, name: str, rig: str, plan: dict, trials_planned: int) -> CampaignRow:
         """Register a new campaign in state ``queued``."""
+        if not self.create:
+            raise PermissionError(f"the data folder {self.root} is open for reading; campaigns are registered by a store that may create")
         folder = self.campaign_dir(campaign_id)
         folder.mkdir(parents=True, exist_ok=False)
         with self._db() as db:
@@ -216,6 +251,7 @@ class RunStore:
     def campaign(self, campaign_id: str) -> CampaignRow:
         """One campaign; :class:`UnknownCampaign` when absent."""
         validate_campaign_id(campaign_id)
+        self.reconcile()
         with self._db() as db:
             row = db.execute("SELECT * FROM campaigns WHERE id = ?", (campaign_id,)).fetchone()
         if row is None:
@@ -224,6 +260,7 @@ class RunStore:
 
     def campaigns(self, limit: int = 100) -> list[CampaignRow]:
         """The most recent campaigns first."""
+        self.reconcile()
         with self._db() as db:
             rows = db.execute("SELECT * FROM campaigns ORDER BY created_at DESC LIMIT ?", (limit,)).fetchall()
         return [self._row(r) for r in rows]
@@ -231,6 +268,7 @@ class RunStore:
     def trials(self, campaign_id: str) -> list[dict]:
         """A campaign's recorded trials in run order, as ``/trial/result``-shaped dicts."""
         validate_campaign_id(campaign_id)
+        self.reconcile()
         with self._db() as db:
             rows = db.execute(
                 "SELECT * FROM trials WHERE campaign_id = ? ORDER BY trial", (campaign_id,)
@@ -256,33 +294,43 @@ class RunStore:
 
         Its MCAP file is repaired (whole messages kept), the trials index is rebuilt from
         the ``/trial/result`` messages the file holds, and the campaign is marked failed.
-        Returns the ids that were closed.
+        Readers in other threads and processes reconcile one at a time. Returns the ids
+        that were closed.
         """
+        if not self._dead_campaigns():
+            return []
+        with self._reconcile_lock():
+            return [self._close_dead(row) for row in self._dead_campaigns()]
+
+    def _dead_campaigns(self) -> list[CampaignRow]:
+        """Open campaigns whose runner process has ended."""
+        marks = ", ".join("?" for _ in OPEN_STATES)
+        with self._db() as db:
+            rows = db.execute(f"SELECT * FROM campaigns WHERE state IN ({marks})", OPEN_STATES).fetchall()
+        return [row for row in map(self._row, rows) if row.pid != os.getpid() and not _pid_alive(row.pid)]
+
+    @contextmanager
+    def _reconcile_lock(self) -> Iterator[None]:
+        with open(self.root / RECONCILE_LOCK, "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            yield
+
+    def _close_dead(self, row: CampaignRow) -> str:
         from rig.recording import repair_recording
 
-        with self._db() as db:
-            rows = db.execute(
-                "SELECT * FROM campaigns WHERE state IN ('queued', 'running', 'paused')"
-            ).fetchall()
-        closed = []
-        for row in map(self._row, rows):
-            if row.pid == os.getpid() or _pid_alive(row.pid):
-                continue
-            path = Path(row.mcap_path)
-            kept = 0
-            if path.exists() and path.stat().st_size > 0:
-                recording = repair_recording(path)
-                results = recording.on("/trial/result")
-                for result in results:
-                    self.record_trial(row.id, result)
-                kept = len(results)
-            self.set_state(
-                row.id, "failed",
-                f"interrupted: the runner (pid {row.pid}) ended without closing the campaign; "
-                f"{kept} completed trial(s) recovered",
-            )
-            closed.append(row.id)
-        return closed
+        path = Path(row.mcap_path)
+        kept = 0
+        if path.exists() and path.stat().st_size > 0:
+            results = repair_recording(path).on("/trial/result")
+            for result in results:
+                self.record_trial(row.id, result)
+            kept = len(results)
+        self.set_state(
+            row.id, "failed",
+            f"interrupted: the runner (pid {row.pid}) ended without closing the campaign; "
+            f"{kept} completed trial(s) recovered",
+        )
+        return row.id
 
     @staticmethod
     def _row(row: sqlite3.Row) -> CampaignRow:

@@ -13,7 +13,7 @@ from rig.config import ConfigError, load_rig_config
 from rig.events import CampaignEvent
 from rig.plan import PlanError, expand, load_plan
 from rig.safety import PlanRefused, check_plan
-from rig.store import RunStore, UnknownCampaign, default_data_dir
+from rig.store import DATA_ENV, NoDataFolder, RunStore, UnknownCampaign, default_data_dir
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DEMO_PLAN = "fig15a.toml"
@@ -152,13 +152,22 @@ def _demo(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     return run_campaign(str(plan), "sim", None, args.out)
 
 
-def _store(args: argparse.Namespace) -> RunStore:
-    return RunStore(Path(args.out) if args.out else default_data_dir())
+def _reading(handler):
+    """A ``runs`` handler given the data folder's store, opened for reading: a missing
+    folder is an error (exit 2), never created."""
+
+    def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+        try:
+            store = RunStore(Path(args.out) if args.out else default_data_dir(), create=False)
+        except NoDataFolder as error:
+            return _error(f"{error}; name the data folder with --out or ${DATA_ENV}")
+        return handler(args, store)
+
+    return run
 
 
-def _runs_list(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    store = _store(args)
-    store.reconcile()
+@_reading
+def _runs_list(args: argparse.Namespace, store: RunStore) -> int:
     rows = store.campaigns(args.limit)
     if not rows:
         print(f"no campaigns in {store.root}")
@@ -170,8 +179,8 @@ def _runs_list(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     return 0
 
 
-def _runs_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    store = _store(args)
+@_reading
+def _runs_show(args: argparse.Namespace, store: RunStore) -> int:
     try:
         row = store.campaign(args.id)
     except (ValueError, UnknownCampaign) as error:
@@ -186,11 +195,11 @@ def _runs_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     return 0
 
 
-def _runs_export(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    store = _store(args)
+@_reading
+def _runs_export(args: argparse.Namespace, store: RunStore) -> int:
     try:
-        text = store.export_csv(args.id)
         store.campaign(args.id)
+        text = store.export_csv(args.id)
     except (ValueError, UnknownCampaign) as error:
         return _error(str(error))
     if args.csv in (None, "-"):

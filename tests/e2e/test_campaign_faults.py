@@ -1,6 +1,7 @@
 """Faults of a running campaign process: SIGTERM, Ctrl-C and kill -9."""
 
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -82,12 +83,14 @@ def test_kill_9_mid_campaign_keeps_completed_trials(tmp_path):
     finally:
         if process.poll() is None:
             process.kill()
+    with sqlite3.connect(out / "index.sqlite") as db:
+        [(campaign_id, state)] = db.execute("SELECT id, state FROM campaigns").fetchall()
+    assert state == "running"  # as the killed runner left it
+    shown = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "show", campaign_id, "--out", out],
+                           capture_output=True, text=True)
+    assert shown.returncode == 0 and "state:     failed" in shown.stdout
     store = RunStore(out)
-    [campaign] = store.campaigns()
-    assert campaign.state == "running"
-    listing = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "list", "--out", out], capture_output=True, text=True)
-    assert listing.returncode == 0
-    campaign = store.campaign(campaign.id)
+    campaign = store.campaign(campaign_id)
     assert campaign.state == "failed" and "recovered" in campaign.message
     indexed = store.trials(campaign.id)
     recording = read_recording(campaign.mcap_path)

@@ -1,10 +1,14 @@
 
+import threading
+
 import jsonschema
 import pytest
 
 from rig.recording import CampaignRecorder, read_recording, repair_recording, stamp
 from rig.schemas import TOPICS
 from rig.store import RunStore, UnknownCampaign, new_campaign_id, validate_campaign_id
+
+DEAD_PID = 2**22 + 12345
 
 
 def result(trial, status="ok"):
@@ -86,3 +90,52 @@ def test_ids_are_validated(tmp_path):
             store.campaign(bad)
     with pytest.raises(UnknownCampaign):
         store.campaign("20261213T120000Z-a-abcdef")
+
+
+def killed_campaign(root):
+    """A campaign whose runner was killed (-9) after two flushed trials, only one of them indexed."""
+    store = RunStore(root)
+    campaign_id = new_campaign_id("killed")
+    row = store.create_campaign(campaign_id, "killed", "sim", {"name": "killed"}, 3)
+    store.set_state(campaign_id, "running")
+    recorder = CampaignRecorder(row.mcap_path)
+    for trial in range(2):
+        recorder.write("/trial/result", result(trial), trial)
+        recorder.flush()
+    store.record_trial(campaign_id, result(0))
+    with store._db() as db:
+        db.execute("UPDATE campaigns SET pid = ? WHERE id = ?", (DEAD_PID, campaign_id))
+    return campaign_id
+
+
+@pytest.mark.parametrize("read", [
+    lambda store, cid: store.campaign(cid).state,
+    lambda store, cid: store.campaigns()[0].state,
+    lambda store, cid: len(store.trials(cid)),
+])
+def test_every_read_reconciles_a_dead_runner_first(tmp_path, read):
+    campaign_id = killed_campaign(tmp_path)
+    store = RunStore(tmp_path, create=False)
+    assert read(store, campaign_id) in ("failed", 2)
+    assert store.campaign(campaign_id).state == "failed" and [t["trial"] for t in store.trials(campaign_id)] == [0, 1]
+
+
+def test_concurrent_readers_recover_a_dead_campaign_once(tmp_path):
+    campaign_id = killed_campaign(tmp_path)
+    seen, errors = [], []
+
+    def reader():
+        try:
+            seen.append(RunStore(tmp_path, create=False).campaign(campaign_id).message)
+        except Exception as error:  # noqa: BLE001 - any failure of a reader fails the test
+            errors.append(error)
+
+    threads = [threading.Thread(target=reader) for _ in range(6)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(30)
+    assert errors == [] and len(seen) == 6
+    assert all("2 completed trial(s) recovered" in message for message in seen)
+    folder = tmp_path / campaign_id
+    assert sorted(p.name for p in folder.iterdir()) == ["campaign.mcap", "campaign.mcap.truncated"]
