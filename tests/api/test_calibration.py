@@ -111,3 +111,13 @@ def test_an_unreadable_calibration_file_is_reported_without_its_server_path(serv
         fit = client.post("/calibration/friction", files={"file": ("tilt.csv", content, "text/csv")})
         assert fit.status_code == 422 and "not JSON" in fit.text and str(server.data_dir) not in fit.text
     assert _uploads(server.data_dir) == []
+
+
+@pytest.mark.parametrize("option,value", [("magnet_position_mm", "nan"), ("amplifier_drop_V", "inf"), ("turns", "0")])
+def test_non_finite_and_impossible_fit_options_are_refused_naming_the_field(server, tmp_path, option, value):
+    content, _ = _csv("coil", tmp_path)
+    with server.client() as client:
+        reply = client.post("/calibration/coil", params={option: value}, files={"file": ("balance.csv", content, "text/csv")})
+    assert reply.status_code == 422, reply.text
+    assert reply.json()["errors"][0]["field"] == option
+    assert _uploads(server.data_dir) == []
