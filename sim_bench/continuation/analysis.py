@@ -44,7 +44,9 @@ def excitation_vector(excitation: Excitation) -> np.ndarray:
 
 def orbit_from_steady_state(shooting: ShootingMap, lam: np.ndarray, x0=None) -> MapEvaluation:
     """The attractor reached from x0 (rest when None) as a converged fixed point of P^n."""
-    exc = Excitation(period=float(lam[0]), duty=float(lam[1]), force=float(lam[2]))
+    exc = Excitation(
+        period=float(lam[0]), duty=float(lam[1]), force=float(lam[2]), time_constant=shooting.time_constant
+    )
     ss = steady_state(shooting.params, exc, x0)
     x = ss.state
     z = np.array([x[0] - x[2], x[1] - x[3], x[3]])
@@ -153,7 +155,7 @@ def continue_orbits(
     """Bifurcation analysis of the capsule's periodic orbits in ``parameter`` over ``bounds`` [SI].
 
     ``excitation`` gives the two fixed parameters (its value of the continued one
-    is ignored).  Branches: the attractor from rest at the lower bound, every
+    is ignored) and the coil time constant (0: the rectangle).  Branches: the attractor from rest at the lower bound, every
     period-2n branch born at a period doubling (n up to ``max_multiplicity``), and
     the attractor from rest at the upper bound when it lies on none of them.  An
     end without a periodic attractor (e.g. D P_d above the friction threshold,
@@ -163,7 +165,7 @@ def continue_orbits(
     lo, hi = bounds
     if not lo < hi:
         raise ValueError(f"empty parameter range {bounds}")
-    shooting = ShootingMap(params)
+    shooting = ShootingMap(params, excitation.time_constant)
     fixed = excitation_vector(excitation)
     index = PARAMETERS.index(parameter)
     result = ContinuationResult(parameter, (lo, hi), fixed)

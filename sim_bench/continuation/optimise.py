@@ -65,15 +65,17 @@ def optimise(
     max_force: float | None = None,
     velocity: float | None = None,
     bounds=DEFAULT_BOUNDS,
+    time_constant: float = 0.0,
 ) -> OperatingPoint:
-    """Best stable operating point at amplitude ``force`` [N] in the (T, D) box ``bounds``.
+    """Best stable operating point at amplitude ``force`` [N] in the (T, D) box ``bounds``,
+    under the coil time constant ``time_constant`` [s] (0: the rectangle).
 
     With ``max_force`` [N]: the greatest V_avg with A_f <= max_force.  With
     ``velocity`` [m/s]: the least A_f with V_avg = velocity.  Exactly one is given.
     """
     if (max_force is None) == (velocity is None):
         raise ValueError("give exactly one of max_force and velocity")
-    shooting = ShootingMap(params)
+    shooting = ShootingMap(params, time_constant)
     (tlo, thi), (dlo, dhi) = bounds
     grid = attractor_grid(shooting, bounds, force)
     if max_force is not None:

@@ -5,7 +5,10 @@ state z = (Xr, Vr, Vc) at forcing phase 0 and parameters (T, D, P_d) [s, -, N],
 with the exact monodromy matrix, the derivatives with respect to (T, D, P_d),
 the capsule displacement over the n periods and its gradient, the orbit's
 extremes and its mode sequence.  ``correct`` is Newton's method on the shooting
-residual P^n(z) - z at fixed parameters.
+residual P^n(z) - z at fixed parameters.  ``ShootingMap(params, time_constant)``
+with the coil's L/R > 0 [s] is the map under the RL excitation (every period
+starting from the periodic current); the time constant is not a continuation
+parameter.
 """
 
 from __future__ import annotations
@@ -16,7 +19,17 @@ import numpy as np
 
 from sim_bench.continuation import variational as var
 from sim_bench.model.events import next_zero
-from sim_bench.model.modes import P_VSCALE, P_XSCALE, homogeneous, mode_coefficients, mode_name, pack
+from sim_bench.model.events import extremes_rl
+from sim_bench.model.modes import (
+    P_TAU,
+    P_VSCALE,
+    P_XSCALE,
+    homogeneous,
+    mode_coefficients,
+    mode_name,
+    pack,
+    rl_coefficients,
+)
 from sim_bench.model.stepper import (
     EVENT_COLUMNS,
     OK,
@@ -114,10 +127,12 @@ class MapEvaluation:
 
 
 class ShootingMap:
-    """The n-period stroboscopic map of the capsule model for one set of ModelParams."""
+    """The n-period stroboscopic map of the capsule model for one set of ModelParams and
+    coil time constant [s] (0: the rectangle)."""
 
-    def __init__(self, params: ModelParams):
+    def __init__(self, params: ModelParams, time_constant: float = 0.0):
         self.params = params
+        self.time_constant = float(time_constant)
         self._segments = np.zeros((512, SEGMENT_COLUMNS))
         self._events = np.zeros((512, EVENT_COLUMNS))
         self._packed: dict[float, np.ndarray] = {}
@@ -128,7 +143,7 @@ class ShootingMap:
         if p is None:
             if len(self._packed) > 64:
                 self._packed.clear()
-            p = self._packed[force] = pack(self.params, force)
+            p = self._packed[force] = pack(self.params, force, self.time_constant)
         return p
 
     def scales(self, force: float) -> np.ndarray:
@@ -223,7 +238,8 @@ def segment_table(ev: MapEvaluation, shooting: ShootingMap) -> list[tuple[int, f
             continue
         contact, slip, forcing = int(seg[k, 5]), int(seg[k, 6]), int(seg[k, 7])
         fe = float(ev.parameters[2]) if forcing == 1 else 0.0
-        lo, hi = _xr_range(p, contact, slip, fe, seg[k, 1], seg[k, 2], dt)
+        amp = seg[k, 8] - fe if p[P_TAU] > 0.0 else 0.0
+        lo, hi = _xr_range(p, contact, slip, fe, seg[k, 1], seg[k, 2], dt, amp)
         code = 6 * contact + 2 * slip + forcing
         if rows and rows[-1][0] == code:
             rows[-1][1] += dt
@@ -234,9 +250,13 @@ def segment_table(ev: MapEvaluation, shooting: ShootingMap) -> list[tuple[int, f
     return [tuple(r) for r in rows]
 
 
-def _xr_range(p, contact, slip, fe, xr0, vr0, dt) -> tuple[float, float]:
-    """Extremes of Xr over one segment of the closed-form solution."""
+def _xr_range(p, contact, slip, fe, xr0, vr0, dt, amp: float = 0.0) -> tuple[float, float]:
+    """Extremes of Xr over one segment of the closed-form solution (RL amplitude ``amp`` [N])."""
     _, _, xeq, alpha, w0sq, _ = mode_coefficients(p, contact, slip, fe)
+    if amp != 0.0:
+        lam, b0, b1, delta = rl_coefficients(p, alpha, w0sq, amp)
+        lo, hi = extremes_rl(xeq, xr0 - xeq - b0, vr0 + lam * b0 - b1, b0, b1, lam, delta, dt, alpha, w0sq, xr0, xr0)
+        return float(lo), float(hi)
     z0, dz0 = xr0 - xeq, vr0
     ddz0 = -2.0 * alpha * dz0 - w0sq * z0
     values = [xr0, xeq + homogeneous(z0, dz0, dt, alpha, w0sq)[0]]

@@ -37,8 +37,9 @@ from sim_bench.model.modes import (
     STICK,
     capsule_acceleration,
     interaction_force,
+    P_TAU,
     mode_coefficients,
-    propagate,
+    propagate_drive,
     relative_acceleration,
 )
 
@@ -360,15 +361,19 @@ def tangency_gaps(shooting, ev: MapEvaluation) -> list[float]:
             continue
         contact, slip, forcing = int(seg[k, 5]), int(seg[k, 6]), int(seg[k, 7])
         fe = float(ev.parameters[2]) if forcing == 1 else 0.0
+        amp = seg[k, 8] - fe if p[P_TAU] > 0.0 else 0.0
         u0 = seg[k, 1:5].copy()
 
         def state(t):
             u = np.empty(4)
-            propagate(p, contact, slip, fe, u0, t, u)
+            propagate_drive(p, contact, slip, fe, amp, u0, t, u)
             return u
 
+        def fe_at(t):
+            return fe + amp * np.exp(-t / p[P_TAU]) if amp != 0.0 else fe
+
         if slip == STICK:
-            rate = lambda t: _fmc_rate(p, contact, slip, fe, state(t))  # noqa: E731
+            rate = lambda t: _fmc_rate(p, contact, slip, fe_at(t), state(t))  # noqa: E731
             value = lambda t: pf - abs(interaction_force(p, contact, state(t)[0], state(t)[1]))  # noqa: E731
         else:
             rate = lambda t: capsule_acceleration(p, contact, slip, state(t)[0], state(t)[1])  # noqa: E731
