@@ -69,6 +69,14 @@ def excitation_values(args, ranges: tuple[str, ...]) -> dict[str, np.ndarray]:
     return values
 
 
+def time_constant(args) -> float:
+    """The coil time constant L/R [s] from ``--time-constant-ms`` (0: the rectangle)."""
+    value = parse_number(args.time_constant_ms, "--time-constant-ms")
+    if value < 0:
+        raise ArgumentError(f"--time-constant-ms: {value:g} must be >= 0 ms")
+    return value * 1e-3
+
+
 def load_params(path: str | None):
     """ModelParams from ``--params`` (Table 2 when None)."""
     from pydantic import ValidationError
@@ -132,9 +140,12 @@ def run_point(args, parser) -> int:
     from sim_bench.params import Excitation
 
     values = excitation_values(args, ranges=())
+    tau = time_constant(args)
     params = load_params(args.params)
     period_ms, duty, force_mN = (float(values[k][0]) for k in ("period_ms", "duty", "force_mN"))
-    state = steady_state(params, Excitation(period=period_ms * 1e-3, duty=duty, force=force_mN * 1e-3))
+    state = steady_state(
+        params, Excitation(period=period_ms * 1e-3, duty=duty, force=force_mN * 1e-3, time_constant=tau)
+    )
     record = point_record(state, period_ms, duty, force_mN)
     if args.json:
         print(json.dumps(record))
@@ -252,6 +263,7 @@ def run_sweep(args, parser) -> int:
             "--period-ms/--duty/--force-mN: exactly one must be a start:stop:step range, "
             f"got {len(ranged)}"
         )
+    tau = time_constant(args)
     branches = tuple(b.strip() for b in args.branches.split(",") if b.strip())
     bad = [b for b in branches if b not in ("rest", "forward", "backward")]
     if bad or not branches:
@@ -265,7 +277,7 @@ def run_sweep(args, parser) -> int:
     kwargs = {name: (v if name == swept else float(v[0])) for name, v in si.items()}
     n_points = values[key].size
     with _progress_bar(n_points * len(branches), args) as bar:
-        result = sweep(params, branches=branches, progress=bar.update, **kwargs)
+        result = sweep(params, branches=branches, progress=bar.update, time_constant=tau, **kwargs)
     if args.out:
         _write_csv(args.out, SWEEP_COLUMNS, sweep_rows(result))
     if args.plot:
@@ -342,6 +354,7 @@ def run_map(args, parser) -> int:
 
     values = excitation_values(args, ranges=MAP_RANGES)
     periods, duties, force = values["period_ms"], values["duty"], values["force_mN"]
+    tau = time_constant(args)
     workers = None
     if args.workers is not None:
         if not args.workers.isdigit() or int(args.workers) < 1:
@@ -354,7 +367,7 @@ def run_map(args, parser) -> int:
     try:
         with _progress_bar(periods.size * duties.size, args) as bar:
             result = model_map(
-                params, periods * 1e-3, duties, float(force[0]) * 1e-3,
+                params, periods * 1e-3, duties, float(force[0]) * 1e-3, time_constant=tau,
                 executor=executor, workers=workers, progress=bar.update,
             )
     finally:
@@ -387,8 +400,8 @@ def _guarded(handler):
 def excitation_arguments(
     p: argparse.ArgumentParser, ranged: tuple[str, ...] = (), range_form: str = "start:stop:step"
 ) -> None:
-    """Add --period-ms, --duty, --force-mN and --params to ``p``; the help of the options
-    whose attribute is in ``ranged`` says they also take a ``range_form`` range."""
+    """Add --period-ms, --duty, --force-mN, --time-constant-ms and --params to ``p``; the help
+    of the options whose attribute is in ``ranged`` says they also take a ``range_form`` range."""
 
     def what(attr: str) -> str:
         return f"value or {range_form}" if attr in ranged else "value"
@@ -396,6 +409,11 @@ def excitation_arguments(
     p.add_argument("--period-ms", required=True, metavar="T", help=f"excitation period [ms] ({what('period_ms')})")
     p.add_argument("--duty", required=True, metavar="D", help=f"duty cycle in (0, 1) ({what('duty')})")
     p.add_argument("--force-mN", required=True, metavar="P", help=f"force amplitude P_d [mN] ({what('force_mN')})")
+    p.add_argument(
+        "--time-constant-ms", default="0", metavar="TAU",
+        help="coil time constant L/R [ms]: the force follows the RL current and --force-mN is its settled value "
+        "(default 0: the paper's rectangle)",
+    )
     p.add_argument("--params", metavar="FILE", help="model parameter or calibration file (JSON); Table 2 otherwise")
 
 

@@ -17,6 +17,7 @@ from rig.cli.model import (
     USER_UNITS,
     load_params,
     parse_number,
+    time_constant,
 )
 
 EDGE = {name: (edge_name, factor) for name, (edge_name, factor, _) in USER_UNITS.items()}
@@ -58,7 +59,8 @@ def _excitation(args):
             f"--period-ms/--duty/--force-mN: exactly one must be a start:stop range, got {len(free)}"
         )
     name, bounds = free[0]
-    return name, bounds, Excitation(period=values["period"], duty=values["duty"], force=values["force"])
+    tau = time_constant(args)
+    return name, bounds, Excitation(period=values["period"], duty=values["duty"], force=values["force"], time_constant=tau)
 
 
 def _edge_values(ev) -> dict:

@@ -148,3 +148,20 @@ def test_sweep_and_map_take_the_time_constant():
         m = model_map(params, periods, [0.8], 6.8e-3, time_constant=TAU, executor=pool)
     assert m.time_constant == TAU
     np.testing.assert_array_equal(m.table.velocity[0], r.branches["rest"].velocity)
+
+
+def test_cli_time_constant_option(capsys):
+    import json
+
+    from rig.cli import main
+
+    args = ["model", "point", "--period-ms", "26.839", "--duty", "0.8", "--force-mN", "6.8", "--json"]
+    assert main(args) == 0
+    rect = json.loads(capsys.readouterr().out)
+    assert main(args + ["--time-constant-ms", f"{TAU * 1e3!r}"]) == 0
+    rl = json.loads(capsys.readouterr().out)
+    s = steady_state(ModelParams(), Excitation(period=26.839e-3, duty=0.8, force=6.8e-3, time_constant=TAU))
+    assert rl["velocity_mm_s"] == pytest.approx(s.velocity * 1e3, rel=1e-12)
+    assert rl["max_force_mN"] != pytest.approx(rect["max_force_mN"], rel=1e-3)
+    assert main(args + ["--time-constant-ms", "-1"]) == 2
+    assert "--time-constant-ms" in capsys.readouterr().err
