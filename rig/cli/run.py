@@ -84,8 +84,9 @@ def _terminate(signum, frame) -> None:
     raise SystemExit(128 + signum)
 
 
-def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None) -> int:
-    """Load, check, connect, run, report; returns the exit code."""
+def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None, check_only: bool = False) -> int:
+    """Load, check, connect, run, report; returns the exit code. With ``check_only`` the
+    plan is validated and checked against the rig's limits, and nothing is connected."""
     from rig.assemble import coil_calibration
 
     try:
@@ -93,13 +94,19 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
         config = load_rig_config(config_path)
         if rig_kind == "bench":
             config.require_bench()
-        check_plan(expand(plan), coil_calibration(config), config.limits)
+        trials = expand(plan)
+        check_plan(trials, coil_calibration(config), config.limits)
     except PlanRefused as refused:
         print(f"capsule-rig: error: {refused}", file=sys.stderr)
         print("nothing was started.", file=sys.stderr)
         return 2
     except (PlanError, ConfigError) as error:
         return _error(str(error))
+    if check_only:
+        excitation = sum(t.duration for t in trials)
+        print(f"plan {plan.name!r}: {len(trials)} trial(s), {excitation:.1f} s of excitation, "
+              f"{sum(t.rest for t in trials[:-1]):.1f} s of rest; within the {rig_kind} rig's limits; nothing was started")
+        return 0
     from rig.campaign import open_session
 
     data_dir = Path(out) if out else default_data_dir()
@@ -141,7 +148,7 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
 
 
 def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    return run_campaign(args.plan, args.rig, args.config, args.out)
+    return run_campaign(args.plan, args.rig, args.config, args.out, args.check)
 
 
 def _demo(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
@@ -217,6 +224,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     run.add_argument("--rig", choices=("sim", "bench"), required=True, help="the digital twin or the bench")
     run.add_argument("--config", help="rig configuration file (TOML); required for --rig bench")
     run.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
+    run.add_argument("--check", action="store_true",
+                     help="validate the plan and check it against the rig's limits, then stop: nothing is connected or started")
     run.set_defaults(handler=_run)
 
     demo = commands.add_parser("demo", help="run the Fig. 15a period sweep on the digital twin",
