@@ -65,7 +65,12 @@ class Predictor(Protocol):
     def warm_up(self) -> None:
         """Make the first prediction as fast as the later ones (compile what it needs)."""
 
-    def predict(self, period: float, duty: float, force: float) -> Prediction: ...
+    def predict(self, period: float, duty: float, force: float, time_constant: float = 0.0) -> Prediction:
+        """The steady state at period [s], duty [-], force [N] and coil time constant [s]."""
 
-    def displacement(self, period: float, duty: float, force: float, t_end: float, sample_rate: float) -> tuple[np.ndarray, np.ndarray]:
+    def as_measured(self, period: float, duty: float, force: float, time_constant: float, window: tuple[float, float]) -> float:
+        """V_avg [m/s] over ``window`` [s] of a run from rest."""
+
+    def displacement(self, period: float, duty: float, force: float, t_end: float, sample_rate: float,
+                     time_constant: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Model capsule displacement X_c [m] against time [s] from rest."""

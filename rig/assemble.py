@@ -22,6 +22,9 @@ from rig.rig import Rig
 from sim_bench.coil import CoilDrive
 
 TRUTH_INTERVAL_S = 2e-3
+CALIBRATED_AS = {"resistance_ohm": "coil_resistance", "inductance_H": "coil_inductance", "axial_offset_mm": "coil_axial_offset",
+                 "magnet_moment_A_m2": "coil_moment", "position_mm": "coil_magnet_position"}
+"""``[coil]`` settings of the rig configuration and the calibration-file values they replace."""
 
 
 def coil_calibration(config: RigConfig) -> CoilCalibration:
@@ -44,7 +47,11 @@ def coil_calibration(config: RigConfig) -> CoilCalibration:
     position = settings.position_mm * 1e-3
     if calibration is not None and "position_mm" not in given:
         position = calibration.magnet_position(position)
-    return CoilCalibration(drive, position, settings.force_min_mN * 1e-3, settings.force_max_mN * 1e-3)
+    overridden = {CALIBRATED_AS[name] for name in given if name in CALIBRATED_AS}
+    stated = {} if calibration is None else {
+        name: entry.uncertainty for name, entry in calibration.values.items()
+        if name.startswith("coil_") and entry.uncertainty is not None and name not in overridden}
+    return CoilCalibration(drive, position, settings.force_min_mN * 1e-3, settings.force_max_mN * 1e-3, stated)
 
 
 def calibration_record(config: RigConfig, coil: CoilCalibration) -> dict:
@@ -141,6 +148,13 @@ def build_twin(config: RigConfig) -> Rig:
         step = max(1, int(round(TRUTH_INTERVAL_S / world_config.record_dt)))
         return rows[::step]
 
+    def truth_values() -> dict:
+        values = world.trial_values()
+        volts = next((s.voltage_set_V for s in reversed(supply_device.history()) if s.output_on), 0.0)
+        coil_volts = max(volts - coil.drive.amplifier_drop, 0.0)
+        values["delivered_force_mN"] = values["pull_per_amp_mN_A"] * coil_volts / coil.coil_resistance
+        return values
+
     return Rig(
         kind="sim", pwm=pwm, supply=supply, camera=camera, coil=coil, limits=config.limits, model_params=params,
         description={
@@ -155,6 +169,7 @@ def build_twin(config: RigConfig) -> Rig:
         warm_ups=[("the twin world's integrator", world.warm_up)],
         before_trial=lambda: world.reset(time.monotonic()),
         truth=truth,
+        truth_values=truth_values,
         closers=[supply_device.close, board.close],
         twin={"board": board, "supply": supply_device, "world": world},
     )

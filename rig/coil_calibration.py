@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from calibration import CalibrationError, quantities
 from calibration.coil import FORCE, check_drive, supply_voltage
@@ -14,7 +14,9 @@ class CoilCalibration:
     """The calibrated coil as the safety check and the runner use it.
 
     ``position`` is the magnet's distance from the coil mid-plane at the start mark [m];
-    ``force_min``, ``force_max`` the range the calibration covers [N]. The voltage is
+    ``force_min``, ``force_max`` the range the calibration covers [N]; ``uncertainties``
+    the standard uncertainties [SI] the calibration file states for the coil's values, by
+    name (``coil_moment``, ``coil_resistance``, ``coil_magnet_position``, ...). The voltage is
     the one whose force averaged over the on-phase (RL rise, periodic steady state)
     equals the wanted P_d, so the impulse per period matches the model's rectangle.
     """
@@ -23,6 +25,7 @@ class CoilCalibration:
     position: float
     force_min: float
     force_max: float
+    uncertainties: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         check_drive(self.drive)

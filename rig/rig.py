@@ -127,7 +127,8 @@ class Rig:
     compiles its world's integrator); ``before_trial`` runs just before the supply
     output goes on (the twin puts the capsule back on its start mark);
     ``truth(t0, t1)`` gives the twin's true trajectory rows (t [s], X_c [m], X_r [m],
-    force [N]); ``twin`` holds the simulated devices and world by name (empty on the
+    force [N]); ``truth_values()`` the physical values the twin used in the trial just run
+    (edge units, named with them); ``twin`` holds the simulated devices and world by name (empty on the
     bench).
     """
 
@@ -142,6 +143,7 @@ class Rig:
     warm_ups: list[tuple[str, Callable[[], None]]] = field(default_factory=list)
     before_trial: Callable[[], None] | None = None
     truth: Callable[[float, float], np.ndarray] | None = None
+    truth_values: Callable[[], dict] | None = None
     closers: list[Callable[[], None]] = field(default_factory=list)
     twin: dict = field(default_factory=dict)
 

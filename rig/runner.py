@@ -34,6 +34,7 @@ from typing import Callable
 import cv2
 
 from rig.analysis import Predictor, TrackedTrial, Tracker
+from rig.delivered import delivered_force
 from rig.events import EventBus
 from rig.plan import Plan, TrialSpec, expand
 from rig.recording import CampaignRecorder
@@ -117,6 +118,7 @@ class CampaignEngine:
         self._wall_offset = time.time() - time.monotonic()
         self._pwm_events: list = []
         self._recorder: CampaignRecorder | None = None
+        self._on_volts: list[float] = []
         self._warm_lock = threading.Lock()
         self._warm = False
         rig.pwm.add_listener(self._on_pwm)
@@ -441,8 +443,9 @@ class CampaignEngine:
         result = {
             **{k: spec[k] for k in ("trial", "setting", "repeat", "period_ms", "duty", "force_mN")},
             "actual_period_ms": None, "actual_duty": None, "voltage_V": drive.voltage,
-            "velocity_mm_s": None, "velocity_uncertainty_mm_s": None, "model_velocity_mm_s": None,
-            "model_max_force_mN": None, "model_impacting": None, "frames": 0, "frames_lost": 0,
+            "velocity_mm_s": None, "velocity_uncertainty_mm_s": None, "delivered_force_mN": None,
+            "delivered_force_uncertainty_mN": None, "coil_time_constant_ms": None, "model_velocity_mm_s": None,
+            "model_steady_state_mm_s": None, "model_max_force_mN": None, "model_impacting": None, "frames": 0, "frames_lost": 0,
             "window_s": [trial.settle, trial.duration], "status": "ok", "message": "", "started_s": self._now(),
         }
         fatal = False
@@ -503,6 +506,7 @@ class CampaignEngine:
         self._check_emergency()
         if rig.before_trial is not None:
             rig.before_trial()
+        self._on_volts = []
         self._energise(lambda: retried(rig.supply.output_on))
         self._readback(recorder, trial, drive.voltage, check_voltage=True)
         with self._lock:
@@ -568,6 +572,8 @@ class CampaignEngine:
                    "set_voltage_V": set_voltage}
         recorder.write("/supply/readback", message)
         self._publish("supply_readback", **message)
+        if on:
+            self._on_volts.append(volts)
         self._check_emergency()
         if not on or (check_voltage and abs(volts - set_voltage) > READBACK_TOLERANCE_V + 0.02 * set_voltage):
             raise TrialFailed(f"supply readback {volts:.3f} V, output {'on' if on else 'off'}; set {set_voltage:.3f} V, output on")
@@ -598,17 +604,26 @@ class CampaignEngine:
                 "x_px": _finite(tracked.x_px[last]), "y_px": _finite(tracked.y_px[last])}
             self._publish("tracked_position", trial=trial.index, t_s=float(tracked.t[last]),
                           x_mm=_finite(tracked.x[last] * 1e3), **pixels)
+        if self.rig.truth_values is not None:
+            recorder.write("/twin/trial", {"trial": trial.index, **self.rig.truth_values()})
         if self.rig.truth is not None:
             truth = self.rig.truth(tracked.t0_host, tracked.t0_host + trial.duration)
             for t, x, xr, f in truth:
                 recorder.write("/twin/truth", {"trial": trial.index, "t_s": float(t - tracked.t0_host), "x_mm": float(x * 1e3),
                                                "xr_mm": float(xr * 1e3), "force_mN": float(f * 1e3)}, self._wall_ns(t))
         period, duty = result["actual_period_ms"] * 1e-3, result["actual_duty"]
-        prediction = self.predictor.predict(period, duty, trial.force)
+        delivered = delivered_force(self._on_volts, self.rig.coil)
+        force, tau = (trial.force, 0.0) if delivered is None else (delivered.force, delivered.time_constant)
+        if delivered is not None:
+            result.update(delivered.to_edge())
+        prediction = self.predictor.predict(period, duty, force, tau)
+        window = (float(tracked.window[0]), float(tracked.window[1]))
+        measured_like = self.predictor.as_measured(period, duty, force, tau, window) if window[1] > window[0] else math.nan
         result.update(
             velocity_mm_s=_finite(tracked.velocity * 1e3),
             velocity_uncertainty_mm_s=_finite(tracked.velocity_uncertainty * 1e3),
-            model_velocity_mm_s=_finite(prediction.velocity * 1e3),
+            model_velocity_mm_s=_finite(measured_like * 1e3),
+            model_steady_state_mm_s=_finite(prediction.velocity * 1e3),
             model_max_force_mN=_finite(prediction.max_force * 1e3),
             model_impacting=bool(prediction.impacting),
             frames=tracked.frames,

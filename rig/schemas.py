@@ -172,7 +172,11 @@ TRIAL_RESULT = _schema(
         "voltage_V": _OPT_NUM,
         "velocity_mm_s": _OPT_NUM,
         "velocity_uncertainty_mm_s": _OPT_NUM,
-        "model_velocity_mm_s": _OPT_NUM,
+        "delivered_force_mN": {**_OPT_NUM, "description": "force of the settled coil current, from the supply readback and the coil calibration"},
+        "delivered_force_uncertainty_mN": {**_OPT_NUM, "description": "its standard uncertainty"},
+        "coil_time_constant_ms": {**_OPT_NUM, "description": "L/R of the coil, the rise and fall of the delivered force"},
+        "model_velocity_mm_s": {**_OPT_NUM, "description": "the model over the trial's window from rest, with the delivered excitation"},
+        "model_steady_state_mm_s": {**_OPT_NUM, "description": "the model's steady state with the delivered excitation"},
         "model_max_force_mN": _OPT_NUM,
         "model_impacting": {"type": ["boolean", "null"]},
         "frames": _INT,
@@ -201,6 +205,21 @@ TWIN_TRUTH = _schema(
     },
 )
 
+TWIN_TRIAL = _schema(
+    "capsule_rig.TwinTrial",
+    {
+        "trial": _INT,
+        "m_magnet_g": _NUM, "m_capsule_g": _NUM, "k_N_m": _NUM, "c_N_s_m": _NUM, "k1_N_m": _NUM, "k2_N_m": _NUM,
+        "gap1_mm": _NUM, "gap2_mm": _NUM,
+        "static_friction_mN": {**_NUM, "description": "break-away friction of this trial, its scatter included"},
+        "friction_factor": {**_NUM, "description": "this trial's friction relative to the nominal"},
+        "friction": {"type": "string"}, "falloff": {"type": "string"}, "coil_dynamics": {"type": "boolean"},
+        "pull_per_amp_mN_A": {**_NUM, "description": "coil pull per ampere at the start mark"},
+        "coil_time_constant_ms": _NUM,
+        "delivered_force_mN": {**_NUM, "description": "force of the settled coil current the world applied"},
+    },
+)
+
 TOPICS: dict[str, dict] = {
     "/rig/config": RIG_CONFIG,
     "/trial/spec": TRIAL_SPEC,
@@ -212,6 +231,7 @@ TOPICS: dict[str, dict] = {
     "/trial/result": TRIAL_RESULT,
     "/log": FOXGLOVE_LOG,
     "/twin/truth": TWIN_TRUTH,
+    "/twin/trial": TWIN_TRIAL,
 }
 
-REQUIRED_TOPICS = tuple(t for t in TOPICS if t != "/twin/truth")
+REQUIRED_TOPICS = tuple(t for t in TOPICS if not t.startswith("/twin/"))

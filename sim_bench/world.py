@@ -318,6 +318,22 @@ class World:
             self._friction[1] *= factor
             self._friction[3] *= factor
 
+    def trial_values(self) -> dict:
+        """The physical values the world runs the current trial with, in edge units (named
+        with them): the scattered parameters, the static friction with this trial's factor,
+        the friction law and falloff, the coil's pull per ampere at the start mark and L/R."""
+        cfg, phys = self.config, self.physical
+        with self._lock:
+            static = float(self._phys[8])
+            factor = float(self.friction_factor)
+        return {
+            "m_magnet_g": phys.m_magnet * 1e3, "m_capsule_g": phys.m_capsule * 1e3, "k_N_m": phys.k, "c_N_s_m": phys.c,
+            "k1_N_m": phys.k1, "k2_N_m": phys.k2, "gap1_mm": phys.gap1 * 1e3, "gap2_mm": phys.gap2 * 1e3,
+            "static_friction_mN": static * 1e3, "friction_factor": factor, "friction": cfg.friction, "falloff": cfg.falloff,
+            "coil_dynamics": cfg.coil_dynamics, "pull_per_amp_mN_A": float(self._table_f[np.searchsorted(self._table_z, 0.0)]) * 1e3,
+            "coil_time_constant_ms": (self._inductance / self.coil.coil_resistance) * 1e3 if cfg.coil_dynamics else 0.0,
+        }
+
     @property
     def time(self) -> float:
         """The world's current time [s, rig clock]."""
