@@ -42,7 +42,10 @@ RESULT_COLUMNS = (
     "trial", "setting", "repeat", "period_ms", "duty", "force_mN", "actual_period_ms", "actual_duty",
     "voltage_V", "velocity_mm_s", "velocity_uncertainty_mm_s", "model_velocity_mm_s", "model_max_force_mN",
     "model_impacting", "frames", "frames_lost", "window_start_s", "window_end_s", "status", "message",
+    "delivered_force_mN", "delivered_force_uncertainty_mN", "coil_time_constant_ms", "model_steady_state_mm_s",
 )
+ADDED_COLUMNS = ("delivered_force_mN", "delivered_force_uncertainty_mN", "coil_time_constant_ms", "model_steady_state_mm_s")
+"""Columns of ``trials`` that indexes written before them lack; added (REAL, NULL) on open."""
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS campaigns (
@@ -81,6 +84,10 @@ CREATE TABLE IF NOT EXISTS trials (
     window_end_s REAL,
     status TEXT NOT NULL,
     message TEXT NOT NULL DEFAULT '',
+    delivered_force_mN REAL,
+    delivered_force_uncertainty_mN REAL,
+    coil_time_constant_ms REAL,
+    model_steady_state_mm_s REAL,
     PRIMARY KEY (campaign_id, trial)
 );
 """
@@ -174,6 +181,10 @@ class RunStore:
         self.root.mkdir(parents=True, exist_ok=True)
         with self._db() as db:
             db.executescript(_SCHEMA)
+            present = {row[1] for row in db.execute("PRAGMA table_info(trials)")}
+            for name in ADDED_COLUMNS:
+                if name not in present:
+                    db.execute(f"ALTER TABLE trials ADD COLUMN {name} REAL")
 
     def _connect(self) -> sqlite3.Connection:
         if self.create:
@@ -275,7 +286,8 @@ class RunStore:
             ).fetchall()
         out = []
         for r in rows:
-            item = {name: r[name] for name in RESULT_COLUMNS}
+            present = r.keys()
+            item = {name: r[name] if name in present else None for name in RESULT_COLUMNS}
             item["model_impacting"] = None if item["model_impacting"] is None else bool(item["model_impacting"])
             out.append(item)
         return out

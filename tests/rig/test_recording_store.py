@@ -139,3 +139,22 @@ def test_concurrent_readers_recover_a_dead_campaign_once(tmp_path):
     assert all("2 completed trial(s) recovered" in message for message in seen)
     folder = tmp_path / campaign_id
     assert sorted(p.name for p in folder.iterdir()) == ["campaign.mcap", "campaign.mcap.truncated"]
+
+
+def test_an_index_written_before_the_delivered_force_columns_opens_and_records_them(tmp_path):
+    import sqlite3
+
+    from rig.store import ADDED_COLUMNS, RunStore
+
+    folder = tmp_path / "old"
+    RunStore(folder)
+    with sqlite3.connect(folder / "index.sqlite") as db:
+        for name in ADDED_COLUMNS:
+            db.execute(f"ALTER TABLE trials DROP COLUMN {name}")
+    store = RunStore(folder)
+    row = store.create_campaign("20261216T120000Z-old-abcdef", "old", "sim", {}, 1)
+    store.record_trial(row.id, {"trial": 0, "setting": 0, "repeat": 0, "period_ms": 30.0, "duty": 0.8, "force_mN": 6.8,
+                                "status": "ok", "delivered_force_mN": 7.1, "model_steady_state_mm_s": 4.9})
+    [trial] = RunStore(folder, create=False).trials(row.id)
+    assert trial["delivered_force_mN"] == 7.1 and trial["model_steady_state_mm_s"] == 4.9
+    assert trial["coil_time_constant_ms"] is None
