@@ -149,6 +149,17 @@ def _records(path: Path) -> Iterator[object]:
             return
 
 
+def first_message(path: str | Path, topic: str) -> dict | None:
+    """The first message on ``topic`` (decoded), reading no further than it; None when absent."""
+    channels: set[int] = set()
+    for record in _records(Path(path)):
+        if isinstance(record, Channel) and record.topic == topic:
+            channels.add(record.id)
+        elif isinstance(record, Message) and record.channel_id in channels:
+            return json.loads(record.data)
+    return None
+
+
 def read_recording(path: str | Path) -> Recording:
     """Read every whole message of a campaign file, finished or truncated by a crash."""
     path = Path(path)

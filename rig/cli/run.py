@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import threading
@@ -217,6 +218,43 @@ def _runs_export(args: argparse.Namespace, store: RunStore) -> int:
     return 0
 
 
+def _agreement_table(agreement) -> str:
+    lines = [f"{'T [ms]':>8} {'D':>6} {'P_d':>6} {'deliv.':>6} {'n':>2} {'measured [mm/s]':>22} {'model [mm/s]':>12} "
+             f"{'95 % band':>17} {'steady':>7} {'z':>7}"]
+    for s in agreement.settings:
+        delivered = f"{s.delivered_force_mN:6.2f}" if s.delivered_force_mN is not None else "     –"
+        steady = f"{s.model_steady_state_mm_s:7.3f}" if s.model_steady_state_mm_s is not None else "      –"
+        z = f"{s.z:7.2f}" if s.z is not None else "      –"
+        measured = f"{s.measured_mean_mm_s:.3f} ± {s.measured_sem_mm_s:.3f} ({s.measured_uncertainty_from[0]})"
+        band = f"[{s.model_band95_mm_s[0]:.3f}, {s.model_band95_mm_s[1]:.3f}]"
+        lines.append(f"{s.period_ms:8.3f} {s.duty:6.3f} {s.force_mN:6.2f} {delivered} {s.n:>2} {measured:>22} {s.model_mm_s:12.3f} "
+                     f"{band:>17} {steady} {z}")
+    chi2 = "–" if agreement.chi2_per_dof is None else f"{agreement.chi2_per_dof:.3g}"
+    lines.append("")
+    lines.append(f"chi2/dof = {chi2} over {agreement.dof} setting(s); {'AGREES' if agreement.agree else 'DISAGREES'} "
+                 f"with the model ({agreement.criterion})")
+    lines.append(f"model band: {agreement.band}; measured ± standard uncertainty of the mean (r: repeats, t: tracker)")
+    return "\n".join(lines)
+
+
+@_reading
+def _runs_compare(args: argparse.Namespace, store: RunStore) -> int:
+    from calibration import CalibrationError
+    from rig.campaign_comparison import compare_campaign
+
+    try:
+        agreement = compare_campaign(store, args.id, args.calibration)
+    except (ValueError, UnknownCampaign, CalibrationError) as error:
+        return _error(str(error))
+    except OSError as error:
+        return _error(f"--calibration {args.calibration}: {error.strerror or error}")
+    if args.json:
+        print(json.dumps(agreement.to_json(), indent=2))
+    else:
+        print(_agreement_table(agreement))
+    return 0
+
+
 def register(commands: argparse._SubParsersAction) -> None:
     run = commands.add_parser("run", help="run a campaign plan on the bench or the twin",
                               description="Run a campaign plan (TOML or JSON) with a live progress line per trial.")
@@ -233,7 +271,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     demo.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
     demo.set_defaults(handler=_demo)
 
-    runs = commands.add_parser("runs", help="recorded campaigns: list, show, export",
+    runs = commands.add_parser("runs", help="recorded campaigns: list, show, export, compare",
                                description="Browse the run index of a data folder.")
     runs_commands = runs.add_subparsers(dest="runs_command", required=True, metavar="COMMAND")
     listing = runs_commands.add_parser("list", help="campaigns, newest first")
@@ -243,6 +281,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     export = runs_commands.add_parser("export", help="a campaign's trials as CSV")
     export.add_argument("id")
     export.add_argument("--csv", nargs="?", const="-", default="-", metavar="FILE", help="write to FILE (default stdout)")
-    for sub, handler in ((listing, _runs_list), (show, _runs_show), (export, _runs_export)):
+    compare = runs_commands.add_parser(
+        "compare", help="a campaign against the model, with uncertainties and a verdict",
+        description="Each setting's measured V_avg (mean, standard error, 95 %% interval) against the model predicted "
+                    "the way the trials were measured, with the model's Monte Carlo band over the calibration, z, "
+                    "chi2/dof and whether they agree.")
+    compare.add_argument("id")
+    compare.add_argument("--calibration", help="compare with this calibration file instead of the one recorded with the campaign")
+    compare.add_argument("--json", action="store_true", help="print one JSON object")
+    for sub, handler in ((listing, _runs_list), (show, _runs_show), (export, _runs_export), (compare, _runs_compare)):
         sub.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
         sub.set_defaults(handler=handler)
