@@ -8,8 +8,16 @@ readings around each row (the balance drifts). The analytic on-axis model of
 axially magnetised cylinder) is fitted with the magnet's moment and the axial offset
 (coil mid-plane to the position datum) free: robustly first, then by generalised least
 squares on the readings within 5 robust sigmas (readings that share a zero reading share
-its noise), whose covariance gives the uncertainties. The coil
+its noise), whose covariance gives the uncertainties, combined with the declared balance
+resolution and accuracy, ammeter accuracy and position-scale resolution (type B,
+:mod:`calibration.budget`); the moment, the offset and the pull per ampere at the magnet
+are correlated, and the correlation coefficients are stored. The coil
 resistance is fitted from a voltage column when one is logged, else taken as given.
+
+A balance reading is any finite mass within +-10 kg: a tared balance reads zero and
+negative masses (the magnet lifted), and only differences from the zero readings count.
+Model check: the signs of the residuals (whitened for the shared zeros), in the order the
+readings were taken, must not run in long stretches (:func:`calibration.adequacy.runs`).
 """
 
 from __future__ import annotations
@@ -21,7 +29,8 @@ import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import least_squares
 
-from calibration import quantities
+from calibration import adequacy, quantities
+from calibration.budget import Instruments, accuracy_u, combine, label, reading_term, resolution_u, systematic_term
 from calibration.errors import CalibrationError
 from calibration.quantities import Range
 from calibration.result import Estimate, FitResult, data_and_residual_axes, source_fields
@@ -47,6 +56,8 @@ FORCE = Range(0.0)
 """A wanted pull [N]: finite and >= 0."""
 VOLTAGE = Range(0.0)
 """A supply voltage [V]: finite and >= 0."""
+BALANCE_READING = Range(-10.0, 10.0)
+"""A balance reading [kg]: finite, within +-10 kg (a tared balance reads negative masses)."""
 
 
 def zero_corrected_lift(current: np.ndarray, mass: np.ndarray, g: float, where: str = "") -> tuple[np.ndarray, np.ndarray]:
@@ -111,31 +122,62 @@ def supply_voltage(drive: CoilDrive, force_N: float, position_m: float, **option
     return voltage
 
 
-def _force_per_amp(unit: CoilDrive, q: np.ndarray, covariance: np.ndarray, position: float) -> tuple[float, float]:
-    """Pull per ampere [N/A] at ``position`` for fitted (moment, offset) and its standard uncertainty."""
+def _force_per_amp(unit: CoilDrive, q: np.ndarray, position: float) -> tuple[float, np.ndarray]:
+    """Pull per ampere [N/A] at ``position`` for fitted (moment, offset) and its gradient in them."""
     value = float(q[0] * unit.force_per_amp(position + q[1]))
     step = 1e-7
     slope = float(q[0] * (unit.force_per_amp(position + q[1] + step) - unit.force_per_amp(position + q[1] - step))
                   / (2 * step))
-    gradient = np.array([value / q[0], slope])
-    return value, float(math.sqrt(gradient @ covariance @ gradient))
+    return value, np.array([value / q[0], slope])
+
+
+def _type_b(instruments: Instruments, covariance_a: np.ndarray, values: np.ndarray, residual_sd: float,
+            g: float, force_slope_rms: float) -> list:
+    """Budget terms of (moment, offset[, pull per ampere]) from the declared instruments.
+
+    A balance's resolution and a position scale's are per-reading errors; a balance's
+    accuracy scales every pull (moment and pull per ampere by the same fraction, the
+    offset not at all), an ammeter's scales every current (the same, opposite sign).
+    """
+    terms = []
+    scale = np.array([values[0], 0.0, *values[2:]])
+    if instruments.mass_resolution:
+        terms.append(reading_term(label("balance resolution", instruments.mass_resolution * 1e3, "g", "resolution"),
+                                  covariance_a, g * resolution_u(instruments.mass_resolution), residual_sd))
+    if instruments.position_resolution:
+        terms.append(reading_term(label("position resolution", instruments.position_resolution * 1e3, "mm",
+                                        "resolution"),
+                                  covariance_a, force_slope_rms * resolution_u(instruments.position_resolution),
+                                  residual_sd))
+    if instruments.mass_accuracy:
+        terms.append(systematic_term(label("balance accuracy", instruments.mass_accuracy * 100, "%", "accuracy"),
+                                     scale * accuracy_u(instruments.mass_accuracy)))
+    if instruments.current_accuracy:
+        terms.append(systematic_term(label("ammeter accuracy", instruments.current_accuracy * 100, "%", "accuracy"),
+                                     -scale * accuracy_u(instruments.current_accuracy)))
+    return terms
 
 
 def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geometry: SolenoidGeometry = SolenoidGeometry(),
              magnet_length: float = AxialMagnet().length, voltage: np.ndarray | None = None,
              resistance: float | None = None, inductance: float | None = None,
              magnet_position: float | None = None, amplifier_drop: float | None = None, g: float = ModelParams().g,
-             source: BenchTable | None = None) -> FitResult:
+             instruments: Instruments = Instruments(), source: BenchTable | None = None) -> FitResult:
     """Moment [A m^2] and axial offset [m] from positions [m], currents [A], balance readings [kg].
 
     ``voltage`` [V] per reading gives the measured coil resistance; else ``resistance``
     [ohm] as given, else the winding's estimate. ``inductance`` [H] defaults to Wheeler's
     formula. ``magnet_position`` [m] (same datum as ``position``) is where the magnet sits
     in the capsule on the bench, ``amplifier_drop`` [V] what the power amplifier loses
-    between supply and coil; both are stored for the rig.
+    between supply and coil; both are stored for the rig. ``instruments`` declares the
+    balance, ammeter and position scale's type-B figures.
     """
     where = f"{source.path}: " if source else ""
     p, i, m = (np.asarray(a, dtype=float) for a in (position, current, mass))
+    outside = np.flatnonzero(~((m >= BALANCE_READING.low) & (m <= BALANCE_READING.high)))
+    if outside.size:
+        raise CalibrationError(f"{where}balance reading {m[outside[0]] * 1e3:g} g (reading {outside[0] + 1}) is outside "
+                               f"the allowed range {BALANCE_READING.text('kg')}")
     lift, tare_weights = zero_corrected_lift(i, m, g, where)
     on = np.abs(i) >= ZERO_CURRENT
     if on.sum() < MIN_READINGS:
@@ -176,6 +218,7 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
         raise CalibrationError(f"{where}the moment and the axial offset cannot both be fitted from these readings") from exc
     moment, offset = (float(v) for v in fit.x)
     u_moment, u_offset = (float(math.sqrt(v)) for v in np.diag(covariance))
+    type_a_moment, type_a_offset = u_moment, u_offset
     if not (math.isfinite(u_moment) and math.isfinite(u_offset)):
         raise CalibrationError(f"{where}the coil-force fit did not converge (the covariance is singular)")
     if abs(moment) < 5.0 * u_moment:
@@ -189,10 +232,22 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
     f_fit = fit.x[0] * unit.force(p_on + fit.x[1], i_on)
     r2 = 1.0 - float(((f_on - f_fit)[inliers] ** 2).sum() / ((f_on[inliers] - f_on[inliers].mean()) ** 2).sum())
 
-    estimates = [
-        Estimate("coil_moment", moment, u_moment, "A m^2", dof),
-        Estimate("coil_axial_offset", offset, u_offset, "m", dof),
-    ]
+    joint = [Estimate("coil_moment", moment, u_moment, "A m^2", dof),
+             Estimate("coil_axial_offset", offset, u_offset, "m", dof)]
+    jacobian = np.eye(2)
+    if magnet_position is not None:
+        per_amp, gradient = _force_per_amp(unit, fit.x, magnet_position)
+        joint.append(Estimate("coil_force_per_amp", per_amp, float(math.sqrt(gradient @ covariance @ gradient)), "N/A",
+                              dof, method="coil model at the magnet position, moment-offset covariance propagated"))
+        jacobian = np.vstack([jacobian, gradient])
+    step = 1e-6
+    slope = fit.x[0] * (unit.force(p_on + fit.x[1] + step, i_on) - unit.force(p_on + fit.x[1] - step, i_on)) / (2 * step)
+    covariance_a = jacobian @ covariance @ jacobian.T
+    terms = _type_b(instruments, covariance_a, np.array([e.value for e in joint]), math.sqrt(s2), g,
+                    float(np.sqrt(np.mean(slope[inliers] ** 2))))
+    joint, correlations, budget = combine(joint, covariance_a, terms)
+    u_moment, u_offset = joint[0].uncertainty, joint[1].uncertainty
+    estimates = joint[:2]
     if voltage is not None:
         v_on = np.asarray(voltage, dtype=float)[on]
         r_fit = float(v_on @ i_on / (i_on @ i_on))
@@ -218,9 +273,7 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
     if magnet_position is not None:
         estimates.append(Estimate("coil_magnet_position", magnet_position, 0.0, "m",
                                   method="given (magnet position on the bench, balance datum)"))
-        per_amp, u_per_amp = _force_per_amp(unit, fit.x, covariance, magnet_position)
-        estimates.append(Estimate("coil_force_per_amp", per_amp, u_per_amp, "N/A", dof,
-                                  method="coil model at the magnet position, moment-offset covariance propagated"))
+        estimates.append(joint[2])
     if amplifier_drop is not None:
         estimates.append(Estimate("amplifier_drop", amplifier_drop, 0.0, "V",
                                   method="given (supply minus coil voltage at the drive current)"))
@@ -233,7 +286,10 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
         "balance_noise_sd_N": math.sqrt(s2),
         "r_squared": r2,
         "time_constant_s": drive.time_constant,
-        "correlation_moment_offset": float(covariance[0, 1] / (u_moment * u_offset)),
+        "correlation_moment_offset": correlations.get(("coil_moment", "coil_axial_offset"), 0.0),
+        "correlation_moment_offset_type_a": float(covariance[0, 1] / (type_a_moment * type_a_offset)),
+        "uncertainty_budget": budget,
+        **adequacy.details([adequacy.runs(fit.fun, "the coil-force model (readings in file order)")]),
     }
 
     def draw(figure) -> None:
@@ -263,6 +319,7 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
         details=details,
         **source_fields(source),
         draw=draw,
+        correlations=correlations,
     )
 
 
@@ -271,7 +328,8 @@ def coil_from_table(table: BenchTable, **options) -> FitResult:
     position = table.get("position", "m")
     current = table.require("current", "A", lambda i: i >= 0,
                             "is not a drive current (must be >= 0 A: the supply drives the coil in one polarity)")
-    mass = table.require("mass", "kg", lambda m: m > 0, "is not a balance reading (must be > 0 g)")
+    mass = table.require("mass", "kg", lambda m: (m >= BALANCE_READING.low) & (m <= BALANCE_READING.high),
+                         f"is not a balance reading (allowed: {BALANCE_READING.text('kg')})")
     voltage = None
     if table.has("voltage"):
         voltage = table.require("voltage", "V", lambda v: (v >= 0) | (current < ZERO_CURRENT),

@@ -15,6 +15,18 @@ squares over all extrema above the noise floor, its uncertainty from their scatt
 delta over n whole cycles, (1/n) ln(X_0/X_n), is given beside it as the paper does.
 Then zeta = delta / sqrt(4 pi^2 + delta^2) (exact; the small-damping form delta / 2 pi
 beside it), omega_n = omega_d / sqrt(1 - zeta^2) and c = 2 m omega_n zeta = m delta omega_d / pi.
+The uncertainty of c combines the decrement's and the period's (type A) with the mass's
+stated uncertainty and the declared balance and displacement-sensor figures (type B,
+:mod:`calibration.budget`; a scale error of the sensor cancels in the decrement).
+
+Model checks (:mod:`calibration.adequacy`): viscous damping decays exponentially, so
+ln|X_j| is a straight line in j. Dry (Coulomb) friction takes a fixed 2 F/k off every
+half cycle, so the decay turns linear and ln|X_j| bends down (the log-decrement ratios
+drift). The fit is inadequate when a quadratic term in the weighted fit of ln|X_j|
+against j has a t statistic (standard error from the scatter about the fit) above 4 in
+size, or when the damped sinusoid's residual standard deviation exceeds 1.5 times the
+sensor noise the record itself shows (from its fourth differences, which a smooth
+motion does not have): its small uncertainty would then describe a wrong model.
 """
 
 from __future__ import annotations
@@ -24,10 +36,11 @@ import math
 import numpy as np
 from scipy.optimize import least_squares
 
-from calibration import quantities
+from calibration import adequacy, quantities
+from calibration.budget import Instruments, accuracy_u, combine, label, reading_term, resolution_u, systematic_term
 from calibration.errors import CalibrationError
 from calibration.result import Estimate, FitResult, data_and_residual_axes, source_fields
-from calibration.robust import robust_sigma, spikes
+from calibration.robust import difference_noise, robust_sigma, spikes
 from calibration.table import BenchTable
 
 MIN_SAMPLES = 50
@@ -171,9 +184,30 @@ def _fit_damped_sinusoid(tau: np.ndarray, y: np.ndarray, baseline: float, crossi
     return fit, inliers, s2, np.linalg.inv(fit.jac.T @ fit.jac) * s2
 
 
+def _type_b(instruments: Instruments, c: float, u_a: float, mass: float, mass_uncertainty: float,
+            residual_sd: float) -> list:
+    """Budget terms of c: the sensor's resolution per reading; the mass's stated uncertainty,
+    the balance's resolution and accuracy (c is proportional to the mass)."""
+    terms = []
+    if instruments.displacement_resolution:
+        terms.append(reading_term(label("displacement resolution", instruments.displacement_resolution * 1e3, "mm",
+                                        "resolution"),
+                                  np.array([[u_a**2]]), resolution_u(instruments.displacement_resolution), residual_sd))
+    if mass_uncertainty:
+        terms.append(systematic_term("vibrating mass (stated standard uncertainty)", [c * mass_uncertainty / mass]))
+    if instruments.mass_resolution:
+        terms.append(systematic_term(label("balance resolution", instruments.mass_resolution * 1e3, "g", "resolution"),
+                                     [c * resolution_u(instruments.mass_resolution) / mass]))
+    if instruments.mass_accuracy:
+        terms.append(systematic_term(label("balance accuracy", instruments.mass_accuracy * 100, "%", "accuracy"),
+                                     [c * accuracy_u(instruments.mass_accuracy)]))
+    return terms
+
+
 def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_uncertainty: float = 0.0,
-                source: BenchTable | None = None) -> FitResult:
-    """Damping coefficient [N s/m] from time [s] and displacement [m] of a block of ``mass`` [kg]."""
+                instruments: Instruments = Instruments(), source: BenchTable | None = None) -> FitResult:
+    """Damping coefficient [N s/m] from time [s] and displacement [m] of a block of ``mass`` [kg];
+    ``instruments`` declares the sensor's and the balance's type-B figures."""
     where = f"{source.path}: " if source else ""
     t = np.asarray(time, dtype=float)
     x = np.asarray(displacement, dtype=float)
@@ -251,14 +285,22 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     u_zeta = u_delta * 4 * math.pi**2 / (4 * math.pi**2 + delta**2) ** 1.5
     omega_n = omega_d / math.sqrt(1.0 - zeta**2)
     c = mass * delta * omega_d / math.pi
-    u_c = c * math.sqrt((u_delta / delta) ** 2 + (u_omega_d / omega_d) ** 2 + (mass_uncertainty / mass) ** 2)
+    u_c_a = c * math.sqrt((u_delta / delta) ** 2 + (u_omega_d / omega_d) ** 2)
+    [headline], _, budget = combine([Estimate("c", c, u_c_a, "N s/m", dof)], np.array([[u_c_a**2]]),
+                                    _type_b(instruments, c, u_c_a, mass, mass_uncertainty, math.sqrt(s2)))
+    u_c = headline.uncertainty
+    checks = [
+        adequacy.curvature(adequacy.quadratic_t(index, log_amplitude, envelope**2 / variances),
+                           "the exponential decay (ln amplitude against half cycle)"),
+        adequacy.noise_ratio(math.sqrt(s2), difference_noise(y), "the damped sinusoid"),
+    ]
     peaks = (index - index[0]) % 2 == 0
     whole = int((index[peaks][-1] - index[0]) // 2)
     delta_n = float(math.log(abs(values[0]) / abs(values[peaks][-1])) / whole)
     c_ls = 2.0 * mass * sigma_ls
     u_c_ls = c_ls * math.sqrt((u_sigma_ls / sigma_ls) ** 2 + (mass_uncertainty / mass) ** 2)
 
-    estimates = [Estimate("c", c, u_c, "N s/m", dof)]
+    estimates = [headline]
     details = {
         "logarithmic_decrement": delta,
         "logarithmic_decrement_uncertainty": u_delta,
@@ -281,6 +323,9 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
             "residual_sd_m": math.sqrt(s2),
             "agrees_with_decrement": bool(abs(c - c_ls) <= 2.0 * math.hypot(u_c, u_c_ls)),
         },
+        "uncertainty_budget": budget,
+        "noise_sd_m": difference_noise(y),
+        **adequacy.details(checks),
     }
 
     def draw(figure) -> None:
@@ -310,8 +355,9 @@ def fit_damping(time: np.ndarray, displacement: np.ndarray, mass: float, mass_un
     )
 
 
-def damping_from_table(table: BenchTable, mass: float, mass_uncertainty: float = 0.0) -> FitResult:
+def damping_from_table(table: BenchTable, mass: float, mass_uncertainty: float = 0.0,
+                       instruments: Instruments = Instruments()) -> FitResult:
     """Fit a free-vibration file (columns time, displacement) for a vibrating ``mass`` [kg]."""
     t = table.require_increasing("time", "s")
     x = table.get("displacement", "m")
-    return fit_damping(t, x, mass, mass_uncertainty, source=table)
+    return fit_damping(t, x, mass, mass_uncertainty, instruments, source=table)

@@ -7,6 +7,15 @@ JSON, validated, versioned::
                       "method": "...", "date": "...", "source_file": "spring.csv",
                       "source_sha256": "..."}, ...}}
 
+Optional per entry (files without them load unchanged): ``spread``, the trial-to-trial
+standard deviation [SI ``unit``] of a value measured as a mean over repeated trials
+(mu from the tilt test; a prediction of one trial draws from it, the mean's
+``uncertainty`` beside it); ``correlation``, the correlation coefficient with each value
+fitted jointly with this one (``{"coil_axial_offset": -0.93}``, stated on both entries);
+``details``, the fit's figures, with ``adequate`` / ``adequacy_reason`` (the fit's own
+model check) and ``uncertainty_budget`` (type A, each type-B term, combined) per entry.
+A value without a stated correlation is uncorrelated with the others.
+
 Names that are fields of :class:`sim_bench.params.ModelParams` (k, k1, k2, c, mu, ...)
 replace the model's values; the ``coil_*`` and ``magnet_length`` entries describe the
 coil drive the rig turns a wanted force into a supply voltage with. All values SI.
@@ -50,7 +59,19 @@ class CalibrationValue(BaseModel):
     source_file: str | None = None
     source_sha256: str | None = Field(None, pattern=r"^[0-9a-f]{64}$")
     dof: float | None = Field(None, gt=0, description="degrees of freedom of the uncertainty")
+    spread: float | None = Field(None, ge=0, allow_inf_nan=False,
+                                 description="trial-to-trial standard deviation [unit] (a mean over trials)")
+    correlation: dict[str, float] | None = Field(
+        None, description="correlation coefficient with each value fitted jointly with this one")
     details: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("correlation")
+    @classmethod
+    def _coefficients(cls, correlation: dict[str, float] | None) -> dict[str, float] | None:
+        for name, r in (correlation or {}).items():
+            if not (isinstance(r, (int, float)) and -1.0 <= r <= 1.0):
+                raise ValueError(f"correlation with {name!r} = {r!r} is outside the allowed range >= -1 and <= 1")
+        return correlation
 
 
 class CalibrationFile(BaseModel):
@@ -75,6 +96,14 @@ class CalibrationFile(BaseModel):
             reason = out_of_range(name, entry.value)
             if reason is not None:
                 raise ValueError(f"value {reason}")
+            for other, r in (entry.correlation or {}).items():
+                if other == name or other not in values:
+                    raise ValueError(f"value {name!r}: correlation with {other!r}: there is no other value {other!r} "
+                                     f"in the file")
+                stated = (values[other].correlation or {}).get(name)
+                if stated is not None and abs(stated - r) > 1e-9:
+                    raise ValueError(f"value {name!r}: correlation with {other!r} = {r:g}, but {other!r} states "
+                                     f"{stated:g} (they must agree)")
         params = {n: e.value for n, e in values.items() if n in ModelParams.model_fields}
         try:
             ModelParams(**params)
@@ -137,8 +166,22 @@ class CalibrationFile(BaseModel):
     def with_result(self, result: FitResult, date: datetime | None = None) -> "CalibrationFile":
         """A copy with every estimate of ``result`` added or replaced."""
         date = date or datetime.now(timezone.utc)
-        values = dict(self.values)
+        replaced = {estimate.name for estimate in result.estimates}
+        values = {}
+        for name, entry in self.values.items():
+            kept = {o: r for o, r in (entry.correlation or {}).items() if o not in replaced}
+            if kept != (entry.correlation or {}):
+                entry = entry.model_copy(update={"correlation": kept or None})
+            values[name] = entry
+        budgets = result.details.get("uncertainty_budget", {})
         for n, estimate in enumerate(result.estimates):
+            if n == 0:
+                details = result.details
+            elif estimate.name in budgets:
+                details = {key: result.details[key] for key in ("adequate", "adequacy_reason") if key in result.details}
+                details["uncertainty_budget"] = {estimate.name: budgets[estimate.name]}
+            else:
+                details = {}
             values[estimate.name] = CalibrationValue(
                 value=estimate.value,
                 uncertainty=estimate.uncertainty,
@@ -148,9 +191,30 @@ class CalibrationFile(BaseModel):
                 source_file=result.source_file,
                 source_sha256=result.source_sha256,
                 dof=estimate.dof,
-                details=result.details if n == 0 else {},
+                spread=estimate.spread,
+                correlation=result.correlations_of(estimate.name) or None,
+                details=details,
             )
         return CalibrationFile(values=values, updated=date)
+
+    def uncertainties(self) -> dict[str, float]:
+        """Standard uncertainty [SI] of every value, by name (0 for a value stated without one)."""
+        return {name: entry.uncertainty or 0.0 for name, entry in self.values.items()}
+
+    def spreads(self) -> dict[str, float]:
+        """Trial-to-trial standard deviation [SI] of every value that states one, by name."""
+        return {name: entry.spread for name, entry in self.values.items() if entry.spread is not None}
+
+    def correlation(self, a: str, b: str) -> float:
+        """Correlation coefficient of values ``a`` and ``b`` (1 for a value with itself, 0 when
+        not stated)."""
+        if a == b:
+            return 1.0
+        for first, second in ((a, b), (b, a)):
+            entry = self.values.get(first)
+            if entry is not None and entry.correlation and second in entry.correlation:
+                return float(entry.correlation[second])
+        return 0.0
 
     def value(self, name: str, default: float | None = None) -> float:
         """The value [SI] called ``name``, or ``default`` when absent (KeyError if no default)."""
@@ -178,7 +242,8 @@ class CalibrationFile(BaseModel):
         return self.value("coil_magnet_position", default)
 
     def rows(self) -> list[dict[str, Any]]:
-        """One plain row per value for display: name, value, uncertainty, unit, method, date, source."""
+        """One plain row per value for display: name, value, uncertainty, unit, method, date, source,
+        spread, correlation, adequate (None where the entry does not say)."""
         out = []
         for name in sorted(self.values):
             entry = self.values[name]
@@ -186,5 +251,6 @@ class CalibrationFile(BaseModel):
                 "name": name, "value": entry.value, "uncertainty": entry.uncertainty, "unit": entry.unit,
                 "method": entry.method, "date": entry.date.isoformat(timespec="seconds"),
                 "source_file": entry.source_file, "source_sha256": entry.source_sha256,
+                "spread": entry.spread, "correlation": entry.correlation, "adequate": entry.details.get("adequate"),
             })
         return out

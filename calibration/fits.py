@@ -28,11 +28,20 @@ def _fit(kind: str):
 
 
 def fit_table(kind: str, table: BenchTable, **options) -> FitResult:
-    """Run the ``kind`` fit with ``options`` on a bench table."""
-    return _fit(kind)(table, **options)
+    """Run the ``kind`` fit with ``options`` on a bench table.
+
+    Bookkeeping columns (no unit) the fit does not read are ignored, and the result says
+    so once: ``details["ignored_columns"]`` and one line in ``notes``.
+    """
+    result = _fit(kind)(table, **options)
+    ignored = table.ignored_labels()
+    if ignored:
+        result.details["ignored_columns"] = ignored
+        result.notes.append(f"ignored columns without a unit: {', '.join(ignored)}")
+    return result
 
 
 def fit_file(kind: str, path: str | Path, **options) -> FitResult:
     """Read the bench CSV at ``path`` and run the ``kind`` fit on it with ``options``."""
-    fit = _fit(kind)
-    return fit(read_bench_csv(path), **options)
+    _fit(kind)
+    return fit_table(kind, read_bench_csv(path), **options)

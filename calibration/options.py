@@ -6,15 +6,39 @@ options; both turn them into a fit's keyword arguments with :meth:`FitOptions.fo
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import annotated_types
 from pydantic import BaseModel, ConfigDict, Field
 
+from calibration.budget import Instruments
 from calibration.quantities import Range
 from sim_bench.coil import AxialMagnet, SolenoidGeometry
 
 Kind = Literal["spring", "damping", "friction", "coil"]
+
+DEG = math.pi / 180.0
+
+INSTRUMENT_OPTIONS: dict[str, tuple[str, float, tuple[str, ...], str]] = {
+    "force_resolution_mN": ("force_resolution", 1e-3, ("spring",), "load-cell resolution [mN]"),
+    "force_accuracy_percent": ("force_accuracy", 1e-2, ("spring",), "load-cell accuracy class [% of reading]"),
+    "displacement_resolution_mm": ("displacement_resolution", 1e-3, ("spring", "damping"),
+                                   "displacement sensor resolution [mm]"),
+    "displacement_accuracy_percent": ("displacement_accuracy", 1e-2, ("spring",),
+                                      "displacement sensor accuracy [% of reading]"),
+    "mass_resolution_g": ("mass_resolution", 1e-3, ("damping", "coil"), "balance resolution (readability) [g]"),
+    "mass_accuracy_percent": ("mass_accuracy", 1e-2, ("damping", "coil"), "balance accuracy [% of reading]"),
+    "current_accuracy_percent": ("current_accuracy", 1e-2, ("coil",), "ammeter accuracy [% of reading]"),
+    "position_resolution_mm": ("position_resolution", 1e-3, ("coil",), "coil position scale resolution [mm]"),
+    "angle_resolution_deg": ("angle_resolution", DEG, ("friction",), "protractor / inclinometer resolution [deg]"),
+    "angle_accuracy_deg": ("angle_accuracy", DEG, ("friction",), "protractor / inclinometer accuracy, +- [deg]"),
+    "length_resolution_mm": ("length_resolution", 1e-3, ("friction",), "ruler resolution [mm]"),
+    "length_accuracy_mm": ("length_accuracy", 1e-3, ("friction",), "ruler accuracy, +- [mm]"),
+}
+"""Type-B option (edge unit) -> (:class:`Instruments` field, factor to SI, kinds it applies to, help).
+A resolution is the instrument's step (uncertainty step/sqrt 12), an accuracy its limits
+of error (+-a, uncertainty a/sqrt 3); see :mod:`calibration.budget`."""
 
 
 class FitOptionError(ValueError):
@@ -42,6 +66,18 @@ class FitOptions(BaseModel):
     inductance_mH: float | None = Field(None, gt=0, le=1e6, description="coil: measured inductance [mH]")
     magnet_position_mm: float | None = Field(None, ge=-1_000, le=1_000, description="coil: magnet position on the bench [mm]")
     amplifier_drop_V: float | None = Field(None, ge=0, le=100, description="coil: amplifier voltage drop [V]")
+    force_resolution_mN: float | None = Field(None, ge=0, le=1e6, description="spring: load-cell resolution [mN]")
+    force_accuracy_percent: float | None = Field(None, ge=0, le=100, description="spring: load-cell accuracy class [% of reading]")
+    displacement_resolution_mm: float | None = Field(None, ge=0, le=1_000, description="spring, damping: displacement sensor resolution [mm]")
+    displacement_accuracy_percent: float | None = Field(None, ge=0, le=100, description="spring: displacement sensor accuracy [% of reading]")
+    mass_resolution_g: float | None = Field(None, ge=0, le=10_000, description="damping, coil: balance resolution [g]")
+    mass_accuracy_percent: float | None = Field(None, ge=0, le=100, description="damping, coil: balance accuracy [% of reading]")
+    current_accuracy_percent: float | None = Field(None, ge=0, le=100, description="coil: ammeter accuracy [% of reading]")
+    position_resolution_mm: float | None = Field(None, ge=0, le=1_000, description="coil: position scale resolution [mm]")
+    angle_resolution_deg: float | None = Field(None, ge=0, le=90, description="friction: protractor resolution [deg]")
+    angle_accuracy_deg: float | None = Field(None, ge=0, le=90, description="friction: protractor accuracy, +- [deg]")
+    length_resolution_mm: float | None = Field(None, ge=0, le=1_000, description="friction: ruler resolution [mm]")
+    length_accuracy_mm: float | None = Field(None, ge=0, le=1_000, description="friction: ruler accuracy, +- [mm]")
 
     @classmethod
     def allowed(cls, name: str) -> Range:
@@ -58,16 +94,30 @@ class FitOptions(BaseModel):
                 bounds.update(high=float(constraint.le), high_open=False)
         return Range(**bounds)
 
+    def instruments(self, kind: Kind) -> Instruments:
+        """The type-B figures declared, SI; refuses one that does not apply to ``kind``."""
+        declared = {}
+        for option, (attribute, factor, kinds, _) in INSTRUMENT_OPTIONS.items():
+            value = getattr(self, option)
+            if value is None:
+                continue
+            if kind not in kinds:
+                raise FitOptionError(option, value, f"a {' or '.join(kinds)} fit",
+                                     f"{option}={value:g} does not apply to a {kind} fit (it applies to: {', '.join(kinds)})")
+            declared[attribute] = value * factor
+        return Instruments(**declared)
+
     def for_kind(self, kind: Kind) -> dict[str, Any]:
         """The fit's keyword options, SI. :class:`FitOptionError` names a missing or impossible option."""
+        instruments = {"instruments": self.instruments(kind)}
         if kind == "spring":
-            return {"name": self.name}
+            return {"name": self.name, **instruments}
         if kind == "damping":
             if self.mass_g is None:
                 raise FitOptionError("mass_g", None, "required", "mass_g is required for a damping fit")
-            return {"mass": self.mass_g * 1e-3, "mass_uncertainty": self.mass_uncertainty_g * 1e-3}
+            return {"mass": self.mass_g * 1e-3, "mass_uncertainty": self.mass_uncertainty_g * 1e-3, **instruments}
         if kind == "friction":
-            return {}
+            return instruments
         nominal = SolenoidGeometry()
         inner = _si(self.inner_radius_mm, 1e-3, nominal.inner_radius)
         outer = _si(self.outer_radius_mm, 1e-3, nominal.outer_radius)
@@ -89,6 +139,7 @@ class FitOptions(BaseModel):
             "inductance": _si(self.inductance_mH, 1e-3, None),
             "magnet_position": _si(self.magnet_position_mm, 1e-3, None),
             "amplifier_drop": self.amplifier_drop_V,
+            **instruments,
         }
 
 

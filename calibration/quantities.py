@@ -122,5 +122,8 @@ def check_estimates(estimates, where: str = "") -> None:
         reason = problem(estimate.name, estimate.value)
         if reason is None and not UNCERTAINTY.contains(estimate.uncertainty):
             reason = f"uncertainty of {estimate.name} = {UNCERTAINTY.problem(estimate.uncertainty, estimate.unit)}"
+        spread = getattr(estimate, "spread", None)
+        if reason is None and spread is not None and not UNCERTAINTY.contains(spread):
+            reason = f"spread of {estimate.name} = {UNCERTAINTY.problem(spread, estimate.unit)}"
         if reason is not None:
             raise CalibrationError(f"{where}{reason} ({estimate.method or 'fitted'})")

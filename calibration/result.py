@@ -20,6 +20,9 @@ class Estimate:
     ``dof`` is the effective degrees of freedom of the uncertainty (None: large), which
     sets the coverage factor of the 95 % interval (Student t). ``method`` says how the
     value was obtained when it differs from the fit's method (a given coil dimension).
+    ``spread`` [SI ``unit``] is the trial-to-trial standard deviation where the value is
+    a mean over repeated trials (mu from the tilt test): what one trial scatters by,
+    beside ``uncertainty``, the standard uncertainty of the mean.
     """
 
     name: str
@@ -28,6 +31,7 @@ class Estimate:
     unit: str
     dof: float | None = None
     method: str | None = None
+    spread: float | None = None
 
     @property
     def coverage_factor(self) -> float:
@@ -57,6 +61,11 @@ class FitResult:
     ``estimates`` lists the values to store, headline first; ``details`` holds the
     quantities a person reads beside them (R^2, hysteresis, cross-checks), JSON-ready;
     ``method`` names the procedure; ``source`` is the input file and its SHA-256.
+    ``correlations`` holds the correlation coefficient of each pair of jointly fitted
+    estimates, keyed (name, name); ``notes`` are one-line remarks for the reader (the
+    bookkeeping columns the fit ignored). ``details["adequate"]`` is False, with
+    ``details["adequacy_reason"]``, when the fit's own model check fails
+    (:mod:`calibration.adequacy`).
     An estimate outside its physical range (:mod:`calibration.quantities`) is refused.
     """
 
@@ -67,6 +76,8 @@ class FitResult:
     source_file: str | None = None
     source_sha256: str | None = None
     draw: Callable[[Any], None] | None = None
+    correlations: dict[tuple[str, str], float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         check_estimates(self.estimates, f"{self.source_file}: " if self.source_file else "")
@@ -76,6 +87,19 @@ class FitResult:
         """The value this fit exists for."""
         return self.estimates[0]
 
+    @property
+    def adequate(self) -> bool:
+        """False when the fit's model check found the data unlike its model."""
+        return bool(self.details.get("adequate", True))
+
+    def correlations_of(self, name: str) -> dict[str, float]:
+        """Correlation coefficient of estimate ``name`` with each estimate fitted jointly with it."""
+        out = {}
+        for (a, b), r in self.correlations.items():
+            if name in (a, b):
+                out[b if a == name else a] = r
+        return out
+
     def estimate(self, name: str) -> Estimate:
         """The estimate called ``name``."""
         for estimate in self.estimates:
@@ -84,7 +108,7 @@ class FitResult:
         raise KeyError(name)
 
     def to_json(self) -> dict[str, Any]:
-        """JSON object: headline value, uncertainty, unit, interval, then all estimates."""
+        """JSON object: headline value, uncertainty, unit, interval, adequacy, then all estimates."""
         head = self.headline
         return {
             "kind": self.kind,
@@ -93,16 +117,25 @@ class FitResult:
             "uncertainty": head.uncertainty,
             "unit": head.unit,
             "interval95": list(head.interval95),
+            "spread": head.spread,
+            "adequate": self.adequate,
+            "adequacy_reason": self.details.get("adequacy_reason"),
             "method": self.method,
-            "estimates": {
-                e.name: {"value": e.value, "uncertainty": e.uncertainty, "unit": e.unit,
-                         "interval95": list(e.interval95)}
-                for e in self.estimates
-            },
+            "estimates": {e.name: self._estimate_json(e) for e in self.estimates},
+            "notes": self.notes,
             "details": self.details,
             "source_file": self.source_file,
             "source_sha256": self.source_sha256,
         }
+
+    def _estimate_json(self, e: Estimate) -> dict[str, Any]:
+        out = {"value": e.value, "uncertainty": e.uncertainty, "unit": e.unit, "interval95": list(e.interval95)}
+        if e.spread is not None:
+            out["spread"] = e.spread
+        correlation = self.correlations_of(e.name)
+        if correlation:
+            out["correlation"] = correlation
+        return out
 
     def plot(self, path: str | Path) -> Path:
         """Write the lab-notebook figure (data, fit, residuals, value in the title) to ``path``."""

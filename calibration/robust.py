@@ -31,3 +31,16 @@ def spikes(signal: np.ndarray, window: int = 9, threshold: float = 6.0) -> np.nd
     if sigma == 0:
         return np.abs(residual) > 0
     return np.abs(residual) > threshold * sigma
+
+
+def difference_noise(signal: np.ndarray, order: int = 4) -> float:
+    """Standard deviation of white noise on a smooth, evenly sampled ``signal``, from its
+    ``order``-th differences (robustly): a smooth signal's high differences vanish, the
+    noise's grow by sqrt(binomial(2 order, order)). Signal that is not smooth on the scale
+    of ``order`` samples leaks in and raises the figure, never lowers it."""
+    from math import comb, sqrt
+
+    y = np.asarray(signal, dtype=float)
+    if y.size <= order + 2:
+        return 0.0
+    return robust_sigma(np.diff(y, order)) / sqrt(comb(2 * order, order))

@@ -10,7 +10,16 @@ the largest change of force, less 5 % at each end. Inside it both branches share
 intercepts (the hysteresis of a friction-type loss shifts a branch, not its slope), plus
 a linear load-cell drift when a time column is present. The contact offset is the
 displacement where the mean of the two branch lines is at zero force (for a constraint:
-where the rod meets it).
+where the rod meets it). The stiffness and the contact offset are fitted together: their
+correlation is stored, and their uncertainties combine the fit's (type A) with the
+declared load-cell and displacement-sensor resolution and accuracy (type B,
+:mod:`calibration.budget`).
+
+Model checks (:mod:`calibration.adequacy`): inside the linear range a quadratic term
+added to the joint fit must not be significant (|t| <= 4); and the linear range must
+span at least half of the engaged travel (contact offset to the largest displacement),
+else the part does not behave as one stiffness over its working range and the value
+quoted is only a local slope.
 """
 
 from __future__ import annotations
@@ -19,6 +28,8 @@ import numpy as np
 from scipy import stats
 from scipy.ndimage import median_filter
 
+from calibration import adequacy
+from calibration.budget import Instruments, accuracy_u, combine, label, reading_term, resolution_u, systematic_term
 from calibration.errors import CalibrationError
 from calibration.result import Estimate, FitResult, data_and_residual_axes, source_fields
 from calibration.robust import spikes
@@ -29,6 +40,8 @@ MIN_WINDOW_POINTS = 8
 LINEARITY_P = 1e-3
 MARGIN = 0.05
 STIFFNESS_NAMES = ("k", "k1", "k2")
+MIN_RANGE_FRACTION = 0.5
+"""Smallest share of the engaged travel the linear range may span for an adequate fit."""
 
 
 def _branches(displacement: np.ndarray) -> np.ndarray:
@@ -102,9 +115,47 @@ def linear_range(x: np.ndarray, y: np.ndarray, grid: int = 16) -> tuple[float, f
     return low + trim, high - trim
 
 
+def _type_b(instruments: Instruments, covariance_a: np.ndarray, k: float, offset: float, residual_sd: float) -> list:
+    """Budget terms of (k, contact offset): resolutions per reading; a load-cell scale error
+    scales k only, a displacement scale error scales k down and the offset up."""
+    terms = []
+    if instruments.force_resolution:
+        terms.append(reading_term(label("load-cell resolution", instruments.force_resolution * 1e3, "mN", "resolution"),
+                                  covariance_a, resolution_u(instruments.force_resolution), residual_sd))
+    if instruments.displacement_resolution:
+        terms.append(reading_term(label("displacement resolution", instruments.displacement_resolution * 1e3, "mm",
+                                        "resolution"),
+                                  covariance_a, k * resolution_u(instruments.displacement_resolution), residual_sd))
+    if instruments.force_accuracy:
+        terms.append(systematic_term(label("load-cell accuracy", instruments.force_accuracy * 100, "%", "accuracy"),
+                                     [k * accuracy_u(instruments.force_accuracy), 0.0]))
+    if instruments.displacement_accuracy:
+        u = accuracy_u(instruments.displacement_accuracy)
+        terms.append(systematic_term(label("displacement accuracy", instruments.displacement_accuracy * 100, "%",
+                                           "accuracy"), [-k * u, offset * u]))
+    return terms
+
+
+def _checks(x: np.ndarray, f: np.ndarray, design: np.ndarray, in_range: np.ndarray, low: float, high: float,
+            offset: float) -> list:
+    """The spring fit's model checks: curvature inside the range, and the range's share of the travel."""
+    u = (x[in_range] - x[in_range].mean()) / (np.ptp(x[in_range]) or 1.0)
+    checks = [adequacy.curvature(adequacy.added_term_t(design, f[in_range], u * u),
+                                 "the straight force-deflection line")]
+    engaged = float(x.max() - max(offset, float(x.min())))
+    fraction = (high - low) / engaged if engaged > 0 else 0.0
+    passed = fraction >= MIN_RANGE_FRACTION
+    reason = None if passed else (f"the curve is linear over only {fraction:.0%} of the engaged travel (threshold "
+                                  f">= {MIN_RANGE_FRACTION:.0%}): the part is not one stiffness over its working range")
+    checks.append(adequacy.Check(f"linear range / engaged travel >= {MIN_RANGE_FRACTION:g}", fraction,
+                                 MIN_RANGE_FRACTION, passed, reason))
+    return checks
+
+
 def fit_spring(displacement: np.ndarray, force: np.ndarray, time: np.ndarray | None = None,
-               name: str = "k", source: BenchTable | None = None) -> FitResult:
-    """Stiffness ``name`` [N/m] from displacement [m] and force [N] (and time [s]) arrays."""
+               name: str = "k", instruments: Instruments = Instruments(), source: BenchTable | None = None) -> FitResult:
+    """Stiffness ``name`` [N/m] from displacement [m] and force [N] (and time [s]) arrays;
+    ``instruments`` declares the load cell's and displacement sensor's type-B figures."""
     if name not in STIFFNESS_NAMES:
         raise CalibrationError(f"stiffness name must be one of {', '.join(STIFFNESS_NAMES)}, got {name!r}")
     x = np.asarray(displacement, dtype=float)
@@ -160,7 +211,12 @@ def fit_spring(displacement: np.ndarray, force: np.ndarray, time: np.ndarray | N
     gradient = np.zeros(coef.size)
     gradient[0] = mean_intercept / k**2
     gradient[1 : 1 + intercepts.size] = -1.0 / (intercepts.size * k)
-    u_offset = float(np.sqrt(gradient @ covariance @ gradient))
+    jacobian = np.vstack([np.eye(coef.size)[0], gradient])
+    covariance_a = jacobian @ covariance @ jacobian.T
+    estimates, correlations, budget = combine(
+        [Estimate(name, k, u_k, "N/m", dof), Estimate(f"{name}_contact_offset", offset, float(np.sqrt(covariance_a[1, 1])),
+                                                      "m", dof)],
+        covariance_a, _type_b(instruments, covariance_a, k, offset, float(np.sqrt(s2))))
 
     details: dict = {
         "linear_range_m": [low, high],
@@ -168,6 +224,9 @@ def fit_spring(displacement: np.ndarray, force: np.ndarray, time: np.ndarray | N
         "points_rejected_as_spikes": int((~clean).sum()),
         "r_squared": r2,
         "residual_sd_N": float(np.sqrt(s2)),
+        "correlation_stiffness_offset": correlations.get((name, f"{name}_contact_offset"), 0.0),
+        "uncertainty_budget": budget,
+        **adequacy.details(_checks(x, f, np.column_stack(columns)[in_range], in_range, low, high, offset)),
     }
     if has_unloading:
         details.update(_hysteresis(x[clean], f[clean], loading[clean]))
@@ -179,10 +238,6 @@ def fit_spring(displacement: np.ndarray, force: np.ndarray, time: np.ndarray | N
     if use_drift:
         details["force_drift_N_per_s"] = float(coef[-1])
 
-    estimates = [
-        Estimate(name, k, u_k, "N/m", dof),
-        Estimate(f"{name}_contact_offset", offset, u_offset, "m", dof),
-    ]
     fitted = np.column_stack(columns) @ coef
 
     def draw(figure) -> None:
@@ -211,6 +266,7 @@ def fit_spring(displacement: np.ndarray, force: np.ndarray, time: np.ndarray | N
         details=details,
         **source_fields(source),
         draw=draw,
+        correlations=correlations,
     )
 
 
@@ -228,9 +284,9 @@ def _hysteresis(x: np.ndarray, f: np.ndarray, loading: np.ndarray) -> dict:
     return {"hysteresis_energy_J": loss, "hysteresis_loss_ratio": loss / work if work > 0 else float("nan")}
 
 
-def spring_from_table(table: BenchTable, name: str = "k") -> FitResult:
+def spring_from_table(table: BenchTable, name: str = "k", instruments: Instruments = Instruments()) -> FitResult:
     """Fit a force-deflection file: columns displacement, force, optionally time."""
     x = table.get("displacement", "m")
     f = table.get("force", "N")
     t = table.require_increasing("time", "s") if table.has("time") else None
-    return fit_spring(x, f, t, name=name, source=table)
+    return fit_spring(x, f, t, name=name, instruments=instruments, source=table)

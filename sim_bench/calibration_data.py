@@ -45,14 +45,17 @@ class BenchData:
 
 def spring_data(rng: np.random.Generator, stiffness: float = ModelParams().k, contact_offset: float | None = None,
                 travel: float | None = None, points_per_branch: int = 300, noise: float | None = None,
-                hysteresis_force: float | None = None, outliers: int = 3) -> BenchData:
+                hysteresis_force: float | None = None, outliers: int = 3, nonlinearity: float = 0.0) -> BenchData:
     """Force-deflection test: load to ``travel`` [m] and unload at constant speed.
 
     Before ``contact_offset`` [m] (default 0.2 mm for a spring, 0.03 mm for a stiff
     constraint) the rod does not touch (force zero); above 80 % of the
     travel the part stiffens (coil bind, constraint bottoming out). Friction in the fixture
     shifts loading up and unloading down by ``hysteresis_force`` [N]; the load cell drifts
-    and has white noise and a few spikes. Truth: stiffness [N/m] and contact offset [m].
+    and has white noise and a few spikes. ``nonlinearity`` b makes the part progressive
+    over its whole travel, F = k e (1 + b e / e_max) for engagement e (stiffness k at
+    contact, k (1 + 2 b) at full travel): not one stiffness, which the fit must say.
+    Truth: stiffness [N/m] (at contact) and contact offset [m].
     """
     if contact_offset is None:
         contact_offset = 0.2e-3 if stiffness < 1e3 else 0.03e-3
@@ -70,7 +73,8 @@ def spring_data(rng: np.random.Generator, stiffness: float = ModelParams().k, co
     bend_start = contact_offset + 0.8 * (travel - contact_offset)
     stiffening = 4.0 * stiffness / (travel - contact_offset) * np.clip(x - bend_start, 0.0, None) ** 2
     seated = np.tanh(engaged / (0.005 * (travel - contact_offset)))
-    force = stiffness * engaged + stiffening + direction * hysteresis_force * seated
+    progressive = nonlinearity * stiffness * engaged**2 / (travel - contact_offset)
+    force = stiffness * engaged + progressive + stiffening + direction * hysteresis_force * seated
     force += 0.5 * noise * t / t[-1] + rng.normal(0.0, noise, x.size)
     spike_rows = rng.choice(np.arange(5, x.size - 5), size=outliers, replace=False)
     force[spike_rows] += rng.choice([-1.0, 1.0], outliers) * 25.0 * noise
@@ -85,11 +89,16 @@ def spring_data(rng: np.random.Generator, stiffness: float = ModelParams().k, co
 
 def damping_data(rng: np.random.Generator, damping: float = ModelParams().c, stiffness: float = ModelParams().k,
                  mass: float = 5.0e-3, amplitude: float = 2.0e-3, sample_rate: float = 1000.0,
-                 duration: float = 3.0, hold: float = 0.2, noise: float = 3e-6, outliers: int = 4) -> BenchData:
+                 duration: float = 3.0, hold: float = 0.2, noise: float = 3e-6, outliers: int = 4,
+                 dry_friction: float = 0.0) -> BenchData:
     """Free vibration of a block of ``mass`` [kg] on the spring, seen by a laser sensor.
 
     The block is held at ``amplitude`` [m] for ``hold`` [s], then released. The sensor
     reads a stand-off (offset) that drifts slowly, with white noise and dropout spikes.
+    ``dry_friction`` [N] adds a Coulomb force against the motion (the block rubbing on
+    its guide): the amplitude then falls by 2 F/k every half cycle besides the
+    exponential decay, and the block sticks once the spring cannot overcome F. The
+    motion is exact (each half cycle is a damped cosine about the shifted equilibrium).
     Truth: damping c [N s/m], stiffness [N/m], mass [kg], zeta, omega_n.
     """
     omega_n = math.sqrt(stiffness / mass)
@@ -97,8 +106,7 @@ def damping_data(rng: np.random.Generator, damping: float = ModelParams().c, sti
     omega_d = omega_n * math.sqrt(1.0 - zeta**2)
     t = np.arange(0.0, duration, 1.0 / sample_rate)
     tau = np.clip(t - hold, 0.0, None)
-    decay = np.exp(-zeta * omega_n * tau)
-    x = amplitude * decay * (np.cos(omega_d * tau) + zeta * omega_n / omega_d * np.sin(omega_d * tau))
+    x = _free_vibration(tau, amplitude, zeta * omega_n, omega_d, dry_friction / stiffness)
     stand_off = 30e-3 + rng.uniform(-1e-3, 1e-3)
     drift = rng.normal(0.0, 10e-6)  # m/s, thermal
     reading = stand_off + drift * t + x + rng.normal(0.0, noise, t.size)
@@ -110,6 +118,27 @@ def damping_data(rng: np.random.Generator, damping: float = ModelParams().c, sti
         truth={"damping": damping, "stiffness": stiffness, "mass": mass, "zeta": zeta, "omega_n": omega_n},
         notes=[f"free vibration, vibrating mass {mass * 1e3:g} g, laser displacement sensor"],
     )
+
+
+def _free_vibration(tau: np.ndarray, amplitude: float, sigma: float, omega_d: float, shift: float) -> np.ndarray:
+    """Displacement after release from ``amplitude`` at rest: viscous decay ``sigma`` [1/s],
+    damped frequency ``omega_d``, Coulomb friction shifting the equilibrium by ``shift``
+    [m] against the motion in each half cycle; the block stops where |x| <= shift."""
+    half = math.pi / omega_d
+    x = np.empty_like(tau)
+    start, turn = amplitude, 0
+    while True:
+        sel = (tau >= turn * half) & (tau < (turn + 1) * half)
+        if abs(start) <= shift:
+            x[tau >= turn * half] = start
+            return x
+        centre = math.copysign(shift, start)
+        u = tau[sel] - turn * half
+        x[sel] = centre + (start - centre) * np.exp(-sigma * u) * (np.cos(omega_d * u) + sigma / omega_d * np.sin(omega_d * u))
+        start = centre - (start - centre) * math.exp(-sigma * half)
+        turn += 1
+        if turn * half > tau.max():
+            return x
 
 
 def friction_data(rng: np.random.Generator, friction: float = ModelParams().mu, trials: int = 10,

@@ -79,9 +79,9 @@ def test_refuses_bad_data(tmp_path):
         fit_coil(p_mm[two] * 1e-3, i[two], m_g[two] * 1e-3)
     with pytest.raises(CalibrationError, match="3 readings with current, at least 6"):
         fit_coil(np.array([20, 20, 30, 40]) * 1e-3, np.array([0, 0.1, 0.1, 0.1]), np.array([25, 24.9, 24.95, 24.97]) * 1e-3)
-    (tmp_path / "neg.csv").write_text("position_mm,current_A,mass_g\n20,0,25.3\n20,0.1,-1\n")
-    with pytest.raises(CalibrationError, match=r"'mass_g' row 3: value -1 is not a balance reading"):
-        fit_file("coil", tmp_path / "neg.csv")
+    (tmp_path / "heavy.csv").write_text("position_mm,current_A,mass_g\n20,0,25.3\n20,0.1,1e5\n")
+    with pytest.raises(CalibrationError, match=r"'mass_g' row 3: value 100000 is not a balance reading \(allowed: >= -10 and <= 10 kg\)"):
+        fit_file("coil", tmp_path / "heavy.csv")
     (tmp_path / "miss.csv").write_text("position_mm,mass_g\n20,25.3\n")
     with pytest.raises(CalibrationError, match="column 'current_<unit>' is missing"):
         fit_file("coil", tmp_path / "miss.csv")

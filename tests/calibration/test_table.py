@@ -35,11 +35,19 @@ def test_non_number_names_file_column_row_and_value(tmp_path):
     assert str(path) in message and "displacement_mm" in message and "row 3" in message and "'abc'" in message
 
 
-def test_unknown_unit_and_missing_suffix_are_refused(tmp_path):
-    with pytest.raises(CalibrationError, match="unit 'furlong' is not known"):
-        read_bench_csv(write(tmp_path, "length_furlong\n1\n"))
-    with pytest.raises(CalibrationError, match="'force' has no unit suffix"):
-        read_bench_csv(write(tmp_path, "force\n1\n"))
+def test_columns_without_a_unit_are_kept_as_text_and_named_when_a_fit_wants_them(tmp_path):
+    table = read_bench_csv(write(tmp_path, "trial,force,length_furlong,Operator note,angle_deg,\n"
+                                           "1,2,3,wobbly bench,12,\n2,x,4,,13,\n"))
+    assert [label.header for label in table.labels] == ["trial", "force", "length_furlong", "Operator note", "column 6"]
+    assert table.label("trial").values == ("1", "2") and table.ignored_labels() == ["force", "length_furlong",
+                                                                                   "Operator note", "column 6"]
+    assert table.get("angle", "rad")[1] == pytest.approx(math.radians(13))
+    with pytest.raises(CalibrationError, match=r"'length_furlong' has no known unit, so it cannot be the length"):
+        table.get("length", "m")
+    with pytest.raises(CalibrationError, match=r"'force' has no known unit.*force_<unit>"):
+        table.get("force", "N")
+    with pytest.raises(CalibrationError, match=r"'time_<unit>' is missing \(columns: angle_deg; without a unit: trial"):
+        table.get("time", "s")
 
 
 def test_missing_column_and_wrong_unit_kind_are_named(tmp_path):
