@@ -51,7 +51,12 @@ def coil_calibration(config: RigConfig) -> CoilCalibration:
     stated = {} if calibration is None else {
         name: entry.uncertainty for name, entry in calibration.values.items()
         if name.startswith("coil_") and entry.uncertainty is not None and name not in overridden}
-    return CoilCalibration(drive, position, settings.force_min_mN * 1e-3, settings.force_max_mN * 1e-3, stated)
+    from rig.config import ConfigError
+
+    try:
+        return CoilCalibration(drive, position, settings.force_min_mN * 1e-3, settings.force_max_mN * 1e-3, stated)
+    except ValueError as error:  # CalibrationError included
+        raise ConfigError(f"coil: {error}") from None
 
 
 def calibration_record(config: RigConfig, coil: CoilCalibration) -> dict:
