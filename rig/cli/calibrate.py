@@ -73,14 +73,35 @@ def _fit_options(args: argparse.Namespace) -> dict:
         raise CalibrationError(str(exc)) from None
 
 
+def _print_budget(name: str, budget: dict) -> None:
+    """One line per value whose budget has type-B terms: type A, each term, combined."""
+    if not budget["type_b"]:
+        return
+    terms = ", ".join(f"{label} {u:.3g}" for label, u in budget["type_b"].items())
+    print(f"  budget of {name} [{budget['unit']}]: type A {budget['type_a']:.3g}, {terms}; "
+          f"combined {budget['combined']:.3g}")
+
+
 def _print_result(result) -> None:
     head = result.headline
     low, high = head.interval95
     unit = "" if head.unit == "1" else f" {head.unit}"
     print(f"{head.text()}   (95 %: {low:.6g} … {high:.6g}{unit})")
+    if head.spread is not None:
+        print(f"  spread of one trial (standard deviation): {head.spread:.6g}{unit}")
+    print(f"  adequate: {'true' if result.adequate else 'false'}"
+          f"{'' if result.adequate else ' (' + result.details['adequacy_reason'] + ')'}")
+    for note in result.notes:
+        print(f"  {note}")
     for estimate in result.estimates[1:]:
         print(f"  {estimate.text()}   [{estimate.method or 'fitted'}]")
+    for (a, b), r in result.correlations.items():
+        print(f"  correlation({a}, {b}) = {r:.4f}")
+    for name, budget in result.details.get("uncertainty_budget", {}).items():
+        _print_budget(name, budget)
     for key, value in result.details.items():
+        if key in ("adequate", "adequacy_reason", "spread"):
+            continue
         if isinstance(value, float):
             print(f"  {key}: {value:.6g}")
         elif isinstance(value, (int, str, bool)):
@@ -134,8 +155,10 @@ def _run_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
           f"updated {calibration.updated.isoformat(timespec='seconds') if calibration.updated else '-'})")
     for row in calibration.rows():
         source = f"{Path(row['source_file']).name} sha256:{row['source_sha256'][:12]}" if row["source_file"] else "-"
+        extra = "" if row["spread"] is None else f"  spread {row['spread']:.3g}"
+        extra += "" if row["adequate"] is not False else "  [adequate: false]"
         print(f"  {row['name']:<22} {format_value(row['value'], row['uncertainty']):>28} {'' if row['unit'] == '1' else row['unit']:<6} "
-              f"{row['date'][:10]}  {source}  {row['method']}")
+              f"{row['date'][:10]}  {source}  {row['method']}{extra}")
     return 0
 
 
@@ -162,6 +185,19 @@ def _run_voltage(args: argparse.Namespace, parser: argparse.ArgumentParser) -> i
               f"({args.basis} over the on-phase {on_time * 1e3:g} ms; final current {current * 1e3:.1f} mA, "
               f"L/R = {drive.time_constant * 1e3:.2f} ms){'  [nominal coil]' if calibration.is_nominal else ''}")
     return 0
+
+
+def _instrument_options(parser: argparse.ArgumentParser, kind: str) -> None:
+    """The type-B options (instrument resolution and accuracy) that apply to ``kind``."""
+    from calibration.options import INSTRUMENT_OPTIONS
+
+    group = parser.add_argument_group("instruments (type-B uncertainty: resolution r -> r/sqrt 12, "
+                                      "accuracy +-a -> a/sqrt 3)")
+    for option, (_, _, kinds, text) in INSTRUMENT_OPTIONS.items():
+        if kind in kinds:
+            unit = option.rsplit("_", 1)[1].replace("percent", "%")
+            group.add_argument("--" + option.replace("_", "-"),
+                               dest=option, type=_number(unit, field=option), help=text)
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -203,6 +239,7 @@ def register(commands: argparse._SubParsersAction) -> None:
                                 help="magnet position in the capsule on the bench [mm], balance datum")
             parser.add_argument("--amplifier-drop-V", type=_number("V", field="amplifier_drop_V"),
                                 help="supply voltage the power amplifier loses at the drive current [V]")
+        _instrument_options(parser, kind)
         parser.set_defaults(handler=_run_fit, kind=kind)
 
     show = group.add_parser("show", help="print the calibration file", description="Print the calibration file.")

@@ -23,12 +23,39 @@ def _seed(text: str) -> int:
     return value
 
 
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (allowed: a finite number >= 0)") from None
+    if not (value >= 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range: a finite number >= 0")
+    return value
+
+
+def _only(kind: str, args: argparse.Namespace, option: str, given: bool) -> str | None:
+    """Why ``option`` cannot be used with this kind (None when it can)."""
+    return f"{option} applies to {kind} data only" if given and args.kind != kind else None
+
+
 def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    for problem in (_only("damping", args, "--dry-friction-mN", args.dry_friction_mN is not None),
+                    _only("spring", args, "--nonlinearity", args.nonlinearity is not None),
+                    _only("coil", args, "--tared", args.tared)):
+        if problem:
+            print(f"capsule-rig sim calibration-data: error: {problem}", file=sys.stderr)
+            return 2
     options: dict = {}
     if args.kind == "spring" and args.constraint:
         options["stiffness"] = getattr(ModelParams(), args.constraint)
     if args.kind == "friction":
         options["form"] = args.form
+    if args.dry_friction_mN is not None:
+        options["dry_friction"] = args.dry_friction_mN * 1e-3
+    if args.nonlinearity is not None:
+        options["nonlinearity"] = args.nonlinearity
+    if args.tared:
+        options["tare"] = 0.0
     data = generate(args.kind, seed=args.seed, **options)
     try:
         data.write_csv(args.out)
@@ -56,5 +83,11 @@ def register(commands: argparse._SubParsersAction) -> None:
                         help="spring: test a constraint (Table 2 stiffness) instead of the helical spring")
     parser.add_argument("--form", choices=FRICTION_FORMS, default="angle",
                         help="friction: angle_deg, height_mm+base_mm, or height_mm+slope_mm columns")
+    parser.add_argument("--dry-friction-mN", type=_non_negative,
+                        help="damping: Coulomb friction on the block [mN] (the decay turns linear; the fit must say so)")
+    parser.add_argument("--nonlinearity", type=_non_negative,
+                        help="spring: progressive stiffening b, F = k e (1 + b e/e_max) (not one stiffness)")
+    parser.add_argument("--tared", action="store_true",
+                        help="coil: the balance is tared with the magnet on it (zero and negative readings)")
     parser.add_argument("--json", action="store_true", help="print the truth as one JSON object")
     parser.set_defaults(handler=_run)

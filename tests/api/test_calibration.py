@@ -121,3 +121,18 @@ def test_non_finite_and_impossible_fit_options_are_refused_naming_the_field(serv
     assert reply.status_code == 422, reply.text
     assert reply.json()["errors"][0]["field"] == option
     assert _uploads(server.data_dir) == []
+
+
+def test_type_b_options_enter_the_budget_and_an_option_for_another_instrument_is_refused(server, tmp_path):
+    content, _ = _csv("friction", tmp_path)
+    with server.client() as client:
+        wrong = client.post("/calibration/friction", params={"force_resolution_mN": 1},
+                            files={"file": ("tilt.csv", content, "text/csv")})
+        assert wrong.status_code == 422 and wrong.json()["errors"][0]["field"] == "force_resolution_mN"
+        assert "applies to: spring" in wrong.json()["errors"][0]["message"]
+        reply = client.post("/calibration/friction", params={"angle_accuracy_deg": 0.2},
+                            files={"file": ("tilt.csv", content, "text/csv")})
+        assert reply.status_code == 200, reply.text
+        result = reply.json()["result"]
+        assert result["adequate"] is True and result["spread"] > 0
+        assert "protractor accuracy 0.2 deg" in next(iter(result["details"]["uncertainty_budget"]["mu"]["type_b"]))

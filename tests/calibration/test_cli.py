@@ -85,3 +85,37 @@ def test_argument_errors_name_the_option_and_the_allowed_values(tmp_path, monkey
     error = capsys.readouterr().err
     assert exit_info.value.code == 2 and option in error and allowed in error
     assert list(tmp_path.iterdir()) == []
+
+
+def test_inadequate_fits_say_so_in_text_and_json_and_type_b_options_are_recorded(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["sim", "calibration-data", "damping", "--out", "free.csv", "--seed", "2", "--dry-friction-mN", "0.2"]) == 0
+    capsys.readouterr()
+    assert main(["calibrate", "damping", "free.csv", "--mass-g", "5", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["adequate"] is False and "exponential decay" in result["adequacy_reason"]
+    assert main(["calibrate", "damping", "free.csv", "--mass-g", "5"]) == 0
+    assert "adequate: false (the exponential decay" in capsys.readouterr().out
+
+    (tmp_path / "tilt.csv").write_text("trial,angle_deg,note\n1,12.9,\n2,13.0,bumped\n3,12.8,\n4,13.1,\n")
+    assert main(["calibrate", "friction", "tilt.csv", "--angle-resolution-deg", "0.1", "--out", "cal.json"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("ignored columns without a unit: note") == 1 and "adequate: true" in out
+    assert "budget of mu [1]: type A" in out and "protractor resolution 0.1 deg" in out
+    assert "spread of one trial" in out
+    saved = json.loads((tmp_path / "cal.json").read_text())["values"]["mu"]
+    assert saved["spread"] > 0 and "protractor resolution 0.1 deg (rectangular, r/sqrt(12))" in \
+        saved["details"]["uncertainty_budget"]["mu"]["type_b"]
+
+
+@pytest.mark.parametrize("argv,option,allowed", [
+    (["calibrate", "friction", "f.csv", "--angle-resolution-deg", "-1"], "--angle-resolution-deg", ">= 0 and <= 90"),
+    (["calibrate", "coil", "c.csv", "--current-accuracy-percent", "nan"], "--current-accuracy-percent", ">= 0"),
+    (["sim", "calibration-data", "spring", "--out", "s.csv", "--nonlinearity", "-0.1"], "--nonlinearity", ">= 0"),
+])
+def test_type_b_and_data_options_name_the_allowed_values(tmp_path, monkeypatch, capsys, argv, option, allowed):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    error = capsys.readouterr().err
+    assert exit_info.value.code == 2 and option in error and allowed in error
