@@ -168,3 +168,37 @@ class CalibrationFit(BaseModel):
     saved_to: str = Field(description="the calibration file the result was merged into")
     data_file: str = Field(description="where the uploaded CSV is kept")
     applies: Literal["now", "at the next connect"] = Field(description="when the rig's model and coil use the new values")
+
+
+class SettingComparison(BaseModel):
+    """One setting (the repeats of one period, duty and force) against the model (ms, -, mN, mm/s)."""
+
+    setting: int = Field(ge=0)
+    period_ms: float = Field(description="actual period, mean over the setting's trials")
+    duty: float = Field(description="actual duty, mean over the setting's trials")
+    force_mN: float = Field(description="as requested")
+    delivered_force_mN: float | None = Field(description="mean delivered force; null for trials recorded without it (the model then uses the requested one)")
+    n: int = Field(ge=1, description="trials compared")
+    measured_mean_mm_s: float
+    measured_sd_mm_s: float | None = Field(description="sample standard deviation; null with n = 1")
+    measured_sem_mm_s: float = Field(description="standard uncertainty of the mean (repeats and tracker; the tracker's alone with n = 1)")
+    measured_ci95_mm_s: tuple[float, float] = Field(description="t-based 95 % interval; the tracker's ±1.96σ with n = 1")
+    measured_uncertainty_from: Literal["repeats", "tracker"]
+    model_mm_s: float = Field(description="the model predicted as measured: delivered RL excitation, from rest, the trials' window")
+    model_steady_state_mm_s: float | None = Field(description="the model's steady state at the delivered excitation")
+    model_sd_mm_s: float = Field(description="standard deviation of the model over the calibration's uncertainties")
+    model_band68_mm_s: tuple[float, float] = Field(description="68 % band one trial falls in (Monte Carlo)")
+    model_band95_mm_s: tuple[float, float] = Field(description="95 % band one trial falls in (Monte Carlo)")
+    z: float | None = Field(description="(measured mean - model) / combined standard uncertainty")
+
+
+class CampaignComparison(BaseModel):
+    """A recorded campaign against the model, as ``capsule-rig runs compare ID --json`` prints it."""
+
+    settings: list[SettingComparison]
+    chi2_per_dof: float | None = Field(description="sum of z squared over the settings, per setting; null with none")
+    dof: int = Field(ge=0, description="settings compared (nothing is fitted)")
+    p_value: float | None = Field(description="probability of a chi2 at least this large if the model were right")
+    agree: bool
+    criterion: str = Field(description="the rule the verdict applies")
+    band: str = Field(description="how the model band was made")

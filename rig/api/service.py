@@ -22,8 +22,10 @@ from rig.api.errors import ApiError, Conflict, FieldError, InvalidInput, NotFoun
 from rig.api.events import EventHub
 from rig.api.frames import FrameTap
 from rig.api.live import LiveState
-from rig.api.schemas import CalibrationFit, CalibrationState, DeviceInfo, Health, PwmStatus, RigStatus, StopReport, SupplyReadback
+from rig.api.schemas import CalibrationFit, CalibrationState, CampaignComparison, DeviceInfo, Health, PwmStatus, RigStatus, StopReport, SupplyReadback
+from rig.agreement import DRAWS
 from rig.campaign import Session, open_session
+from rig.campaign_comparison import compare_campaign
 from rig.config import ConfigError, RigConfig, load_rig_config
 from rig.plan import Plan, PlanError, TrialSpec, expand
 from rig.rig import steps_done
@@ -433,6 +435,14 @@ class RigService:
         if not path.is_relative_to(root) or not path.is_file():
             raise NotFound(which if name is None else f"report file {name!r} of campaign", campaign_id)
         return path
+
+    def comparison(self, campaign_id: str, draws: int = DRAWS) -> CampaignComparison:
+        """The campaign against the model (:func:`rig.campaign_comparison.compare_campaign`, ``draws``
+        Monte Carlo draws per setting); 404 when unknown, 409 while it has no recording yet."""
+        row = self.campaign(campaign_id).row
+        if not Path(row.mcap_path).is_file():
+            raise ApiError(409, "no_recording", f"campaign {campaign_id} has no recording yet")
+        return CampaignComparison.model_validate(compare_campaign(self.store, campaign_id, draws=draws).to_json())
 
     # -- live data ---------------------------------------------------------------------------
 

@@ -14,6 +14,7 @@ from rig.api.errors import ApiError, ErrorBody
 from rig.api.plan_input import read_plan
 from rig.api.schemas import (
     CampaignAccepted,
+    CampaignComparison,
     CampaignDetail,
     CampaignSummary,
     ControlAccepted,
@@ -22,6 +23,7 @@ from rig.api.schemas import (
     Sweep,
     TrialEntry,
 )
+from rig.agreement import DRAWS
 from rig.api.service import CampaignView, RigService
 from rig.store import CAMPAIGN_ID, CampaignRow
 
@@ -208,6 +210,27 @@ for _action in ("pause", "resume", "abort"):
         dependencies=[Depends(require_token)],
         responses={**NOT_FOUND, 409: {"model": ErrorBody, "description": "the campaign is not running"}},
     )
+
+
+@router.get(
+    "/{campaign_id}/comparison",
+    response_model=CampaignComparison,
+    summary="The campaign against the model: per setting measured and modelled with uncertainties, z, chi2/dof and the verdict",
+    description=(
+        "The comparison the report and `capsule-rig runs compare ID --json` give, with the calibration recorded with "
+        "the campaign: each setting's measured mean, standard error and t interval against the model predicted as "
+        "measured (delivered RL excitation, from rest, the trials' window) with its Monte Carlo band. Computed on "
+        "request (seconds for a few settings)."
+    ),
+    dependencies=[Depends(allow_read)],
+    responses={**NOT_FOUND, 409: {"model": ErrorBody, "description": "the campaign has no recording yet"}},
+)
+async def get_comparison(
+    campaign_id: str = CampaignId,
+    draws: int = Query(DRAWS, ge=20, le=2000, description="Monte Carlo draws of the model band per setting"),
+    service: RigService = Depends(get_service),
+) -> CampaignComparison:
+    return await run_in_threadpool(service.comparison, campaign_id, draws)
 
 
 @router.get(
