@@ -66,6 +66,17 @@ def _submit(page, tmp_path, name: str, text: str) -> str:
     return reply.value.json()["id"]
 
 
+def _shows_the_comparison(page, campaign_id: str) -> None:
+    """The verdict of GET /campaigns/{id}/comparison and, per setting, the model band, the model
+    as measured and the measured mean with its interval on the plot."""
+    page.wait_for_function(f"document.getElementById('campaign-name').textContent.includes('{campaign_id}')")
+    page.wait_for_function("/(agrees|disagrees) with the model: χ²\\/dof = [0-9.e+-]+ over 2 setting/"
+                           ".test(document.getElementById('verdict').textContent)", timeout=60_000)
+    assert page.get_attribute("#verdict", "data-agree") in ("true", "false")
+    for selector in ("#model-band rect", "#comparison .as-measured", "#comparison .mean", "#comparison line"):
+        assert page.locator(selector).count() == 2, selector
+
+
 def test_console_runs_a_campaign_plots_it_and_its_stop_button_deenergises(page, twin_server, tmp_path):
     page.wait_for_function("document.getElementById('rig-state').dataset.state === 'idle'")
     assert page.inner_text("#backend") == "sim"
@@ -78,6 +89,7 @@ def test_console_runs_a_campaign_plots_it_and_its_stop_button_deenergises(page, 
     assert page.inner_text("#progress-text") == "2 / 2 trials"
     page.wait_for_function("document.getElementById('frame').naturalWidth > 0")
     assert page.get_attribute("#report-link", "hidden") is None
+    _shows_the_comparison(page, campaign_id)
     with twin_server.client() as client:
         assert wait_for_state(client, campaign_id, FINAL)["state"] == "completed"
 
@@ -90,6 +102,8 @@ def test_console_runs_a_campaign_plots_it_and_its_stop_button_deenergises(page, 
     with twin_server.client() as client:
         assert wait_for_state(client, long_id, FINAL)["state"] == "aborted"
     page.wait_for_function("document.getElementById('supply-output').textContent === 'off'", timeout=10_000)
+    page.select_option("#campaign-select", campaign_id)
+    _shows_the_comparison(page, campaign_id)
     page.screenshot(path=str(tmp_path / "console.png"))
     assert page.problems == [] and page.outside == []
 

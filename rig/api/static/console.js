@@ -1,8 +1,11 @@
 "use strict";
-// Operator console: polls /rig, follows /events, drives campaigns, draws v_avg against the model.
+// Operator console: polls /rig, follows /events, drives campaigns, draws v_avg against the model
+// and, once a campaign has finished, its comparison with the model (/campaigns/{id}/comparison).
 
 const $ = (id) => document.getElementById(id);
-const state = { rig: null, campaignId: null, campaign: null, modelKey: null, model: [], frameBusy: false };
+const FINAL = ["completed", "aborted", "failed", "stopped"];
+const state = { rig: null, campaignId: null, campaign: null, modelKey: null, model: [], frameBusy: false,
+  comparison: null, comparisonFor: null };
 
 function token() { return localStorage.getItem("capsule-rig-token") || ""; }
 $("token").value = token();
@@ -73,7 +76,58 @@ function followCampaign(id) {
   state.campaignId = id;
   state.modelKey = null;
   state.model = [];
+  state.comparison = null;
+  state.comparisonFor = null;
+  showVerdict(null, "");
+  $("campaign-select").value = id;
   refreshCampaign();
+}
+
+async function refreshCampaignList() {
+  try {
+    const rows = await api("GET", "/campaigns?limit=20");
+    const select = $("campaign-select");
+    select.replaceChildren(...rows.map((r) => {
+      const option = document.createElement("option");
+      option.value = r.id;
+      option.textContent = r.name + " — " + r.state + " (" + r.id + ")";
+      return option;
+    }));
+    if (state.campaignId) select.value = state.campaignId;
+  } catch (err) {
+    log("campaigns: " + err.message, "fault");
+  }
+}
+
+function showVerdict(comparison, text) {
+  const line = $("verdict");
+  if (!comparison) {
+    line.textContent = text;
+    line.dataset.agree = "none";
+    line.title = "";
+    return;
+  }
+  const word = comparison.agree ? "agrees" : "disagrees";
+  line.textContent = comparison.dof
+    ? "The campaign " + word + " with the model: χ²/dof = " + fmt(comparison.chi2_per_dof, 3) + " over " + comparison.dof + " setting(s)"
+    : "No setting could be compared with the model";
+  line.dataset.agree = comparison.dof ? String(comparison.agree) : "none";
+  line.title = "criterion: " + comparison.criterion + "; model band: " + comparison.band;
+}
+
+async function refreshComparison(c) {
+  if (!FINAL.includes(c.state) || state.comparisonFor === c.id) return;
+  state.comparisonFor = c.id;
+  showVerdict(null, "comparing with the model…");
+  try {
+    const data = await api("GET", "/campaigns/" + encodeURIComponent(c.id) + "/comparison");
+    if (state.campaignId !== c.id) return;
+    state.comparison = data;
+    showVerdict(data);
+  } catch (err) {
+    if (state.campaignId === c.id) showVerdict(null, "comparison: " + err.message);
+  }
+  drawPlot();
 }
 
 async function refreshCampaign() {
@@ -97,6 +151,7 @@ async function refreshCampaign() {
   }
   await refreshModel(c);
   drawPlot();
+  refreshComparison(c);
 }
 
 async function refreshModel(c) {
@@ -131,21 +186,45 @@ function ticks(lo, hi, n) {
   return out;
 }
 
+function comparedSettings(c) {
+  const compared = state.comparison && state.comparisonFor === c.id ? state.comparison.settings : [];
+  return compared.filter((s) => typeof s[c.sweep.parameter] === "number");
+}
+
+function drawComparison(settings, param, sx, sy) {
+  const band = $("model-band"), group = $("comparison");
+  for (const s of settings) {
+    const x = sx(s[param]);
+    const [lo, hi] = s.model_band95_mm_s;
+    band.appendChild(el("rect", { x: x - 12, width: 10, y: sy(hi), height: Math.max(1, sy(lo) - sy(hi)) }));
+    const ym = sy(s.model_mm_s);
+    group.appendChild(el("rect", { x: x - 10.5, y: ym - 3.5, width: 7, height: 7, class: "as-measured",
+      transform: "rotate(45 " + (x - 7) + " " + ym + ")" }));
+    const [clo, chi] = s.measured_ci95_mm_s;
+    group.appendChild(el("line", { x1: x + 7, x2: x + 7, y1: sy(clo), y2: sy(chi) }));
+    group.appendChild(el("rect", { x: x + 3.5, y: sy(s.measured_mean_mm_s) - 3.5, width: 7, height: 7, class: "mean" }));
+  }
+}
+
 function drawPlot() {
   const c = state.campaign;
   const axes = $("plot-axes"), measured = $("measured"), curve = $("model-curve");
   axes.replaceChildren(); measured.replaceChildren(); curve.setAttribute("d", "");
+  $("model-band").replaceChildren(); $("comparison").replaceChildren();
   if (!c || !c.sweep) return;
   const param = c.sweep.parameter;
   const points = c.trials.filter((t) => t.result && typeof t.result.velocity_mm_s === "number")
     .map((t) => [t.spec[param], t.result.velocity_mm_s, t.result.velocity_uncertainty_mm_s || 0]);
-  const xs = [c.sweep.start, c.sweep.stop].concat(points.map((p) => p[0]), state.model.map((p) => p[0]));
-  const ys = [0].concat(points.map((p) => p[1] + p[2]), points.map((p) => p[1] - p[2]), state.model.map((p) => p[1]));
+  const settings = comparedSettings(c);
+  const xs = [c.sweep.start, c.sweep.stop].concat(points.map((p) => p[0]), state.model.map((p) => p[0]), settings.map((s) => s[param]));
+  const ys = [0].concat(points.map((p) => p[1] + p[2]), points.map((p) => p[1] - p[2]), state.model.map((p) => p[1]),
+    ...settings.map((s) => s.model_band95_mm_s.concat(s.measured_ci95_mm_s)));
   let [x0, x1] = [Math.min(...xs), Math.max(...xs)];
   let [y0, y1] = [Math.min(...ys), Math.max(...ys)];
   if (x1 === x0) { x0 -= 1; x1 += 1; }
   if (y1 === y0) { y1 += 1; }
   const pad = (y1 - y0) * 0.08; y0 -= pad; y1 += pad;
+  const xpad = (x1 - x0) * 0.04; x0 -= xpad; x1 += xpad;
   const L = 60, R = 620, T = 15, B = 320;
   const sx = (x) => L + (x - x0) / (x1 - x0) * (R - L);
   const sy = (y) => B - (y - y0) / (y1 - y0) * (B - T);
@@ -168,6 +247,7 @@ function drawPlot() {
     measured.appendChild(el("line", { x1: sx(x), x2: sx(x), y1: sy(y - e), y2: sy(y + e) }));
     measured.appendChild(el("circle", { cx: sx(x), cy: sy(y), r: 4, class: "point" }));
   }
+  drawComparison(settings, param, sx, sy);
 }
 
 async function refreshFrame() {
@@ -199,6 +279,7 @@ function onEvent(kind, data) {
       return;
     case "campaign":
       if (data.id !== state.campaignId) followCampaign(data.id); else refreshCampaign();
+      refreshCampaignList();
       log("campaign " + data.id + " " + data.state, data.state === "failed" ? "fault" : "");
       return;
     case "trial_started":
@@ -289,6 +370,8 @@ $("plan-form").addEventListener("submit", async (e) => {
   if (data) followCampaign(data.id);
 });
 
+$("campaign-select").addEventListener("change", (e) => { if (e.target.value) followCampaign(e.target.value); });
+
 async function followLatest() {
   try {
     const latest = await api("GET", "/campaigns?limit=1");
@@ -299,6 +382,7 @@ async function followLatest() {
 }
 
 pollRig();
+refreshCampaignList();
 followLatest();
 setInterval(pollRig, 1000);
 setInterval(refreshFrame, 500);
