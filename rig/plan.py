@@ -171,7 +171,10 @@ class Plan(BaseModel):
     def _has_trials(self) -> "Plan":
         if self.grid is None and not self.trials:
             raise ValueError("a plan needs a [grid] or at least one [[trials]] entry")
-        if (count := self.trial_count) > MAX_TRIALS:
+        count = self.trial_count
+        if count == 0:
+            raise ValueError("the plan expands to no trial (an empty grid axis); give at least one value per axis")
+        if count > MAX_TRIALS:
             raise PydanticCustomError("too_many_trials", "the plan expands to {count} trials; allowed: {allowed}",
                                       {"count": count, "allowed": f"at most {MAX_TRIALS} trials"})
         return self

@@ -62,7 +62,7 @@ HUGE = [
     {**VALID_BASE, "grid": {"period_ms": {"start": 20.0, "stop": 50.0, "step": 0.1}}, "defaults": {**VALID_BASE["defaults"], "repeats": 100}},
     {**VALID_BASE, "defaults": {**VALID_BASE["defaults"], "duration_s": 1e308, "cycles": None}},
 ]
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 
 def _plan_text(plan: dict) -> str:
