@@ -42,5 +42,8 @@ def compare_campaign(store: RunStore, campaign_id: str, calibration: str | Path 
     """The campaign's recorded trials against the model (``calibration``: another
     calibration file; its coil values do not change the recorded delivered forces)."""
     row = store.campaign(campaign_id)
+    if calibration is None and not Path(row.mcap_path).is_file():
+        raise ValueError(f"campaign {campaign_id} has no recording to take its calibration from; "
+                         "name the calibration to compare with (--calibration FILE)")
     chosen = file_calibration(calibration) if calibration is not None else recorded_calibration(row.mcap_path)
     return compare_with_model(store.trials(campaign_id), chosen, draws)

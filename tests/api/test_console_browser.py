@@ -102,6 +102,7 @@ def test_console_runs_a_campaign_plots_it_and_its_stop_button_deenergises(page, 
     with twin_server.client() as client:
         assert wait_for_state(client, long_id, FINAL)["state"] == "aborted"
     page.wait_for_function("document.getElementById('supply-output').textContent === 'off'", timeout=10_000)
+    page.wait_for_function("parseFloat(document.getElementById('supply-age').textContent) < 5", timeout=10_000)
     page.select_option("#campaign-select", campaign_id)
     _shows_the_comparison(page, campaign_id)
     page.screenshot(path=str(tmp_path / "console.png"))

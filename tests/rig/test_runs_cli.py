@@ -62,3 +62,18 @@ def test_read_only_store_refuses_to_write(tmp_path):
     with pytest.raises(FileNotFoundError, match="no data folder"):
         RunStore(tmp_path / "absent", create=False)
     assert not (tmp_path / "absent").exists()
+
+
+def test_runs_compare_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
+    store = RunStore(tmp_path)
+    row = store.create_campaign("20261216T120000Z-nothing-abcdef", "nothing", "sim", {}, 1)
+    cases = [
+        (["runs", "compare", "20261216T120000Z-unknown-abcdef"], "no campaign"),
+        (["runs", "compare", row.id], "no recording"),
+        (["runs", "compare", row.id, "--calibration", str(tmp_path / "missing.json")], "missing.json"),
+    ]
+    for argv, words in cases:
+        capsys.readouterr()
+        assert main([*argv, "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("capsule-rig: error: ") and words in err and err.count("\n") == 1, err

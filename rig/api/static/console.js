@@ -63,6 +63,7 @@ function showRig(rig) {
   $("supply-output").textContent = supply.output_on === true ? "ON" : supply.output_on === false ? "off" : "–";
   $("supply-voltage").textContent = fmt(supply.voltage_V, 2);
   $("supply-current").textContent = fmt(supply.current_A, 3);
+  $("supply-age").textContent = fmt(supply.age_s, 1);
   $("pwm-state").textContent = rig.pwm && rig.pwm.state ? rig.pwm.state : "–";
   $("devices").textContent = (rig.devices || []).map((d) => d.role + ": " + d.identity).join("; ") || "–";
   if (rig.active_campaign_id && rig.active_campaign_id !== state.campaignId) followCampaign(rig.active_campaign_id);
