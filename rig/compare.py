@@ -77,12 +77,18 @@ def _on_sweep(trials: list[dict], sweep: list[SettingAgreement]) -> list[dict]:
     return [t for t in comparable(trials) if t["setting"] in settings]
 
 
+BRANCH_SETTINGS = 3
+"""Settings a sweep needs before the report continues its periodic orbits (fewer: the steady state from rest alone)"""
+
+
 def model_along_sweep(predictor: Predictor, mcap_path: str, axis: str, sweep: list[SettingAgreement], trials: list[dict]) -> SweepModel:
     """The model's steady states over the sweep's range at the delivered excitation of its trials."""
     values = [getattr(s, axis) for s in sweep]
     fixed = {a: getattr(sweep[0], a) for a in AXES if a != axis}
     force, tau = delivered_excitation(_on_sweep(trials, sweep))
-    return sweep_model(predictor, recorded_calibration(mcap_path).params, axis, (min(values), max(values)), fixed, force, tau)
+    budget = None if len(sweep) >= BRANCH_SETTINGS else 0.0
+    return sweep_model(predictor, recorded_calibration(mcap_path).params, axis, (min(values), max(values)), fixed, force, tau,
+                       budget)
 
 
 def fastest(axis: str, sweep: list[SettingAgreement], model: SweepModel) -> tuple[float, float | None]:

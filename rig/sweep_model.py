@@ -24,7 +24,7 @@ from sim_bench.params import ModelParams
 AXIS_PARAMETERS = {"period_ms": ("period", 1e-3), "duty": ("duty", 1.0), "force_mN": ("force", 1e-3)}
 """swept axis -> (continuation parameter, SI per edge unit)"""
 GRID_POINTS = 61
-BUDGET_S = 10.0
+BUDGET_S = 3.0
 """[s] wall time the branch may take"""
 CONTROL = StepControl(max_points=400, max_turn=0.3, max_relative_change=0.2)
 
@@ -110,10 +110,10 @@ def sweep_model(predictor: Predictor, params: ModelParams, axis: str, bounds: tu
                 fixed: dict[str, float], force_mN: float, time_constant_ms: float, budget_s: float | None = None) -> SweepModel:
     """Both curves over ``bounds`` of ``axis`` at delivered ``force_mN`` and ``time_constant_ms``;
     ``fixed`` holds the other two axes (its force is replaced by ``force_mN``); the branch
-    takes at most ``budget_s`` [s] (default :data:`BUDGET_S`)."""
+    takes at most ``budget_s`` [s] (default :data:`BUDGET_S`; 0: no branch)."""
     fixed = {**fixed, "force_mN": force_mN} if axis != "force_mN" else dict(fixed)
     tau = time_constant_ms * 1e-3
     grid = np.linspace(bounds[0], bounds[1], GRID_POINTS)
     velocity = _from_rest(predictor, axis, grid, fixed, tau)
-    branches, note = continue_branches(params, axis, bounds, fixed, tau, budget_s)
+    branches, note = continue_branches(params, axis, bounds, fixed, tau, budget_s) if budget_s != 0 else ([], "")
     return SweepModel(axis, fixed, force_mN, time_constant_ms, grid.tolist(), velocity, branches, note)

@@ -10,7 +10,6 @@ import threading
 import time
 from pathlib import Path
 
-from rig.config import ConfigError, load_rig_config
 from rig.events import CampaignEvent
 from rig.plan import PlanError, expand, load_plan
 from rig.safety import PlanRefused, check_plan
@@ -89,6 +88,7 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
     """Load, check, connect, run, report; returns the exit code. With ``check_only`` the
     plan is validated and checked against the rig's limits, and nothing is connected."""
     from rig.assemble import coil_calibration
+    from rig.config import ConfigError, load_rig_config
 
     try:
         plan = load_plan(plan_path)
