@@ -16,3 +16,16 @@ def _subprocess_pythonpath():
         os.environ.pop("PYTHONPATH", None)
     else:
         os.environ["PYTHONPATH"] = old
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_kernels():
+    """Compile the model's, the window's and the twin world's numba kernels once, before any
+    test waits on a timeout (from a cold cache this takes about a minute; numba caches them)."""
+    from rig.prediction import ModelPredictor
+    from sim_bench.coil import CoilDrive
+    from sim_bench.params import ModelParams
+    from sim_bench.world import SquareWaveDrive, World, WorldConfig
+
+    ModelPredictor(ModelParams()).warm_up()
+    World(WorldConfig(), CoilDrive(), SquareWaveDrive(0.03, 0.8, 3.0), 0.0).warm_up()

@@ -34,7 +34,7 @@ import math
 
 from numba import njit
 
-from sim_bench.model.modes import homogeneous
+from sim_bench.model.modes import homogeneous, psi
 
 NO_EVENT = -1.0
 SAFE_STEPS = 100_000
@@ -220,13 +220,6 @@ def envelope(w0, dw0, t, alpha, omega0_sq):
 
 
 @njit(cache=True)
-def _psi(t, delta):
-    if delta == 0.0:
-        return t
-    return math.expm1(delta * t) / delta
-
-
-@njit(cache=True)
 def exp_envelope(b0, b1, lam, delta, t):
     """Upper bound of |(b0 + b1 psi(s)) exp(-lam s)| for s >= t (psi = expm1(delta s) / delta,
     delta < lam)."""
@@ -235,7 +228,7 @@ def exp_envelope(b0, b1, lam, delta, t):
         # psi(s) exp(-lam s) rises from 0 to one maximum and decays
         peak = 1.0 / lam if delta == 0.0 else math.log1p(delta / (lam - delta)) / delta
         s = max(t, peak)
-        bound += abs(b1) * _psi(s, delta) * math.exp(-lam * s)
+        bound += abs(b1) * psi(s, delta) * math.exp(-lam * s)
     return bound
 
 
@@ -244,7 +237,7 @@ def _rl_parts(l0, l1, w0, dw0, b0, b1, lam, delta, t, alpha, omega0_sq):
     """(l0 + l1 t, w(t), E(t), g'(t)) of g = l0 + l1 t + w + E, E = (b0 + b1 psi) exp(-lam t)."""
     w, dw = homogeneous(w0, dw0, t, alpha, omega0_sq)
     e = math.exp(-lam * t)
-    ps = _psi(t, delta)
+    ps = psi(t, delta)
     return l0 + l1 * t, w, (b0 + b1 * ps) * e, l1 + dw + ((b1 - lam * b0) + b1 * (delta - lam) * ps) * e
 
 
@@ -389,7 +382,7 @@ def extremes_rl(f0, w0, dw0, b0, b1, lam, delta, dt, alpha, omega0_sq, low, high
         high = max(high, f)
         v0, dv0 = homogeneous(v0, dv0, hi, alpha, omega0_sq)
         shift = math.exp(-lam * hi)
-        c0, c1 = (c0 + c1 * _psi(hi, delta)) * shift, c1 * math.exp((delta - lam) * hi)
+        c0, c1 = (c0 + c1 * psi(hi, delta)) * shift, c1 * math.exp((delta - lam) * hi)
         t += hi
         s = -s
         if t >= dt:
