@@ -19,13 +19,13 @@ PLAN = {
 IDEAL = 'friction = "coulomb", falloff = "none", scatter = 0.0, trial_scatter = 0.0'
 
 
-def _compare(tmp_path, capsys, world: str) -> dict:
+def _compare(tmp_path, capsys, world: str, repeats: int = 2) -> dict:
     tmp_path.mkdir(parents=True)
     config_path = tmp_path / "twin.toml"
     config_path.write_text(f"[twin]\nworld = {{ {world} }}\n", encoding="utf-8")
     data = tmp_path / "data"
     with open_session("sim", load_rig_config(config_path), data) as session:
-        status = session.engine.run(parse_plan(PLAN))
+        status = session.engine.run(parse_plan({**PLAN, "defaults": {**PLAN["defaults"], "repeats": repeats}}))
     assert status.state == "completed", status.message
     capsys.readouterr()
     assert main(["runs", "compare", status.campaign_id, "--out", str(data), "--json"]) == 0
@@ -43,5 +43,5 @@ def test_the_ideal_twin_agrees_with_the_model_and_a_stiffer_spring_does_not(tmp_
         assert setting["delivered_force_mN"] > 6.8
         low, high = setting["model_band95_mm_s"]
         assert low <= setting["model_mm_s"] <= high
-    stiff = _compare(tmp_path / "stiff", capsys, IDEAL + ", params = { k = 74.4 }")
+    stiff = _compare(tmp_path / "stiff", capsys, IDEAL + ", params = { k = 74.4 }", repeats=1)
     assert stiff["agree"] is False and stiff["chi2_per_dof"] > 10
