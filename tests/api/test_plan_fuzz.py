@@ -86,7 +86,15 @@ class Budget:
 
 
 @pytest.fixture(scope="module")
-def budget():
+def budget(tmp_path_factory, plain_server):
+    """The budget, measured once the CLI and the API have each answered one valid plan
+    (first-use imports and compiled kernels are not what the budget is about)."""
+    path = tmp_path_factory.mktemp("warm") / "plan.json"
+    valid = {**VALID_BASE, "trials": [{}]}
+    path.write_text(_plan_text(valid), encoding="utf-8")
+    assert main(["run", str(path), "--rig", "sim", "--check"]) == 0
+    with plain_server.client(token=TOKEN) as client:
+        assert client.post("/campaigns/check", json=valid).status_code == 200
     return Budget()
 
 
