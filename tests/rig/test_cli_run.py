@@ -36,3 +36,15 @@ def test_bad_plan_and_bad_config_are_one_line_errors(tmp_path):
     assert result.returncode == 2 and "[pwm]" in result.stderr
     result = run("run", tmp_path / "missing.toml", "--rig", "sim")
     assert result.returncode == 2 and "cannot read" in result.stderr
+
+
+def test_the_parser_can_be_built_again_and_again_in_one_process():
+    import gc
+
+    from rig.cli import build_parser
+
+    for _ in range(200):
+        parser = build_parser()
+        del parser
+        gc.collect()
+    assert build_parser().parse_args(["model", "point", "--period-ms", "30", "--duty", "0.8", "--force-mN", "6.8"]).command == "model"
