@@ -13,7 +13,7 @@ from rig.plan import parse_plan
 
 PLAN = {
     "name": "like-with-like",
-    "defaults": {"duty": 0.8, "force_mN": 6.8, "duration_s": 1.2, "settle_s": 0.3, "repeats": 2, "rest_s": 0.0},
+    "defaults": {"duty": 0.8, "force_mN": 6.8, "duration_s": 1.6, "settle_s": 0.4, "repeats": 2, "rest_s": 0.0},
     "grid": {"period_ms": [30.0, 40.0, 50.0]},
 }
 IDEAL = 'friction = "coulomb", falloff = "none", scatter = 0.0, trial_scatter = 0.0'
