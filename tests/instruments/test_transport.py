@@ -52,8 +52,8 @@ def read_line(transport):
 
 @pytest.mark.parametrize("prompt, late", [(b"", b"apple\n"), (b"ap", b"ple\n")], ids=["all late", "partly late"])
 def test_a_reply_after_its_timeout_is_dropped_not_read_by_the_next_query(prompt, late):
-    instrument = LateInstrument({b"A?": (prompt, late), b"B?": (b"banana\n", b"")}, late_s=0.3)
-    transport = SerialTransport(instrument.port.path, timeout_s=0.15)
+    instrument = LateInstrument({b"A?": (prompt, late), b"B?": (b"banana\n", b"")}, late_s=0.4)
+    transport = SerialTransport(instrument.port.path, timeout_s=0.3)
     try:
         with pytest.raises(ReplyTimeout):
             transport.query(b"A?\n", read_line(transport))
