@@ -11,7 +11,8 @@ Per setting (the repeats of one period, duty and force):
   from rest, over the trial's own window), averaged over the setting's trials; beside it
   the steady state. Its band is a Monte Carlo over the calibration: every parameter with
   a stated standard uncertainty and the delivered force drawn as Gaussians, truncated at
-  physical bounds (``draws`` draws); a stated trial-to-trial spread is drawn on top for
+  physical bounds (``draws`` draws, taking the setting's trials in turn, each with its
+  own window and delivered force); a stated trial-to-trial spread is drawn on top for
   the band one trial falls in (``model_band68_mm_s``, ``model_band95_mm_s``).
 - **agreement**: z = (measured mean − model) / sqrt(u_measured² + u_model²), u_model the
   standard deviation of the draws without the spread (the repeats carry the spread
@@ -136,13 +137,15 @@ def _setting(calibration: Calibration, rows: list[dict], draws: int, seed: int) 
     reference = rows[0]
     forces = [_force(r) for r in rows]
     model = float(np.mean([_trial_model(calibration.params, r, f) for r, (f, _) in zip(rows, forces)])) * 1e3
-    force, force_sigma = float(np.mean([f for f, _ in forces])), float(np.mean([s for _, s in forces]))
+    force = float(np.mean([f for f, _ in forces]))
     has_spread = bool(calibration.spreads)
 
     def sample(with_spread: bool) -> np.ndarray:
         params = _draw_params(calibration, rng, draws, with_spread)
-        drawn_forces = np.maximum(force + force_sigma * rng.standard_normal(draws), 0.0)
-        return np.array([_trial_model(p, reference, float(f)) for p, f in zip(params, drawn_forces)]) * 1e3
+        trials = [i % len(rows) for i in range(draws)]
+        normal = rng.standard_normal(draws)
+        drawn_forces = [max(forces[t][0] + forces[t][1] * z, 0.0) for t, z in zip(trials, normal)]
+        return np.array([_trial_model(p, rows[t], f) for p, t, f in zip(params, trials, drawn_forces)]) * 1e3
 
     no_spread = sample(False)
     band = sample(True) if has_spread else no_spread
