@@ -1,8 +1,11 @@
-"""Campaign plans: the pure-data description of a series of trials and its expansion.
+"""Campaign plans: the pure-data description of a series of trials, and the plan as a procedure.
 
-A plan file (TOML or JSON) names defaults, an optional grid over ``period_ms``, ``duty``
-and ``force_mN``, and explicit trials. :func:`expand` turns it into the concrete, ordered
-list of :class:`TrialSpec` (SI units) that the engine runs; nothing here touches hardware.
+A plan file (TOML or JSON) names defaults and either a grid over ``period_ms``, ``duty``
+and ``force_mN`` with explicit trials, or an ``[adaptive]`` search over a box of them.
+:func:`expand` turns a grid plan into the concrete, ordered list of :class:`TrialSpec`
+(SI units); :func:`procedure` runs any plan as a generator that proposes trials and
+receives their results; :func:`envelope` is what the engine safety-checks before the
+first trial. Nothing here touches hardware.
 """
 
 from __future__ import annotations
@@ -15,10 +18,13 @@ import reprlib
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Callable, Generator, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 from pydantic_core import PydanticCustomError
+
+if TYPE_CHECKING:
+    from rig.analysis import Prediction
 
 MAX_TRIALS = 2000
 MAX_PLAN_BYTES = 1_000_000
@@ -153,6 +159,81 @@ class Grid(BaseModel):
         return self
 
 
+Bounds = list[float]
+_OBJECTIVE_FIELDS = {
+    "max_velocity": ("max_force_mN", "relative_tolerance"),
+    "boundary": ("regime", "period_columns", "duty_tolerance"),
+}
+
+
+class Adaptive(BaseModel):
+    """A search that reacts to what it measures, over a box of one ``[min, max]`` per free
+    parameter (edge units, each within the bounds of the same field of a trial); the
+    parameters not in the box come from ``[defaults]``.
+
+    ``objective = "max_velocity"`` looks for the fastest setting (at most ``budget``
+    trials, earlier when the optimum's 95 % interval is within ``relative_tolerance`` of
+    its velocity and nothing in the box may beat it by more); ``objective = "boundary"``
+    with ``regime = "impacting"`` locates D*(T), the duty where the orbit starts or stops
+    impacting, at ``period_columns`` periods across the box, each to ``duty_tolerance``.
+    """
+
+    model_config = STRICT
+
+    objective: Literal["max_velocity", "boundary"]
+    period_ms: Bounds | None = Field(None, min_length=2, max_length=2, description="[min, max] excitation period T [ms]")
+    duty: Bounds | None = Field(None, min_length=2, max_length=2, description="[min, max] duty cycle D [-]")
+    force_mN: Bounds | None = Field(None, min_length=2, max_length=2, description="[min, max] excitation amplitude P_d [mN]")
+    budget: int = Field(gt=0, le=MAX_TRIALS, description="trials at most")
+    seed: int | None = Field(None, description="seed of the search (else the plan's seed, else 0)")
+    max_force_mN: float | None = Field(None, gt=0, le=10_000,
+                                       description="max_velocity: the highest model-predicted A_f a proposed setting may have [mN]")
+    relative_tolerance: float = Field(0.02, gt=0, lt=1,
+                                      description="max_velocity: stop when the optimum is known to this fraction of its velocity")
+    regime: Literal["impacting"] | None = Field(None, description="boundary: the regime whose edge is sought")
+    period_columns: int = Field(7, gt=0, le=1000, description="boundary: periods, evenly spaced over the box, each with its D*")
+    duty_tolerance: float = Field(0.02, gt=0, lt=0.5, description="boundary: half-width of the final duty bracket [-]")
+
+    @field_validator("period_ms", "duty", "force_mN")
+    @classmethod
+    def _box_in_bounds(cls, pair: Bounds | None, info: ValidationInfo) -> Bounds | None:
+        if pair is None:
+            return None
+        bounds = _bounds(info.field_name)
+        for value in pair:
+            if not _within(value, bounds):
+                raise PydanticCustomError("out_of_range", "{value} is outside the allowed range {allowed}",
+                                          {"value": value, "allowed": bounds_text(bounds)})
+        if pair[0] >= pair[1]:
+            raise PydanticCustomError("empty_box", "[{low}, {high}] is not a [min, max] pair; allowed: min < max",
+                                      {"low": pair[0], "high": pair[1]})
+        return pair
+
+    @model_validator(mode="after")
+    def _fits_objective(self) -> "Adaptive":
+        foreign = [name for other, names in _OBJECTIVE_FIELDS.items() if other != self.objective
+                   for name in names if name in self.model_fields_set]
+        if foreign:
+            raise ValueError(f"{', '.join(foreign)}: not a field of objective = {self.objective!r} "
+                             f"(its own: {', '.join(_OBJECTIVE_FIELDS[self.objective])})")
+        if not self.free:
+            raise ValueError("the box is empty; give at least one of period_ms, duty, force_mN as [min, max]")
+        if self.objective == "boundary":
+            if self.regime is None:
+                raise ValueError('objective = "boundary" needs regime; allowed: "impacting"')
+            if self.period_ms is None or self.duty is None or self.force_mN is not None:
+                raise ValueError("a boundary box is period_ms and duty, each [min, max], the force from [defaults]")
+            if self.period_columns > self.budget:
+                raise ValueError(f"period_columns={self.period_columns} exceeds budget={self.budget}; "
+                                 f"allowed: at most one column per trial")
+        return self
+
+    @property
+    def free(self) -> dict[str, tuple[float, float]]:
+        """The box: ``{field: (min, max)}`` in edge units, in the order period_ms, duty, force_mN."""
+        return {name: (float(pair[0]), float(pair[1])) for name in _REQUIRED if (pair := getattr(self, name)) is not None}
+
+
 class Plan(BaseModel):
     """A campaign plan as written in a TOML or JSON file; it expands to at most
     :data:`MAX_TRIALS` trials."""
@@ -163,14 +244,17 @@ class Plan(BaseModel):
     description: str = ""
     defaults: Defaults = Field(default_factory=Defaults)
     grid: Grid | None = None
+    adaptive: Adaptive | None = None
     trials: list[TrialSettings] = Field(default_factory=list)
     order: Literal["as-written", "shuffled"] | None = None
     seed: int | None = None
 
     @model_validator(mode="after")
     def _has_trials(self) -> "Plan":
+        if self.adaptive is not None:
+            return self._adaptive_fits()
         if self.grid is None and not self.trials:
-            raise ValueError("a plan needs a [grid] or at least one [[trials]] entry")
+            raise ValueError("a plan needs a [grid], an [adaptive] section or at least one [[trials]] entry")
         count = self.trial_count
         if count == 0:
             raise ValueError("the plan expands to no trial (an empty grid axis); give at least one value per axis")
@@ -179,9 +263,26 @@ class Plan(BaseModel):
                                       {"count": count, "allowed": f"at most {MAX_TRIALS} trials"})
         return self
 
+    def _adaptive_fits(self) -> "Plan":
+        if self.grid is not None or self.trials:
+            raise ValueError("[adaptive] chooses its own trials; it cannot be combined with [grid] or [[trials]]")
+        if self.defaults.repeats is not None:
+            raise ValueError(f"defaults.repeats={self.defaults.repeats}: an adaptive plan repeats a setting when its "
+                             f"noise needs it; remove repeats")
+        if self.effective_order != "as-written":
+            raise ValueError(f"order={self.effective_order!r}: an adaptive plan runs its trials in the order it chooses "
+                             f"them; allowed: \"as-written\"")
+        from rig.search_box import SearchBox
+
+        SearchBox.of(self)
+        return self
+
     @property
     def trial_count(self) -> int:
-        """Trials the plan expands to (settings times repeats), counted without expanding it."""
+        """Trials the plan expands to (settings times repeats), counted without expanding it;
+        an adaptive plan's budget."""
+        if self.adaptive is not None:
+            return self.adaptive.budget
         def repeats(trial: TrialSettings | None) -> int:
             own = None if trial is None else trial.repeats
             return own or self.defaults.repeats or 1
@@ -271,7 +372,10 @@ _REQUIRED = ("period_ms", "duty", "force_mN")
 _FALLBACK = {"settle_s": 0.0, "repeats": 1, "rest_s": 0.0, "label": ""}
 
 
-def _merged(defaults: Defaults, overrides: dict, where: str) -> dict:
+def merged_settings(defaults: Defaults, overrides: dict, where: str) -> dict:
+    """A trial's settings: ``overrides`` over the plan's defaults, the trial length resolved
+    (cycles or duration_s) and the optional fields filled (edge units); :class:`PlanError`
+    naming ``where`` when a required one is missing."""
     merged = {k: v for k, v in defaults.model_dump().items() if k in TrialSettings.model_fields and v is not None}
     merged.update({k: v for k, v in overrides.items() if v is not None})
     for name in _REQUIRED:
@@ -299,44 +403,77 @@ def _settings(plan: Plan) -> list[tuple[dict, str]]:
         names = [n for n, v in axes.items() if v is not None]
         for combo in itertools.product(*(axes[n] for n in names)):
             where = "grid point " + ", ".join(f"{n}={v:g}" for n, v in zip(names, combo))
-            settings.append((_merged(plan.defaults, dict(zip(names, combo)), where), where))
+            settings.append((merged_settings(plan.defaults, dict(zip(names, combo)), where), where))
     for i, trial in enumerate(plan.trials):
         where = f"trials[{i}]"
-        settings.append((_merged(plan.defaults, trial.model_dump(), where), where))
+        settings.append((merged_settings(plan.defaults, trial.model_dump(), where), where))
     return settings
 
 
+def trial_spec(merged: dict, index: int, setting: int, repeat: int, where: str) -> TrialSpec:
+    """The :class:`TrialSpec` of settings from :func:`merged_settings`; :class:`PlanError`
+    naming ``where`` when the settling time is not shorter than the trial."""
+    period = merged["period_ms"] * 1e-3
+    cycles = int(merged.get("cycles") or max(1, math.ceil(merged["duration_s"] / period - 1e-9)))
+    if merged["settle_s"] >= cycles * period:
+        raise PlanError(
+            f"{where}: settle_s={merged['settle_s']:g} must be shorter than the trial "
+            f"({cycles} cycles = {cycles * period:g} s)"
+        )
+    return TrialSpec(index=index, setting=setting, repeat=repeat, period=period, duty=float(merged["duty"]),
+                     force=merged["force_mN"] * 1e-3, cycles=cycles, settle=float(merged["settle_s"]),
+                     rest=float(merged["rest_s"]), label=merged["label"] or "")
+
+
 def expand(plan: Plan) -> list[TrialSpec]:
-    """The concrete trial list in run order: settings x repeats, shuffled with the seed if asked."""
-    rows: list[tuple[int, int, dict]] = []
+    """The concrete trial list of a grid plan in run order: settings x repeats, shuffled
+    with the seed if asked. An adaptive plan has none (see :func:`procedure`)."""
+    if plan.adaptive is not None:
+        raise PlanError(f"plan {plan.name!r} is adaptive: its trials are chosen as it runs (see procedure)")
+    rows: list[tuple[int, int, dict, str]] = []
     for setting, (merged, where) in enumerate(_settings(plan)):
-        period = merged["period_ms"] * 1e-3
-        cycles = merged.get("cycles") or max(1, math.ceil(merged["duration_s"] / period - 1e-9))
-        if merged["settle_s"] >= cycles * period:
-            raise PlanError(
-                f"{where}: settle_s={merged['settle_s']:g} must be shorter than the trial "
-                f"({cycles} cycles = {cycles * period:g} s)"
-            )
-        merged["cycles"] = int(cycles)
-        for repeat in range(int(merged["repeats"])):
-            rows.append((setting, repeat, merged))
+        trial_spec(merged, 0, setting, 0, where)
+        rows.extend((setting, repeat, merged, where) for repeat in range(int(merged["repeats"])))
     if plan.effective_order == "shuffled":
         random.Random(plan.effective_seed).shuffle(rows)
-    return [
-        TrialSpec(
-            index=i,
-            setting=setting,
-            repeat=repeat,
-            period=m["period_ms"] * 1e-3,
-            duty=float(m["duty"]),
-            force=m["force_mN"] * 1e-3,
-            cycles=m["cycles"],
-            settle=float(m["settle_s"]),
-            rest=float(m["rest_s"]),
-            label=m["label"] or "",
-        )
-        for i, (setting, repeat, m) in enumerate(rows)
-    ]
+    return [trial_spec(merged, i, setting, repeat, where) for i, (setting, repeat, merged, where) in enumerate(rows)]
+
+
+Prior = Callable[[float, float, float], "Prediction"]
+"""The calibrated model's steady state at (period [s], duty [-], force [N])."""
+
+
+def procedure(plan: Plan, prior: Prior) -> Generator[TrialSpec, dict, dict]:
+    """The plan as a procedure: it yields each trial to run, receives that trial's result
+    (the ``/trial/result`` row, edge units) and returns what it concluded: ``{}`` for a
+    grid (its :func:`expand`, in order), ``{"optimum": ...}`` for ``max_velocity``,
+    ``{"boundary": [...]}`` for ``boundary``. ``prior`` is the search's first guess."""
+    if plan.adaptive is None:
+        for trial in expand(plan):
+            yield trial
+        return {}
+    from rig.search_box import SearchBox
+
+    box = SearchBox.of(plan)
+    if plan.adaptive.objective == "boundary":
+        from rig.boundary_search import boundary_search
+
+        return (yield from boundary_search(box, prior))
+    from rig.velocity_search import fastest_setting
+
+    return (yield from fastest_setting(box, prior))
+
+
+def envelope(plan: Plan) -> list[TrialSpec]:
+    """The trials to safety-check before the first one runs: a grid plan's own; for an
+    adaptive plan, each corner of its box once, then ``budget`` trials at its worst corner
+    (highest force and duty, the longest trial), so that whatever it proposes inside the
+    box is within the per-trial limits and the heat per minute."""
+    if plan.adaptive is None:
+        return expand(plan)
+    from rig.search_box import SearchBox
+
+    return SearchBox.of(plan).envelope()
 
 
 _SHOWN = reprlib.Repr()
@@ -396,5 +533,5 @@ def load_plan(path: str | Path) -> Plan:
         raise PlanError(f"{path}: not UTF-8 text (byte {error.start}); a plan is a UTF-8 TOML or JSON file") from None
     data = parse_plan_text(text, path.suffix.lower() == ".json", str(path))
     plan = parse_plan(data, str(path))
-    expand(plan)
+    envelope(plan)
     return plan

@@ -86,3 +86,57 @@ def test_bad_file(tmp_path):
         load_plan(path)
     with pytest.raises(PlanError, match="cannot read"):
         load_plan(tmp_path / "missing.toml")
+
+
+ADAPTIVE = {"name": "a", "defaults": {"duty": 0.8, "force_mN": 6.8, "duration_s": 1.6, "settle_s": 0.4},
+            "adaptive": {"objective": "max_velocity", "period_ms": [20.0, 60.0], "budget": 12}}
+
+
+def adaptive_plan(adaptive=None, defaults=None, **top):
+    return {**ADAPTIVE, "defaults": {**ADAPTIVE["defaults"], **(defaults or {})},
+            "adaptive": {**ADAPTIVE["adaptive"], **(adaptive or {})}, **top}
+
+
+def test_adaptive_plan_counts_its_budget_and_has_no_fixed_trial_list(tmp_path):
+    path = tmp_path / "fastest.toml"
+    path.write_text('name = "f"\n[defaults]\nduty = 0.8\nforce_mN = 6.8\ncycles = 40\n'
+                    '[adaptive]\nobjective = "max_velocity"\nperiod_ms = [20.0, 60.0]\nbudget = 12\nseed = 3\n')
+    plan = load_plan(path)
+    assert plan.trial_count == 12 and plan.adaptive.free == {"period_ms": (20.0, 60.0)}
+    with pytest.raises(PlanError, match="adaptive"):
+        expand(plan)
+
+
+@pytest.mark.parametrize(
+    "data, words",
+    [
+        (adaptive_plan({"period_ms": [60.0, 20.0]}), ["adaptive.period_ms", "min < max"]),
+        (adaptive_plan({"duty": [0.0, 0.5]}), ["adaptive.duty", "0.0", "> 0 and < 1"]),
+        (adaptive_plan({"force_mN": [1.0, 20_000.0]}), ["adaptive.force_mN", "20000", "<= 10000"]),
+        (adaptive_plan({"period_ms": [20.0, 40.0, 60.0]}), ["adaptive.period_ms", "at most 2 items"]),
+        (adaptive_plan({"budget": 0}), ["adaptive.budget", "greater than 0"]),
+        (adaptive_plan({"budget": 5000}), ["adaptive.budget", "2000"]),
+        (adaptive_plan({"objective": "fastest"}), ["adaptive.objective", "max_velocity", "boundary"]),
+        (adaptive_plan({"regime": "impacting"}), ["regime", "max_velocity", "max_force_mN"]),
+        (adaptive_plan({"objective": "boundary", "duty": [0.2, 0.8]}), ["boundary", "needs regime", "impacting"]),
+        (adaptive_plan({"objective": "boundary", "regime": "impacting"}), ["boundary box", "period_ms and duty"]),
+        (adaptive_plan({"objective": "boundary", "regime": "impacting", "duty": [0.2, 0.8], "period_columns": 20}),
+         ["period_columns=20", "budget=12"]),
+        (adaptive_plan({"objective": "boundary", "regime": "impacting", "duty": [0.2, 0.8], "max_force_mN": 9.0}),
+         ["max_force_mN", "boundary"]),
+        (adaptive_plan({"period_ms": None}), ["box is empty"]),
+        (adaptive_plan(defaults={"force_mN": None}), ["force_mN is neither in the box nor in [defaults]"]),
+        (adaptive_plan(defaults={"repeats": 2}), ["defaults.repeats=2", "remove repeats"]),
+        (adaptive_plan(defaults={"order": "shuffled"}), ["order='shuffled'", "as-written"]),
+        (adaptive_plan(defaults={"settle_s": 2.0}), ["period_ms=20", "settle_s=2"]),
+        (adaptive_plan(grid={"period_ms": [20.0]}), ["[adaptive]", "[grid] or [[trials]]"]),
+        (adaptive_plan(adaptive={"max_force_mN": -1.0}), ["adaptive.max_force_mN", "greater than 0"]),
+    ],
+)
+def test_bad_adaptive_plans_name_the_field(data, words):
+    data = {**data, "defaults": {k: v for k, v in data["defaults"].items() if v is not None},
+            "adaptive": {k: v for k, v in data["adaptive"].items() if v is not None}}
+    with pytest.raises(PlanError) as error:
+        parse_plan(data)
+    for word in words:
+        assert word in str(error.value)
