@@ -14,42 +14,31 @@ from __future__ import annotations
 import argparse
 import math
 
-import numpy as np
-
 from rig.agreement import Calibration, compare_with_model
+from rig.plan import TrialSpec
+from rig.twin_trial import twin_result
 from sim_bench.coil import CoilDrive
 from sim_bench.params import ModelParams
-from sim_bench.world import SquareWaveDrive, World, WorldConfig
+from sim_bench.world import WorldConfig
 
 PERIODS_MS = (30.0, 40.0, 60.0)
 DUTY = 0.8
 FORCE = 7.1e-3
 DURATION_S = 1.6
-WINDOW_S = (0.4, 1.6)
+SETTLE_S = 0.4
 
 
 def twin_trials(seed: int, scatter: float, repeats: int, coil: CoilDrive = CoilDrive()) -> list[dict]:
     """Trials of the twin world as ``/trial/result`` rows, their v_avg the world's truth."""
     rows = []
     base = WorldConfig(friction="coulomb", falloff="none", scatter=0.0, trial_scatter=scatter)
-    pull = abs(float(coil.force_per_amp(base.coil_distance)))
-    volts = FORCE * coil.coil_resistance / pull
     for setting, period_ms in enumerate(PERIODS_MS):
         period = period_ms * 1e-3
         for repeat in range(repeats):
             config = base.model_copy(update={"seed": seed * 1000 + setting * 100 + repeat})
-            world = World(config, coil, SquareWaveDrive(period, DUTY, volts, t_start=1.0), 0.0)
-            world.reset(1.0)
-            world.advance_to(1.0 + DURATION_S)
-            x0, x1 = world.capsule_position(np.array(WINDOW_S) + 1.0)
-            rows.append({
-                "trial": len(rows), "setting": setting, "repeat": repeat, "period_ms": period_ms, "duty": DUTY,
-                "force_mN": FORCE * 1e3, "actual_period_ms": period_ms, "actual_duty": DUTY, "status": "ok",
-                "velocity_mm_s": (x1 - x0) / (WINDOW_S[1] - WINDOW_S[0]) * 1e3, "velocity_uncertainty_mm_s": 0.0,
-                "delivered_force_mN": FORCE * 1e3, "delivered_force_uncertainty_mN": 0.0,
-                "coil_time_constant_ms": coil.time_constant * 1e3,
-                "window_start_s": WINDOW_S[0], "window_end_s": WINDOW_S[1],
-            })
+            trial = TrialSpec(index=len(rows), setting=setting, repeat=repeat, period=period, duty=DUTY, force=FORCE,
+                              cycles=math.ceil(DURATION_S / period - 1e-9), settle=SETTLE_S, rest=0.0)
+            rows.append(twin_result(trial, config, coil))
     return rows
 
 
