@@ -73,14 +73,6 @@ class SearchBox:
             values[i] = self.low[i] + float(u) * (self.high[i] - self.low[i])
         return (values[0], values[1], values[2])
 
-    def unit(self, point: Point) -> np.ndarray:
-        """Unit coordinates of a box point (inverse of :meth:`point`)."""
-        return np.array([(point[i] - self.low[i]) / (self.high[i] - self.low[i]) for i in self.free])
-
-    def contains(self, point: Point) -> bool:
-        """Whether ``point`` lies in the box (to 1e-12 relative)."""
-        return all(lo - 1e-12 * abs(lo) <= v <= hi + 1e-12 * abs(hi) for v, lo, hi in zip(point, self.low, self.high))
-
     def corners(self) -> list[Point]:
         """Every corner of the box (2^dimensions)."""
         return [self.point(np.array(unit, dtype=float)) for unit in itertools.product((0.0, 1.0), repeat=self.dimensions)]
