@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from rig.instruments.errors import GarbledReply, InstrumentError
 from rig.instruments.properties import Instrument, control, measurement
-from rig.instruments.safety import switch_off_on_error
+from rig.instruments.safety import switch_off_on_error, switch_off_unless_lost_reply
 from rig.instruments.transport import SerialTransport
 
 BAUDRATE = 9600
@@ -133,6 +133,9 @@ class Ka3005pSupply(Instrument):
     def _safely(self, action, *args):
         return switch_off_on_error(self._switch_off_quietly, action, *args)
 
+    def _reading(self, query, *args):
+        return switch_off_unless_lost_reply(self._switch_off_quietly, query, *args)
+
     def _switch_off_quietly(self) -> None:
         """Switch the output off, verified if the supply answers; never raises."""
         try:
@@ -161,11 +164,11 @@ class Ka3005pSupply(Instrument):
         self._safely(setattr, self, "output_enabled", False)
 
     def status(self) -> SupplyStatus:
-        return SupplyStatus.decode(self._safely(self.ask, "STATUS?"))
+        return SupplyStatus.decode(self._reading(self.ask, "STATUS?"))
 
     def measure(self) -> tuple[float, float]:
         """Measured (voltage [V], current [A])."""
-        return self._safely(lambda: (self.voltage, self.current))
+        return self._reading(lambda: (self.voltage, self.current))
 
     def close(self) -> None:
         """Switch the output off (verified when possible), then release the port."""

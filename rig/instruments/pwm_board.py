@@ -17,7 +17,7 @@ import threading
 from rig.instruments.errors import (CommandRejected, GarbledReply, InstrumentError, PortError, ReplyTimeout,
                                     SettingOutOfRange, VersionMismatch)
 from rig.instruments.pwm_source import PwmSource, PwmStatus, check_drive
-from rig.instruments.safety import switch_off_on_error
+from rig.instruments.safety import switch_off_on_error, switch_off_unless_lost_reply
 from rig.instruments.transport import SerialTransport
 
 FIRMWARE = "capsule-pwm"
@@ -236,8 +236,8 @@ class PwmBoard(PwmSource):
         self._safely(self._request, "ping")
 
     def status(self) -> PwmStatus:
-        reply = self._safely(self._request, "status")
-        return self._safely(self._status_from, reply)
+        reply = switch_off_unless_lost_reply(self._stop_quietly, self._request, "status")
+        return switch_off_unless_lost_reply(self._stop_quietly, self._status_from, reply)
 
     def _status_from(self, reply: dict) -> PwmStatus:
         try:

@@ -72,13 +72,27 @@ def test_out_of_range_setting_names_the_field(supply_sim):
             supply.set_voltage(31.0)
 
 
-def test_garbled_reply_raises_and_switches_the_output_off(supply_sim):
+def test_a_garbled_readback_raises_and_leaves_the_output_to_the_callers_retry(supply_sim):
     with Ka3005pSupply(supply_sim.path) as supply:
         supply.set_voltage(5.0)
+        supply.set_current_limit(1.0)
         supply.output_on()
         supply_sim.faults.garble_replies = 1
         with pytest.raises(GarbledReply, match="VOUT1"):
             supply.measure()
+        assert supply_sim.state.output_on
+        supply_sim.faults.garble_replies = 1
+        assert retried(supply.measure)[0] == pytest.approx(5.0)
+        assert supply_sim.state.output_on
+
+
+def test_a_garbled_reply_to_a_setting_switches_the_output_off(supply_sim):
+    with Ka3005pSupply(supply_sim.path) as supply:
+        supply.set_voltage(5.0)
+        supply.output_on()
+        supply_sim.faults.garble_replies = 1
+        with pytest.raises(GarbledReply, match="VSET1"):
+            supply.set_voltage(6.0)
         assert not supply_sim.state.output_on
 
 
@@ -119,11 +133,11 @@ def test_a_reply_later_than_the_timeout_is_never_taken_for_a_later_query(supply_
         assert (supply.voltage_setpoint, supply.current_limit) == (12.0, 1.0)
         supply.output_on()
         supply_sim.faults.stalls = 1
-        assert retried(supply.measure) == (0.0, 0.0)
-        assert not supply_sim.state.output_on
+        assert retried(supply.measure) == supply.measure()
+        assert supply_sim.state.output_on
         supply_sim.faults.stalls = 1
         assert retried(lambda: supply.voltage_setpoint) == 12.0
-        assert not supply.status().output_on
+        assert supply.status().output_on
 
 
 def test_a_starved_supply_executes_well_spaced_commands_and_ignores_what_it_cannot_split(supply_sim):

@@ -8,6 +8,7 @@ from rig.instruments.errors import (CommandRejected, GarbledReply, PortError, Re
                                     VersionMismatch)
 from rig.instruments.pwm_board import PwmBoard
 from rig.instruments.pwm_source import PwmSource, open_pwm_source
+from rig.rig import retried
 
 
 def test_every_command_round_trips(board):
@@ -72,35 +73,33 @@ def test_port_dying_mid_session_is_a_port_error(board):
     pwm.close()
 
 
-def test_garbled_reply_raises_and_stops_the_output(board):
-    with PwmBoard(board.path) as pwm:
-        pwm.configure(20e-3, 0.5, 0)
-        pwm.start()
-        board.faults.garble_replies["status"] = 1
-        with pytest.raises(GarbledReply, match="garbled"):
-            pwm.status()
-        assert board.output_runs()[-1].reason == "host"
-        assert pwm.status().state == "idle"
-
-
-def test_status_with_unreadable_cycle_counts_raises_and_stops_the_output(board):
-    with PwmBoard(board.path) as pwm:
-        pwm.configure(20e-3, 0.5, 0)
-        pwm.start()
-        board.faults.reply_overrides["status"] = {"config": {"period_cycles": "many", "high_cycles": 1}}
-        with pytest.raises(GarbledReply, match="period_cycles"):
-            pwm.status()
-        assert board.output_runs()[-1].reason == "host"
-
-
-def test_missing_reply_times_out_and_stops_the_output(board):
+@pytest.mark.parametrize("fault", ["garbled", "unreadable counts", "missing"])
+def test_a_lost_status_reply_raises_and_leaves_the_run_to_the_callers_retry(board, fault):
     with PwmBoard(board.path, timeout_s=0.3) as pwm:
         pwm.configure(20e-3, 0.5, 0)
         pwm.start()
-        board.faults.drop_replies["status"] = 1
-        with pytest.raises(ReplyTimeout, match="'status'"):
+        if fault == "garbled":
+            board.faults.garble_replies["status"] = 1
+        elif fault == "unreadable counts":
+            board.faults.reply_overrides["status"] = {"config": {"period_cycles": "many", "high_cycles": 1}}
+        else:
+            board.faults.drop_replies["status"] = 1
+        with pytest.raises((GarbledReply, ReplyTimeout)):
             pwm.status()
+        board.faults.reply_overrides.clear()
+        assert retried(pwm.status).state == "running"
+        assert board.output_runs() == [] or board.output_runs()[-1].reason != "host"
+
+
+def test_a_garbled_reply_to_a_command_stops_the_output(board):
+    with PwmBoard(board.path) as pwm:
+        pwm.configure(20e-3, 0.5, 0)
+        pwm.start()
+        board.faults.garble_replies["ping"] = 1
+        with pytest.raises(GarbledReply, match="garbled"):
+            pwm.ping()
         assert board.output_runs()[-1].reason == "host"
+        assert pwm.status().state == "idle"
 
 
 def test_heartbeat_keeps_a_long_run_alive_past_the_watchdog(board):
