@@ -1,8 +1,11 @@
-"""The campaign engine: runs a plan's trials on a rig, records them, reports progress.
+"""The campaign engine: runs a plan's trials on a rig, emits their records, reports progress.
 
-Bluesky-like split: the plan (``rig.plan``) is pure data; this engine executes it with
-checkpoints at trial boundaries (pause, resume, abort take effect there) and an
-emergency stop that de-energises the coil at once from any thread. Every way out of a
+Bluesky-like split: the plan (``rig.plan``) is a procedure that proposes trials and
+receives their results; this engine runs each proposed trial, once the limits pass it,
+with checkpoints at trial boundaries (pause, resume, abort take effect there) and an
+emergency stop that de-energises the coil at once from any thread. Everything a campaign
+produces is a record (``rig.records``) emitted once on a stream that the recording, the
+run index and the event bus subscribe to. Every way out of a
 trial — success, exception, a vanished port, Ctrl-C, SIGTERM — passes through
 :meth:`Rig.deenergise`; the campaign always ends ``completed``, ``failed`` or
 ``aborted``, never ``running``.
@@ -33,14 +36,17 @@ from typing import Callable
 
 import cv2
 
-from rig.analysis import Predictor, TrackedTrial, Tracker
+from rig.analysis import Prediction, Predictor, TrackedTrial, Tracker
 from rig.delivered import delivered_force
 from rig.events import EventBus
-from rig.plan import Plan, TrialSpec, expand
+from rig.plan import Plan, TrialSpec, envelope, procedure
 from rig.recording import CampaignRecorder
+from rig.records import (CampaignStart, CampaignStop, PowerDown, PwmEvent, Record, SupplyReadback, TrackedCapsule, TrialResult,
+                         TrialSpecRecord, TwinTrial, TwinTruth)
 from rig.rig import Frame, Rig, retried, steps_done
 from rig.safety import check_plan, trial_drive
 from rig.store import RunStore, new_campaign_id
+from rig.stream import RecordStream, indexing, publishing, recording
 
 log = logging.getLogger(__name__)
 
@@ -81,6 +87,14 @@ class CampaignStatus:
     results: list[dict] = dataclasses.field(default_factory=list)
     mcap_path: str | None = None
     report_path: str | None = None
+    outcome: dict = dataclasses.field(default_factory=dict)
+    """What an adaptive plan concluded: ``optimum`` or ``boundary``."""
+
+    def to_json(self) -> dict:
+        """The final document of ``capsule-rig run --json``."""
+        return {"campaign_id": self.campaign_id, "name": self.name, "state": self.state, "message": self.message,
+                "trials_total": self.trials_total, "trials_done": self.trials_done, "results": self.results,
+                "recording": self.mcap_path, "report": self.report_path, **self.outcome}
 
 
 def software_versions() -> dict[str, str]:
@@ -105,6 +119,8 @@ class CampaignEngine:
         self.predictor = predictor
         self.report = report
         self.events = events or EventBus()
+        self.stream = RecordStream()
+        self.stream.subscribe(publishing(self.events, lambda: self._status.campaign_id or ""))
         self._lock = threading.Lock()
         self._status = CampaignStatus()
         self._resume = threading.Event()
@@ -126,8 +142,9 @@ class CampaignEngine:
     # -- control, from any thread ------------------------------------------------------
 
     def prepare(self, plan: Plan) -> list[TrialSpec]:
-        """Expand and safety-check a plan; raises ``PlanRefused`` (nothing moves)."""
-        trials = expand(plan)
+        """The plan's envelope (its trials; an adaptive plan's budget at the worst corner of
+        its box), safety-checked; raises ``PlanRefused`` (nothing moves)."""
+        trials = envelope(plan)
         check_plan(trials, self.rig.coil, self.rig.limits)
         return trials
 
@@ -150,8 +167,8 @@ class CampaignEngine:
 
     def submit(self, plan: Plan) -> str:
         """Start ``plan`` on a background thread; returns the campaign id at once."""
-        campaign_id, trials = self._begin(plan)
-        self._thread = threading.Thread(target=self._execute, args=(campaign_id, plan, trials), name="campaign", daemon=True)
+        campaign_id = self._begin(plan)
+        self._thread = threading.Thread(target=self._execute, args=(campaign_id, plan), name="campaign", daemon=True)
         self._thread.start()
         return campaign_id
 
@@ -161,8 +178,8 @@ class CampaignEngine:
         ``KeyboardInterrupt`` and ``SystemExit`` (SIGTERM in the CLI) leave the coil
         de-energised and the campaign ``aborted``, then propagate.
         """
-        campaign_id, trials = self._begin(plan)
-        self._execute(campaign_id, plan, trials)
+        campaign_id = self._begin(plan)
+        self._execute(campaign_id, plan)
         return self.status()
 
     def wait(self, timeout: float | None = None) -> bool:
@@ -221,7 +238,7 @@ class CampaignEngine:
 
     # -- the campaign --------------------------------------------------------------------
 
-    def _begin(self, plan: Plan) -> tuple[str, list[TrialSpec]]:
+    def _begin(self, plan: Plan) -> str:
         trials = self.prepare(plan)
         with self._lock:
             if self._active:
@@ -240,7 +257,7 @@ class CampaignEngine:
             raise
         with self._lock:
             self._status = CampaignStatus(campaign_id, plan.name, "queued", "", len(trials), mcap_path=row.mcap_path)
-        return campaign_id, trials
+        return campaign_id
 
     def _now(self) -> float:
         """Rig clock [s]: time since the campaign began (the ``t_s`` the recording's topics carry)."""
@@ -249,13 +266,16 @@ class CampaignEngine:
     def _publish(self, kind: str, **data) -> None:
         self.events.publish(kind, self._status.campaign_id or "", **data)
 
+    def _emit(self, record: Record, t_ns: int | None = None) -> None:
+        self.stream.emit(record, t_ns)
+
     def _set_state(self, state: str, message: str = "") -> None:
         with self._lock:
             self._status.state = state
             self._status.message = message
         self.store.set_state(self._status.campaign_id, state, message)
 
-    def _execute(self, campaign_id: str, plan: Plan, trials: list[TrialSpec]) -> None:
+    def _execute(self, campaign_id: str, plan: Plan) -> None:
         try:
             recorder = CampaignRecorder(self._status.mcap_path)
         except BaseException as error:
@@ -264,13 +284,14 @@ class CampaignEngine:
                 self._active = False
             raise
         self._recorder = recorder
+        subscribers = [self.stream.subscribe(recording(recorder)), self.stream.subscribe(indexing(self.store, campaign_id))]
         state, message = "failed", "the campaign ended unexpectedly"
         try:
-            self._start_recording(recorder, campaign_id, plan, trials)
+            self._start_recording(recorder, campaign_id, plan)
             self._set_state("running")
-            self._publish("campaign_started", name=plan.name, trials_total=len(trials))
+            self._publish("campaign_started", name=plan.name, trials_total=self._status.trials_total)
             self.warm_up()
-            state, message = self._trials(recorder, trials)
+            state, message = self._trials(plan)
         except (KeyboardInterrupt, SystemExit) as interrupt:
             state = "aborted"
             message = "interrupted by Ctrl-C" if isinstance(interrupt, KeyboardInterrupt) else "terminated by a signal"
@@ -289,12 +310,23 @@ class CampaignEngine:
                 if failures:
                     state, message = "failed", f"{message}; COIL NOT CONFIRMED SAFE: {'; '.join(failures)}"
             finally:
-                self._finish(recorder, state, message)
+                self._finish(recorder, subscribers, state, message)
 
-    def _finish(self, recorder: CampaignRecorder, state: str, message: str) -> None:
+    def _finish(self, recorder: CampaignRecorder, subscribers: list[Callable[[], None]], state: str, message: str) -> None:
         try:
+            with self._lock:
+                outcome = dict(self._status.outcome)
+                done = self._status.trials_done
+            self._emit(CampaignStop(campaign=self._status.campaign_id, t_s=self._now(), state=state, message=message,
+                                    trials_done=done, **outcome))
             recorder.log(logging.INFO if state == "completed" else logging.ERROR, f"campaign {state}: {message}".rstrip(": "))
+        except Exception as error:
+            log.error("recording the end of the campaign: %s", error)
+        finally:
+            for unsubscribe in subscribers:
+                unsubscribe()
             self._recorder = None
+        try:
             recorder.close()
         except Exception as error:
             log.error("closing the recording: %s", error)
@@ -315,46 +347,56 @@ class CampaignEngine:
         with self._lock:
             self._active = False
 
-    def _start_recording(self, recorder: CampaignRecorder, campaign_id: str, plan: Plan, trials: list[TrialSpec]) -> None:
+    def _start_recording(self, recorder: CampaignRecorder, campaign_id: str, plan: Plan) -> None:
         identities = self.rig.identities()
         recorder.metadata("software", software_versions())
         recorder.metadata("firmware", {k: json.dumps(v) if not isinstance(v, str) else v for k, v in identities.items()})
         calibration = self.rig.description.get("calibration", {})
         recorder.metadata("calibration", {"json": json.dumps(calibration)})
-        recorder.write("/rig/config", {
-            "campaign": campaign_id,
-            "plan_name": plan.name,
-            "rig": self.rig.kind,
-            "instruments": identities,
-            "limits": self.rig.limits.model_dump(),
-            "calibration": calibration,
-            "model_params": self.rig.model_params.model_dump(),
-            "plan": plan.model_dump(mode="json"),
-            "trials": len(trials),
-        })
-        recorder.log(logging.INFO, f"campaign {campaign_id}: {len(trials)} trial(s) of plan {plan.name!r} on the {self.rig.kind} rig")
+        self._emit(CampaignStart(
+            campaign=campaign_id, plan_name=plan.name, rig=self.rig.kind, instruments=identities,
+            limits=self.rig.limits.model_dump(), calibration=calibration, model_params=self.rig.model_params.model_dump(),
+            plan=plan.model_dump(mode="json"), trials=self._status.trials_total,
+        ))
+        recorder.log(logging.INFO, f"campaign {campaign_id}: {self._status.trials_total} trial(s) of plan {plan.name!r} "
+                                   f"on the {self.rig.kind} rig")
         recorder.flush()
 
-    def _trials(self, recorder: CampaignRecorder, trials: list[TrialSpec]) -> tuple[str, str]:
+    def _prior(self, period: float, duty: float, force: float) -> Prediction:
+        """The model's steady state with the coil's RL time constant: an adaptive plan's prior."""
+        return self.predictor.predict(period, duty, force, self.rig.coil.drive.time_constant)
+
+    def _trials(self, plan: Plan) -> tuple[str, str]:
+        """Run the trials the plan's procedure proposes, each checked against the limits
+        together with those already run, until it ends or the campaign must stop."""
+        steps = procedure(plan, self._prior)
+        done: list[TrialSpec] = []
         failed = 0
-        for trial in trials:
-            if not self._checkpoint():
-                break
-            result, fatal = self._trial(recorder, trial)
-            self._idle_readback()
-            if fatal:
-                return "failed", f"trial {trial.index} failed: {result['message']}"
-            if result["status"] == "aborted":
-                break
-            failed += result["status"] == "failed"
-            if trial is not trials[-1] and trial.rest > 0:
-                self._rest(trial.rest)
+        try:
+            trial = next(steps)
+            while True:
+                if done and done[-1].rest > 0:
+                    self._rest(done[-1].rest)
+                if not self._checkpoint():
+                    break
+                check_plan([*done, trial], self.rig.coil, self.rig.limits)
+                result, fatal = self._trial(trial)
+                done.append(trial)
+                self._idle_readback()
+                if fatal:
+                    return "failed", f"trial {trial.index} failed: {result.message}"
+                if result.status == "aborted":
+                    break
+                failed += result.status == "failed"
+                trial = steps.send(result.model_dump())
+        except StopIteration as end:
+            with self._lock:
+                self._status.outcome = dict(end.value or {})
         if self._emergency.is_set():
             return "aborted", "emergency stop"
         if self._abort.is_set():
-            done = self._status.trials_done
-            return "aborted", f"aborted by the operator after {done} of {len(trials)} trial(s)"
-        return "completed", f"{len(trials)} trial(s)" + (f", {failed} failed in the analysis" if failed else "")
+            return "aborted", f"aborted by the operator after {self._status.trials_done} of {self._status.trials_total} trial(s)"
+        return "completed", f"{len(done)} trial(s)" + (f", {failed} failed in the analysis" if failed else "")
 
     def _checkpoint(self) -> bool:
         """Trial boundary: wait while paused, reading the supply back every second; False
@@ -377,21 +419,18 @@ class CampaignEngine:
             self._idle_readback()
 
     def _power_down(self, reason: str) -> list[str]:
-        """:meth:`Rig.deenergise`, recorded on ``/rig/power`` with its times and outcome
-        while a campaign records; the failures."""
+        """:meth:`Rig.deenergise`, emitted as a ``PowerDown`` record with its times and
+        outcome; the failures."""
         began = self._now()
         failures = self.rig.deenergise()
-        recorder = self._recorder
-        if recorder is not None:
-            pwm_stopped, supply_off = steps_done(failures)
-            with self._lock:
-                trial = self._status.current_trial
-            try:
-                recorder.write("/rig/power", {"trial": trial, "t_s": began, "done_t_s": self._now(), "reason": reason,
-                                              "pwm_stopped": pwm_stopped, "supply_output_off": supply_off,
-                                              "failures": failures})
-            except RuntimeError as error:
-                log.warning("the power-down was not recorded: %s", error)
+        pwm_stopped, supply_off = steps_done(failures)
+        with self._lock:
+            trial = self._status.current_trial
+        try:
+            self._emit(PowerDown(trial=trial, t_s=began, done_t_s=self._now(), reason=reason, pwm_stopped=pwm_stopped,
+                                 supply_output_off=supply_off, failures=failures))
+        except RuntimeError as error:
+            log.warning("the power-down was not recorded: %s", error)
         return failures
 
     def _idle_readback(self) -> None:
@@ -403,15 +442,11 @@ class CampaignEngine:
         except Exception as error:
             log.warning("reading the supply back between trials: %s", error)
             return
-        message = {"trial": None, "t_s": self._now(), "voltage_V": volts, "current_A": amps, "output_on": on,
-                   "set_voltage_V": 0.0}
-        recorder = self._recorder
-        if recorder is not None:
-            try:
-                recorder.write("/supply/readback", message)
-            except RuntimeError:
-                pass
-        self._publish("supply_readback", **message)
+        try:
+            self._emit(SupplyReadback(trial=None, t_s=self._now(), voltage_V=volts, current_A=amps, output_on=on,
+                                      set_voltage_V=0.0))
+        except RuntimeError as error:
+            log.warning("the supply readback was not recorded: %s", error)
 
     def _on_pwm(self, event) -> None:
         with self._lock:
@@ -430,69 +465,62 @@ class CampaignEngine:
 
     # -- one trial -----------------------------------------------------------------------
 
-    def _trial(self, recorder: CampaignRecorder, trial: TrialSpec) -> tuple[dict, bool]:
+    def _trial(self, trial: TrialSpec) -> tuple[TrialResult, bool]:
         """Run, analyse and record one trial; the result and whether the campaign must stop
         (the excitation failed or the coil could not be confirmed safe). A trial whose
         tracking or model prediction fails is recorded as failed and the campaign goes on."""
         with self._lock:
             self._status.current_trial = trial.index
         drive = trial_drive(trial, self.rig.coil, self.rig.limits)
-        spec = {**trial.to_edge(), "voltage_V": drive.voltage, "current_limit_A": drive.current_limit, "heat_J": drive.heat}
-        recorder.write("/trial/spec", spec)
-        self._publish("trial_started", **spec)
-        result = {
-            **{k: spec[k] for k in ("trial", "setting", "repeat", "period_ms", "duty", "force_mN")},
-            "actual_period_ms": None, "actual_duty": None, "voltage_V": drive.voltage,
-            "velocity_mm_s": None, "velocity_uncertainty_mm_s": None, "delivered_force_mN": None,
-            "delivered_force_uncertainty_mN": None, "coil_time_constant_ms": None, "model_velocity_mm_s": None,
-            "model_steady_state_mm_s": None, "model_max_force_mN": None, "model_impacting": None, "frames": 0, "frames_lost": 0,
-            "window_s": [trial.settle, trial.duration], "status": "ok", "message": "", "started_s": self._now(),
-        }
+        spec = TrialSpecRecord(**trial.to_edge(), voltage_V=drive.voltage, current_limit_A=drive.current_limit, heat_J=drive.heat)
+        self._emit(spec)
+        result = TrialResult(trial=trial.index, setting=trial.setting, repeat=trial.repeat, period_ms=spec.period_ms,
+                             duty=trial.duty, force_mN=spec.force_mN, voltage_V=drive.voltage,
+                             window_start_s=trial.settle, window_end_s=trial.duration, started_s=self._now())
         fatal = False
         try:
-            filmed = self._excite_and_film(recorder, trial, drive, result)
+            filmed = self._excite_and_film(trial, drive, result)
         except EmergencyStop:
-            result.update(status="aborted", message="emergency stop during the trial")
+            result.status, result.message = "aborted", "emergency stop during the trial"
         except (KeyboardInterrupt, SystemExit):
             self.rig.deenergise()
-            result.update(status="aborted", message="interrupted during the trial")
-            self._record_result(recorder, result)
+            result.status, result.message = "aborted", "interrupted during the trial"
+            self._record_result(result)
             raise
         except Exception as error:
             log.error("trial %d failed: %s: %s", trial.index, type(error).__name__, error, exc_info=log.isEnabledFor(logging.DEBUG))
-            result.update(status="failed", message=f"{type(error).__name__}: {error}")
+            result.status, result.message = "failed", f"{type(error).__name__}: {error}"
             fatal = True
         else:
             try:
-                self._analyse(recorder, trial, filmed, result)
+                self._analyse(trial, filmed, result)
             except Exception as error:
                 log.exception("analysis of trial %d failed", trial.index)
-                result.update(status="failed", message=f"analysis: {type(error).__name__}: {error}")
+                result.status, result.message = "failed", f"analysis: {type(error).__name__}: {error}"
         finally:
-            failures = self._power_down(f"end of trial {trial.index} ({result['status']})")
+            failures = self._power_down(f"end of trial {trial.index} ({result.status})")
             if failures:
-                result.update(status="failed", message=f"{result['message']}; {'; '.join(failures)}".lstrip("; "))
+                result.status, result.message = "failed", f"{result.message}; {'; '.join(failures)}".lstrip("; ")
                 fatal = True
-        self._record_result(recorder, result)
+        self._record_result(result)
         return result, fatal
 
-    def _record_result(self, recorder: CampaignRecorder, result: dict) -> None:
-        result["finished_s"] = self._now()
-        recorder.write("/trial/result", result)
-        if result["status"] != "ok":
-            recorder.log(logging.ERROR, f"trial {result['trial']} {result['status']}: {result['message']}")
-        else:
-            recorder.log(logging.INFO, f"trial {result['trial']}: T = {result['actual_period_ms']:.3f} ms, D = {result['actual_duty']:.4f}, "
-                                       f"P_d = {result['force_mN']:.2f} mN, v = {result['velocity_mm_s']:.3f} "
-                                       f"± {result['velocity_uncertainty_mm_s']:.3f} mm/s, model {result['model_velocity_mm_s']:.3f} mm/s")
-        recorder.flush()
-        self.store.record_trial(self._status.campaign_id, result)
+    def _record_result(self, result: TrialResult) -> None:
+        result.finished_s = self._now()
         with self._lock:
-            self._status.results.append(dict(result))
+            self._status.results.append(result.model_dump())
             self._status.trials_done += 1
-        self._publish("trial_finished", **result)
+        self._emit(result)
+        recorder = self._recorder
+        if result.status != "ok":
+            recorder.log(logging.ERROR, f"trial {result.trial} {result.status}: {result.message}")
+        else:
+            recorder.log(logging.INFO, f"trial {result.trial}: T = {result.actual_period_ms:.3f} ms, D = {result.actual_duty:.4f}, "
+                                       f"P_d = {result.force_mN:.2f} mN, v = {result.velocity_mm_s:.3f} "
+                                       f"± {result.velocity_uncertainty_mm_s:.3f} mm/s, model {result.model_velocity_mm_s:.3f} mm/s")
+        recorder.flush()
 
-    def _excite_and_film(self, recorder: CampaignRecorder, trial: TrialSpec, drive, result: dict) -> tuple[list[Frame], float]:
+    def _excite_and_film(self, trial: TrialSpec, drive, result: TrialResult) -> tuple[list[Frame], float]:
         """Set the supply, configure and run the PWM while filming; the frames and the
         host time of the first pulse."""
         rig = self.rig
@@ -501,14 +529,14 @@ class CampaignEngine:
         retried(rig.supply.set_current_limit, drive.current_limit)
         retried(rig.supply.set_voltage, drive.voltage)
         period, duty = retried(rig.pwm.configure, trial.period, trial.duty, trial.cycles)
-        result.update(actual_period_ms=period * 1e3, actual_duty=duty)
-        recorder.write("/pwm/event", self._pwm_message(trial, "configured", period_ms=period * 1e3, duty=duty, cycles=trial.cycles))
+        result.actual_period_ms, result.actual_duty = period * 1e3, duty
+        self._emit(self._pwm_event(trial, "configured", period_ms=period * 1e3, duty=duty, cycles=trial.cycles))
         self._check_emergency()
         if rig.before_trial is not None:
             rig.before_trial()
         self._on_volts = []
         self._energise(lambda: retried(rig.supply.output_on))
-        self._readback(recorder, trial, drive.voltage, check_voltage=True)
+        self._readback(trial, drive.voltage, check_voltage=True)
         with self._lock:
             self._pwm_events = []
         rig.camera.start()
@@ -516,16 +544,16 @@ class CampaignEngine:
         try:
             t_start = time.monotonic()
             self._energise(rig.pwm.start)
-            recorder.write("/pwm/event", self._pwm_message(trial, "started", cycles=0))
+            self._emit(self._pwm_event(trial, "started", cycles=0))
             deadline = t_start + trial.duration + STOP_GRACE_S
             next_readback = 0.0
             while True:
                 self._check_emergency()
                 now = time.monotonic()
                 if now >= next_readback:
-                    self._readback(recorder, trial, drive.voltage)
+                    self._readback(trial, drive.voltage)
                     next_readback = now + MONITOR_INTERVAL_S
-                status = rig.pwm.status()
+                status = retried(rig.pwm.status)
                 elapsed = now - t_start
                 self._publish("trial_progress", trial=trial.index, elapsed_s=elapsed, duration_s=trial.duration,
                               cycles=status.cycles)
@@ -545,7 +573,7 @@ class CampaignEngine:
                 events = list(self._pwm_events)
             stopped = [e for e in events if e.kind == "stopped"]
             reason = stopped[-1].reason if stopped else "done"
-            recorder.write("/pwm/event", self._pwm_message(trial, "stopped", cycles=cycles_done, reason=reason))
+            self._emit(self._pwm_event(trial, "stopped", cycles=cycles_done, reason=reason))
             if cycles_done is not None and cycles_done != trial.cycles:
                 raise TrialFailed(f"the PWM source stopped after {cycles_done} of {trial.cycles} cycles (reason {reason})")
             time.sleep(CAMERA_TAIL_S)
@@ -561,43 +589,40 @@ class CampaignEngine:
             started = [e.t_s for e in self._pwm_events if e.kind == "started"]
         return frames, (started[0] if started else t_start)
 
-    def _readback(self, recorder: CampaignRecorder, trial: TrialSpec, set_voltage: float, check_voltage: bool = False) -> None:
+    def _readback(self, trial: TrialSpec, set_voltage: float, check_voltage: bool = False) -> None:
         """Record the supply's measured output; a trial fails when the output is off (a driver
         switches it off on any error, even one a retry then got past), or with
         ``check_voltage`` when the voltage is not the one set."""
         supply = self.rig.supply
         volts, amps = retried(supply.measure)
         on = bool(retried(supply.status).output_on)
-        message = {"trial": trial.index, "t_s": self._now(), "voltage_V": volts, "current_A": amps, "output_on": on,
-                   "set_voltage_V": set_voltage}
-        recorder.write("/supply/readback", message)
-        self._publish("supply_readback", **message)
+        self._emit(SupplyReadback(trial=trial.index, t_s=self._now(), voltage_V=volts, current_A=amps, output_on=on,
+                                  set_voltage_V=set_voltage))
         if on:
             self._on_volts.append(volts)
         self._check_emergency()
         if not on or (check_voltage and abs(volts - set_voltage) > READBACK_TOLERANCE_V + 0.02 * set_voltage):
             raise TrialFailed(f"supply readback {volts:.3f} V, output {'on' if on else 'off'}; set {set_voltage:.3f} V, output on")
 
-    def _pwm_message(self, trial: TrialSpec, event: str, period_ms=None, duty=None, cycles=None, reason=None) -> dict:
-        return {"trial": trial.index, "event": event, "t_s": self._now(), "period_ms": period_ms, "duty": duty,
-                "cycles": cycles, "reason": reason, "source": type(self.rig.pwm).__name__}
+    def _pwm_event(self, trial: TrialSpec, event: str, period_ms=None, duty=None, cycles=None, reason=None) -> PwmEvent:
+        return PwmEvent(trial=trial.index, event=event, t_s=self._now(), period_ms=period_ms, duty=duty, cycles=cycles,
+                        reason=reason, source=type(self.rig.pwm).__name__)
 
-    def _analyse(self, recorder: CampaignRecorder, trial: TrialSpec, filmed: tuple[list[Frame], float], result: dict) -> None:
+    def _analyse(self, trial: TrialSpec, filmed: tuple[list[Frame], float], result: TrialResult) -> None:
         """Record the frames, track, predict, and fill ``result``."""
         frames, pulse_start = filmed
         if not frames:
             raise TrialFailed("the camera delivered no frames")
         for image, t in frames:
             ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
-            recorder.write_image(jpeg.tobytes(), self._wall_ns(t))
+            self._recorder.write_image(jpeg.tobytes(), self._wall_ns(t))
         tracked: TrackedTrial = self.tracker.track(frames, pulse_start, (trial.settle, trial.duration))
         for k in range(tracked.frames):
-            message = {
-                "trial": trial.index, "t_s": float(tracked.t[k]), "x_mm": _finite(tracked.x[k] * 1e3),
-                "y_mm": _finite(tracked.y[k] * 1e3), "confidence": _finite(tracked.confidence[k]),
-                "uncertainty_mm": _finite(tracked.uncertainty[k] * 1e3), "lost": bool(tracked.lost[k]),
-            }
-            recorder.write("/tracking/capsule", message, self._wall_ns(tracked.t0_host + tracked.t[k]))
+            self._emit(TrackedCapsule(
+                trial=trial.index, t_s=float(tracked.t[k]), x_mm=_finite(tracked.x[k] * 1e3), y_mm=_finite(tracked.y[k] * 1e3),
+                confidence=_finite(tracked.confidence[k]), uncertainty_mm=_finite(tracked.uncertainty[k] * 1e3),
+                lost=bool(tracked.lost[k]),
+            ), self._wall_ns(tracked.t0_host + tracked.t[k]))
         if tracked.frames:
             last = tracked.frames - 1
             pixels = {} if tracked.x_px is None or tracked.y_px is None else {
@@ -605,33 +630,31 @@ class CampaignEngine:
             self._publish("tracked_position", trial=trial.index, t_s=float(tracked.t[last]),
                           x_mm=_finite(tracked.x[last] * 1e3), **pixels)
         if self.rig.truth_values is not None:
-            recorder.write("/twin/trial", {"trial": trial.index, **self.rig.truth_values()})
+            self._emit(TwinTrial(trial=trial.index, **self.rig.truth_values()))
         if self.rig.truth is not None:
-            truth = self.rig.truth(tracked.t0_host, tracked.t0_host + trial.duration)
-            for t, x, xr, f in truth:
-                recorder.write("/twin/truth", {"trial": trial.index, "t_s": float(t - tracked.t0_host), "x_mm": float(x * 1e3),
-                                               "xr_mm": float(xr * 1e3), "force_mN": float(f * 1e3)}, self._wall_ns(t))
-        period, duty = result["actual_period_ms"] * 1e-3, result["actual_duty"]
+            for t, x, xr, f in self.rig.truth(tracked.t0_host, tracked.t0_host + trial.duration):
+                self._emit(TwinTruth(trial=trial.index, t_s=float(t - tracked.t0_host), x_mm=float(x * 1e3),
+                                     xr_mm=float(xr * 1e3), force_mN=float(f * 1e3)), self._wall_ns(t))
+        period, duty = result.actual_period_ms * 1e-3, result.actual_duty
         delivered = delivered_force(self._on_volts, self.rig.coil)
         force, tau = (trial.force, 0.0) if delivered is None else (delivered.force, delivered.time_constant)
         if delivered is not None:
-            result.update(delivered.to_edge())
+            for name, value in delivered.to_edge().items():
+                setattr(result, name, value)
         prediction = self.predictor.predict(period, duty, force, tau)
         window = (float(tracked.window[0]), float(tracked.window[1]))
         measured_like = self.predictor.as_measured(period, duty, force, tau, window) if window[1] > window[0] else math.nan
-        result.update(
-            velocity_mm_s=_finite(tracked.velocity * 1e3),
-            velocity_uncertainty_mm_s=_finite(tracked.velocity_uncertainty * 1e3),
-            model_velocity_mm_s=_finite(measured_like * 1e3),
-            model_steady_state_mm_s=_finite(prediction.velocity * 1e3),
-            model_max_force_mN=_finite(prediction.max_force * 1e3),
-            model_impacting=bool(prediction.impacting),
-            frames=tracked.frames,
-            frames_lost=tracked.frames_lost,
-            window_s=[float(tracked.window[0]), float(tracked.window[1])],
-        )
-        if result["velocity_mm_s"] is None:
-            result.update(status="failed", message=f"analysis: tracking gave no velocity ({tracked.frames_lost} of {tracked.frames} frames lost)")
+        result.velocity_mm_s = _finite(tracked.velocity * 1e3)
+        result.velocity_uncertainty_mm_s = _finite(tracked.velocity_uncertainty * 1e3)
+        result.model_velocity_mm_s = _finite(measured_like * 1e3)
+        result.model_steady_state_mm_s = _finite(prediction.velocity * 1e3)
+        result.model_max_force_mN = _finite(prediction.max_force * 1e3)
+        result.model_impacting = bool(prediction.impacting)
+        result.frames, result.frames_lost = tracked.frames, tracked.frames_lost
+        result.window_start_s, result.window_end_s = window
+        if result.velocity_mm_s is None:
+            result.status = "failed"
+            result.message = f"analysis: tracking gave no velocity ({tracked.frames_lost} of {tracked.frames} frames lost)"
 
     def _wall_ns(self, t_monotonic: float) -> int:
         """Host monotonic time [s] → wall clock [ns] (for MCAP log times)."""

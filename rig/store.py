@@ -31,6 +31,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Iterator
 
+from rig.records import TrialResult, sql_columns
+
 DATA_ENV = "CAPSULE_RIG_DATA"
 RECONCILE_LOCK = ".reconcile.lock"
 CAMPAIGN_ID = re.compile(r"^[0-9]{8}T[0-9]{6}Z-[a-z0-9][a-z0-9-]{0,40}-[0-9a-f]{6}$")
@@ -38,16 +40,11 @@ STATES = ("queued", "running", "paused", "completed", "failed", "aborted")
 FINAL_STATES = ("completed", "failed", "aborted")
 OPEN_STATES = tuple(state for state in STATES if state not in FINAL_STATES)
 
-RESULT_COLUMNS = (
-    "trial", "setting", "repeat", "period_ms", "duty", "force_mN", "actual_period_ms", "actual_duty",
-    "voltage_V", "velocity_mm_s", "velocity_uncertainty_mm_s", "model_velocity_mm_s", "model_max_force_mN",
-    "model_impacting", "frames", "frames_lost", "window_start_s", "window_end_s", "status", "message",
-    "delivered_force_mN", "delivered_force_uncertainty_mN", "coil_time_constant_ms", "model_steady_state_mm_s",
-)
-ADDED_COLUMNS = ("delivered_force_mN", "delivered_force_uncertainty_mN", "coil_time_constant_ms", "model_steady_state_mm_s")
-"""Columns of ``trials`` that indexes written before them lack; added (REAL, NULL) on open."""
+RESULT_COLUMNS = tuple(sql_columns(TrialResult))
+BOOLEAN_COLUMNS = tuple(name for name, field in TrialResult.model_fields.items() if field.annotation in (bool, bool | None))
 
-_SCHEMA = """
+_TRIAL_COLUMNS = ",\n    ".join(f"{name} {kind}" for name, kind in sql_columns(TrialResult).items())
+_SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS campaigns (
     id TEXT PRIMARY KEY,
     name TEXT NOT NULL,
@@ -60,34 +57,12 @@ CREATE TABLE IF NOT EXISTS campaigns (
     finished_at REAL,
     pid INTEGER,
     mcap_path TEXT NOT NULL,
-    report_path TEXT
+    report_path TEXT,
+    outcome_json TEXT
 );
 CREATE TABLE IF NOT EXISTS trials (
     campaign_id TEXT NOT NULL REFERENCES campaigns(id),
-    trial INTEGER NOT NULL,
-    setting INTEGER NOT NULL,
-    repeat INTEGER NOT NULL,
-    period_ms REAL NOT NULL,
-    duty REAL NOT NULL,
-    force_mN REAL NOT NULL,
-    actual_period_ms REAL,
-    actual_duty REAL,
-    voltage_V REAL,
-    velocity_mm_s REAL,
-    velocity_uncertainty_mm_s REAL,
-    model_velocity_mm_s REAL,
-    model_max_force_mN REAL,
-    model_impacting INTEGER,
-    frames INTEGER NOT NULL DEFAULT 0,
-    frames_lost INTEGER NOT NULL DEFAULT 0,
-    window_start_s REAL,
-    window_end_s REAL,
-    status TEXT NOT NULL,
-    message TEXT NOT NULL DEFAULT '',
-    delivered_force_mN REAL,
-    delivered_force_uncertainty_mN REAL,
-    coil_time_constant_ms REAL,
-    model_steady_state_mm_s REAL,
+    {_TRIAL_COLUMNS},
     PRIMARY KEY (campaign_id, trial)
 );
 """
@@ -143,6 +118,8 @@ class CampaignRow:
     pid: int | None
     mcap_path: str
     report_path: str | None
+    outcome: dict
+    """What an adaptive plan concluded (``optimum`` or ``boundary``); empty for a grid."""
 
     def to_json(self) -> dict:
         """Every field, as a JSON-ready mapping."""
@@ -181,10 +158,12 @@ class RunStore:
         self.root.mkdir(parents=True, exist_ok=True)
         with self._db() as db:
             db.executescript(_SCHEMA)
+            if "outcome_json" not in {row[1] for row in db.execute("PRAGMA table_info(campaigns)")}:
+                db.execute("ALTER TABLE campaigns ADD COLUMN outcome_json TEXT")
             present = {row[1] for row in db.execute("PRAGMA table_info(trials)")}
-            for name in ADDED_COLUMNS:
+            for name, kind in sql_columns(TrialResult).items():
                 if name not in present:
-                    db.execute(f"ALTER TABLE trials ADD COLUMN {name} REAL")
+                    db.execute(f"ALTER TABLE trials ADD COLUMN {name} {kind}")
 
     def _connect(self) -> sqlite3.Connection:
         if self.create:
@@ -242,15 +221,15 @@ class RunStore:
         with self._db() as db:
             db.execute("UPDATE campaigns SET report_path = ? WHERE id = ?", (str(report_path), campaign_id))
 
-    def record_trial(self, campaign_id: str, result: dict) -> None:
-        """Insert or replace one trial's result row (``/trial/result`` fields)."""
-        row = {name: result.get(name) for name in RESULT_COLUMNS}
-        window = result.get("window_s") or [None, None]
-        row["window_start_s"], row["window_end_s"] = window[0], window[1]
-        row["model_impacting"] = None if row["model_impacting"] is None else int(bool(row["model_impacting"]))
-        row["frames"] = row["frames"] or 0
-        row["frames_lost"] = row["frames_lost"] or 0
-        row["message"] = row["message"] or ""
+    def set_outcome(self, campaign_id: str, outcome: dict) -> None:
+        """Record what the campaign's plan concluded (``optimum`` or ``boundary``)."""
+        with self._db() as db:
+            db.execute("UPDATE campaigns SET outcome_json = ? WHERE id = ?", (json.dumps(outcome), campaign_id))
+
+    def record_trial(self, campaign_id: str, result: TrialResult | dict) -> None:
+        """Insert or replace one trial's result row (a ``/trial/result`` record or its fields)."""
+        record = result if isinstance(result, TrialResult) else TrialResult.model_validate(result)
+        row = record.model_dump()
         names = ", ".join(RESULT_COLUMNS)
         marks = ", ".join("?" for _ in RESULT_COLUMNS)
         with self._db() as db:
@@ -286,9 +265,9 @@ class RunStore:
             ).fetchall()
         out = []
         for r in rows:
-            present = r.keys()
-            item = {name: r[name] if name in present else None for name in RESULT_COLUMNS}
-            item["model_impacting"] = None if item["model_impacting"] is None else bool(item["model_impacting"])
+            item = {name: r[name] for name in RESULT_COLUMNS}
+            for name in BOOLEAN_COLUMNS:
+                item[name] = None if item[name] is None else bool(item[name])
             out.append(item)
         return out
 
@@ -350,4 +329,5 @@ class RunStore:
             id=row["id"], name=row["name"], rig=row["rig"], state=row["state"], message=row["message"],
             plan=json.loads(row["plan_json"]), trials_planned=row["trials_planned"], created_at=row["created_at"],
             finished_at=row["finished_at"], pid=row["pid"], mcap_path=row["mcap_path"], report_path=row["report_path"],
+            outcome=json.loads(row["outcome_json"]) if "outcome_json" in row.keys() and row["outcome_json"] else {},
         )

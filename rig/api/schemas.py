@@ -6,6 +6,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from rig.records import TrialResult
+
 CAMPAIGN_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
 CampaignState = Literal["queued", "running", "paused", "completed", "aborted", "failed", "stopped"]
 RigState = Literal["disconnected", "connecting", "idle", "running", "stopped", "fault"]
@@ -93,7 +95,7 @@ class TrialEntry(BaseModel):
     trial: int = Field(ge=0)
     status: Literal["pending", "running", "ok", "failed", "aborted"]
     spec: dict[str, Any] = Field(description="the trial as planned: period_ms, duty, force_mN, cycles, ...")
-    result: dict[str, Any] | None = Field(None, description="the /trial/result record once finished")
+    result: TrialResult | None = Field(None, description="the /trial/result record once finished")
 
 
 class CampaignAccepted(BaseModel):
@@ -132,7 +134,9 @@ class CampaignSummary(BaseModel):
 
 
 class CampaignDetail(CampaignSummary):
-    trials: list[TrialEntry]
+    trials: list[TrialEntry] = Field(description="the planned trials (an adaptive plan's: those it has proposed so far)")
+    optimum: dict[str, Any] | None = Field(None, description="max_velocity plans: the best measured setting, once finished")
+    boundary: list[dict[str, Any]] | None = Field(None, description="boundary plans: D*(T), once finished")
     sweep: Sweep | None = None
     recording_url: str | None = None
     report_url: str | None = None

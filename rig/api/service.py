@@ -12,7 +12,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
 
@@ -27,7 +27,7 @@ from rig.agreement import DRAWS
 from rig.campaign import Session, open_session
 from rig.campaign_comparison import compare_campaign
 from rig.config import ConfigError, RigConfig, load_rig_config
-from rig.plan import Plan, PlanError, TrialSpec, expand
+from rig.plan import Plan, PlanError, TrialSpec, envelope, expand
 from rig.rig import steps_done
 from rig.runner import CampaignBusy, CampaignEngine
 from rig.safety import PlanRefused
@@ -52,6 +52,11 @@ def software_version() -> str:
         return "0+unknown"
 
 
+def _planned(plan: Plan) -> list[TrialSpec]:
+    """The trials a plan lays out in advance: a grid's; an adaptive plan's are known as it proposes them."""
+    return [] if plan.adaptive is not None else expand(plan)
+
+
 @dataclass(frozen=True)
 class CampaignView:
     """A campaign as the API reports it: the index row, its planned and recorded trials."""
@@ -61,6 +66,7 @@ class CampaignView:
     results: dict[int, dict]
     running_trial: int | None
     active: bool
+    outcome: dict = field(default_factory=dict)
 
 
 class RigService:
@@ -329,7 +335,7 @@ class RigService:
             from rig.assemble import coil_calibration
             from rig.safety import check_plan
 
-            trials = expand(plan)
+            trials = envelope(plan)
             check_plan(trials, coil_calibration(self.config), self.config.limits)
             return trials
         except PlanError as error:
@@ -359,7 +365,7 @@ class RigService:
                     campaign_id = engine.submit(plan)
                 except CampaignBusy as error:
                     raise _busy(error.campaign_id) from None
-            self._active = CampaignView(self.store.campaign(campaign_id), trials, {}, None, True)
+            self._active = CampaignView(self.store.campaign(campaign_id), _planned(plan), {}, None, True)
             self._last_stop = None
         return campaign_id, len(trials)
 
@@ -394,10 +400,10 @@ class RigService:
             raise NotFound("campaign", campaign_id) from None
         results = {r["trial"]: r for r in self.store.trials(campaign_id)}
         try:
-            specs = expand(Plan.model_validate(row.plan))
+            specs = _planned(Plan.model_validate(row.plan))
         except (ValueError, PlanError):
             specs = []
-        view = CampaignView(row, specs, results, None, False)
+        view = CampaignView(row, specs, results, None, False, row.outcome)
         if row.state in FINAL_STATES and self._active_campaign_id() != campaign_id:
             with self._lock:
                 self._finished[campaign_id] = view
@@ -415,7 +421,7 @@ class RigService:
                 state = status.state if status.state in CAMPAIGN_STATES else active.row.state
                 row = replace(active.row, state=state, message=status.message)
                 results = {r["trial"]: r for r in status.results}
-                return CampaignView(row, active.specs, results, status.current_trial, True)
+                return CampaignView(row, active.specs, results, status.current_trial, True, status.outcome)
         return self._finished.get(campaign_id)
 
     def campaign_file(self, campaign_id: str, which: str, name: str | None = None) -> Path:

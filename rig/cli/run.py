@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from rig.events import CampaignEvent
-from rig.plan import PlanError, expand, load_plan
+from rig.plan import PlanError, envelope, load_plan
 from rig.safety import PlanRefused, check_plan
 from rig.store import DATA_ENV, NoDataFolder, RunStore, UnknownCampaign, default_data_dir
 
@@ -84,9 +84,23 @@ def _terminate(signum, frame) -> None:
     raise SystemExit(128 + signum)
 
 
-def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None, check_only: bool = False) -> int:
+def _outcome_lines(outcome: dict) -> list[str]:
+    lines = []
+    if optimum := outcome.get("optimum"):
+        lines.append(f"optimum:   T = {optimum['period_ms']:.2f} ms, D = {optimum['duty']:.3f}, P_d = {optimum['force_mN']:.2f} mN: "
+                     f"v = {optimum['velocity_mm_s']:.3f} ± {optimum['velocity_uncertainty_mm_s']:.3f} mm/s")
+    if boundary := outcome.get("boundary"):
+        points = ", ".join(f"T = {p['period_ms']:.1f} ms: D* = {p['duty']:.3f}" for p in boundary)
+        lines.append(f"boundary:  {points}")
+    return lines
+
+
+def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None, check_only: bool = False,
+                 as_json: bool = False) -> int:
     """Load, check, connect, run, report; returns the exit code. With ``check_only`` the
-    plan is validated and checked against the rig's limits, and nothing is connected."""
+    plan is validated and checked against the rig's limits, and nothing is connected. With
+    ``as_json`` progress goes to stderr and stdout gets one JSON document: the campaign's
+    final state, its trial results, and an adaptive plan's ``optimum`` or ``boundary``."""
     from rig.assemble import coil_calibration
     from rig.config import ConfigError, load_rig_config
 
@@ -95,7 +109,7 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
         config = load_rig_config(config_path)
         if rig_kind == "bench":
             config.require_bench()
-        trials = expand(plan)
+        trials = envelope(plan)
         check_plan(trials, coil_calibration(config), config.limits)
     except PlanRefused as refused:
         print(f"capsule-rig: error: {refused}", file=sys.stderr)
@@ -104,10 +118,8 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
     except (PlanError, ConfigError) as error:
         return _error(str(error))
     if check_only:
-        excitation = sum(t.duration for t in trials)
-        print(f"plan {plan.name!r}: {len(trials)} trial(s), {excitation:.1f} s of excitation, "
-              f"{sum(t.rest for t in trials[:-1]):.1f} s of rest; within the {rig_kind} rig's limits; nothing was started")
-        return 0
+        return _checked(plan, trials, rig_kind, as_json)
+    report = sys.stderr if as_json else sys.stdout
     from rig.campaign import open_session
 
     data_dir = Path(out) if out else default_data_dir()
@@ -118,9 +130,11 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
         except Exception as error:
             return _error(f"cannot connect the {rig_kind} rig: {error}")
         with session:
-            trials = session.engine.prepare(plan)
-            print(f"campaign {plan.name!r}: {len(trials)} trial(s) on the {rig_kind} rig; data in {data_dir}")
-            printer = ProgressPrinter(len(trials))
+            session.engine.prepare(plan)
+            at_most = "up to " if plan.adaptive is not None else ""
+            print(f"campaign {plan.name!r}: {at_most}{plan.trial_count} trial(s) on the {rig_kind} rig; data in {data_dir}",
+                  file=report)
+            printer = ProgressPrinter(plan.trial_count, report)
             unsubscribe = session.engine.events.subscribe(printer)
             started = time.monotonic()
             try:
@@ -135,10 +149,15 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
                 return int(exit_.code or 143)
             session.engine.events.drain()
             unsubscribe()
+            if as_json:
+                print(json.dumps(status.to_json(), indent=2))
+                return EXIT_STATES.get(status.state, 1)
             print()
             print(_result_table(status.results))
             print()
             print(f"campaign {status.campaign_id}: {status.state} ({status.message}) in {time.monotonic() - started:.0f} s")
+            for line in _outcome_lines(status.outcome):
+                print(line)
             print(f"recording: {status.mcap_path}")
             if status.report_path:
                 print(f"report:    {status.report_path}")
@@ -148,8 +167,24 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
         signal.signal(signal.SIGTERM, previous)
 
 
+def _checked(plan, trials, rig_kind: str, as_json: bool) -> int:
+    """What ``run --check`` prints of a plan that passed: its trials (an adaptive plan's
+    budget), excitation and rest [s]; nothing was started."""
+    if plan.adaptive is not None:
+        summary = {"plan": plan.name, "trials": plan.trial_count, "adaptive": plan.adaptive.objective,
+                   "box": plan.adaptive.free, "within_limits": True}
+        text = (f"plan {plan.name!r}: adaptive {plan.adaptive.objective}, up to {plan.trial_count} trial(s) over the box "
+                + ", ".join(f"{name} [{low:g}, {high:g}]" for name, (low, high) in plan.adaptive.free.items()))
+    else:
+        excitation, rest = sum(t.duration for t in trials), sum(t.rest for t in trials[:-1])
+        summary = {"plan": plan.name, "trials": len(trials), "excitation_s": excitation, "rest_s": rest, "within_limits": True}
+        text = f"plan {plan.name!r}: {len(trials)} trial(s), {excitation:.1f} s of excitation, {rest:.1f} s of rest"
+    print(json.dumps(summary, indent=2) if as_json else f"{text}; within the {rig_kind} rig's limits; nothing was started")
+    return 0
+
+
 def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    return run_campaign(args.plan, args.rig, args.config, args.out, args.check)
+    return run_campaign(args.plan, args.rig, args.config, args.out, args.check, args.json)
 
 
 def _demo(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
@@ -177,6 +212,9 @@ def _reading(handler):
 @_reading
 def _runs_list(args: argparse.Namespace, store: RunStore) -> int:
     rows = store.campaigns(args.limit)
+    if args.json:
+        print(json.dumps([{**row.to_json(), "trials_done": len(store.trials(row.id))} for row in rows], indent=2))
+        return 0
     if not rows:
         print(f"no campaigns in {store.root}")
         return 0
@@ -193,11 +231,16 @@ def _runs_show(args: argparse.Namespace, store: RunStore) -> int:
         row = store.campaign(args.id)
     except (ValueError, UnknownCampaign) as error:
         return _error(str(error))
+    if args.json:
+        print(json.dumps({**row.to_json(), "results": store.trials(row.id)}, indent=2))
+        return 0
     print(f"campaign {row.id}: {row.name} on the {row.rig} rig")
     print(f"state:     {row.state}{' (' + row.message + ')' if row.message else ''}")
     print(f"recording: {row.mcap_path}")
     if row.report_path:
         print(f"report:    {row.report_path}")
+    for line in _outcome_lines(row.outcome):
+        print(line)
     print()
     print(_result_table(store.trials(row.id)))
     return 0
@@ -264,6 +307,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     run.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
     run.add_argument("--check", action="store_true",
                      help="validate the plan and check it against the rig's limits, then stop: nothing is connected or started")
+    run.add_argument("--json", action="store_true",
+                     help="print the final document as JSON (progress goes to stderr): state, results, optimum or boundary")
     run.set_defaults(handler=_run)
 
     demo = commands.add_parser("demo", help="run the Fig. 15a period sweep on the digital twin",
@@ -278,6 +323,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     listing.add_argument("--limit", type=int, default=50)
     show = runs_commands.add_parser("show", help="one campaign and its trials")
     show.add_argument("id")
+    for sub in (listing, show):
+        sub.add_argument("--json", action="store_true", help="print JSON: the index rows (show: with the trial results)")
     export = runs_commands.add_parser("export", help="a campaign's trials as CSV")
     export.add_argument("id")
     export.add_argument("--csv", nargs="?", const="-", default="-", metavar="FILE", help="write to FILE (default stdout)")

@@ -16,7 +16,7 @@ def result(trial, status="ok"):
         "trial": trial, "setting": trial, "repeat": 0, "period_ms": 30.0, "duty": 0.8, "force_mN": 6.8,
         "actual_period_ms": 30.0, "actual_duty": 0.8, "voltage_V": 5.0, "velocity_mm_s": 4.0 + trial,
         "velocity_uncertainty_mm_s": 0.1, "model_velocity_mm_s": 5.0, "model_max_force_mN": 12.0,
-        "model_impacting": False, "frames": 60, "frames_lost": 0, "window_s": [0.5, 2.0], "status": status,
+        "model_impacting": False, "frames": 60, "frames_lost": 0, "window_start_s": 0.5, "window_end_s": 2.0, "status": status,
         "message": "", "started_s": 0.0, "finished_s": 2.0,
     }
 
@@ -144,12 +144,13 @@ def test_concurrent_readers_recover_a_dead_campaign_once(tmp_path):
 def test_an_index_written_before_the_delivered_force_columns_opens_and_records_them(tmp_path):
     import sqlite3
 
-    from rig.store import ADDED_COLUMNS, RunStore
+    from rig.store import RunStore
 
     folder = tmp_path / "old"
     RunStore(folder)
     with sqlite3.connect(folder / "index.sqlite") as db:
-        for name in ADDED_COLUMNS:
+        for name in ("delivered_force_mN", "delivered_force_uncertainty_mN", "coil_time_constant_ms",
+                     "model_steady_state_mm_s", "impacting_measured", "impacting_confidence"):
             db.execute(f"ALTER TABLE trials DROP COLUMN {name}")
     store = RunStore(folder)
     row = store.create_campaign("20261216T120000Z-old-abcdef", "old", "sim", {}, 1)

@@ -83,15 +83,24 @@ def _sweep(view: CampaignView) -> Sweep | None:
     return Sweep(parameter=parameter, start=distinct[parameter][0], stop=distinct[parameter][-1], fixed=fixed)
 
 
-def _entry(view: CampaignView, spec) -> TrialEntry:
-    result = view.results.get(spec.index)
+def _entry(view: CampaignView, index: int, spec: dict) -> TrialEntry:
+    result = view.results.get(index)
     if result is not None:
         status = result["status"]
-    elif view.active and view.running_trial == spec.index:
+    elif view.active and view.running_trial == index:
         status = "running"
     else:
         status = "pending"
-    return TrialEntry(trial=spec.index, status=status, spec=spec.to_edge(), result=result)
+    return TrialEntry(trial=index, status=status, spec=spec, result=result)
+
+
+def _entries(view: CampaignView) -> list[TrialEntry]:
+    """The planned trials, and those an adaptive plan proposed (known from their results)."""
+    planned = {spec.index: spec.to_edge() for spec in view.specs}
+    proposed = {index: {name: result[name] for name in ("trial", "setting", "repeat", *SWEEPABLE)}
+                for index, result in view.results.items() if index not in planned}
+    specs = {**planned, **proposed}
+    return [_entry(view, index, specs[index]) for index in sorted(specs)]
 
 
 def _detail(view: CampaignView) -> CampaignDetail:
@@ -99,11 +108,12 @@ def _detail(view: CampaignView) -> CampaignDetail:
     summary = _summary(row, len(view.results), view.running_trial)
     return CampaignDetail(
         **summary.model_dump(),
-        trials=[_entry(view, spec) for spec in view.specs],
+        trials=_entries(view),
         sweep=_sweep(view),
         recording_url=f"/campaigns/{row.id}/recording",
         report_url=f"/campaigns/{row.id}/report" if row.report_path else None,
         message=row.message or None,
+        **view.outcome,
     )
 
 
@@ -177,10 +187,10 @@ async def get_trial(
     trial: int = Path(ge=0, le=1_000_000, description="trial index in run order"),
     service: RigService = Depends(get_service),
 ) -> TrialEntry:
-    view = await _view(service, campaign_id)
-    if trial >= len(view.specs):
-        raise ApiError(404, "not_found", f"campaign {campaign_id} has {len(view.specs)} trial(s), numbered 0 to {len(view.specs) - 1}")
-    return _entry(view, view.specs[trial])
+    entries = _entries(await _view(service, campaign_id))
+    if trial >= len(entries):
+        raise ApiError(404, "not_found", f"campaign {campaign_id} has {len(entries)} trial(s), numbered 0 to {len(entries) - 1}")
+    return entries[trial]
 
 
 def _control(action: Literal["pause", "resume", "abort"]):

@@ -1,0 +1,204 @@
+"""Small in-process fakes of the rig's devices, tracker and model for engine tests.
+
+They keep the state a safety test asks about (is the PWM output high, is the supply
+output on) and can be told to fail at a named step.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+from rig.analysis import Prediction, TrackedTrial
+from rig.assemble import coil_calibration
+from rig.config import RigConfig
+from rig.instruments.pwm_source import PwmSource, PwmStatus
+from rig.rig import Frame, Rig
+from sim_bench.params import ModelParams
+
+Velocity = Callable[[float, float], float]
+"""(period [s], duty) → velocity [m/s]."""
+
+
+class Failure:
+    """Raise ``error`` when the step ``at`` is called: ``after`` earlier calls of it pass,
+    then ``times`` calls fail (None: every later call)."""
+
+    def __init__(self, at: str | None = None, error: BaseException | None = None, after: int = 0,
+                 times: int | None = None):
+        self.at, self.error, self.after, self.times = at, error, after, times
+        self.calls: list[str] = []
+        self.raised = 0
+
+    def step(self, name: str) -> None:
+        self.calls.append(name)
+        if name == self.at and self.calls.count(name) > self.after and (self.times is None or self.raised < self.times):
+            self.raised += 1
+            raise self.error
+
+
+class FakePwm(PwmSource):
+    """Runs ``cycles`` periods in real time; ``high`` is the output level."""
+
+    def __init__(self, failure: Failure | None = None):
+        super().__init__()
+        self.failure = failure or Failure()
+        self.configured: tuple[float, float, int] | None = None
+        self.high = False
+        self._started: float | None = None
+        self._cycles = 0
+
+    def configure(self, period_s: float, duty: float, cycles: int) -> tuple[float, float]:
+        self.failure.step("configure")
+        self.configured = (period_s, duty, cycles)
+        return period_s, duty
+
+    def start(self) -> None:
+        self.failure.step("start")
+        self._started, self.high = time.monotonic(), True
+        self._emit("started")
+
+    def _end(self, cycles: int, reason: str) -> None:
+        self._started, self.high, self._cycles = None, False, cycles
+        self._emit("stopped", cycles, reason)
+
+    def stop(self) -> None:
+        self.failure.step("stop")
+        if self._started is not None:
+            period, _, cycles = self.configured
+            self._end(min(cycles, int((time.monotonic() - self._started) / period)), "host")
+        self.high = False
+
+    def status(self) -> PwmStatus:
+        period, duty, cycles = self.configured or (None, None, 0)
+        if self._started is not None and time.monotonic() - self._started >= period * cycles:
+            self._end(cycles, "done")
+        state = "running" if self._started is not None else "idle"
+        return PwmStatus(state, self._cycles if state == "idle" else None, period, duty)
+
+    def close(self) -> None:
+        self.stop()
+
+
+class SupplyState:
+    def __init__(self, output_on: bool):
+        self.output_on = output_on
+
+
+class FakeSupply:
+    """A supply into an ohmic coil of ``resistance`` [Ω]."""
+
+    identity = "fake supply"
+
+    def __init__(self, resistance: float, failure: Failure | None = None):
+        self.resistance = resistance
+        self.failure = failure or Failure()
+        self.voltage = 0.0
+        self.current_limit = 0.0
+        self.on = False
+        self.switched_on = 0
+
+    def set_voltage(self, voltage_V: float) -> None:
+        self.failure.step("set_voltage")
+        self.voltage = voltage_V
+
+    def set_current_limit(self, current_A: float) -> None:
+        self.current_limit = current_A
+
+    def output_on(self) -> None:
+        self.failure.step("output_on")
+        self.on = True
+        self.switched_on += 1
+
+    def output_off(self) -> None:
+        self.failure.step("output_off")
+        self.on = False
+
+    def status(self) -> SupplyState:
+        return SupplyState(self.on)
+
+    def measure(self) -> tuple[float, float]:
+        self.failure.step("measure")
+        volts = self.voltage if self.on else 0.0
+        return volts, volts / self.resistance
+
+    def close(self) -> None:
+        self.on = False
+
+
+class FakeCamera:
+    """Frames at ``fps`` between start and stop (blank images with their times)."""
+
+    fps = 50.0
+
+    def __init__(self, failure: Failure | None = None):
+        self.failure = failure or Failure()
+        self._started: float | None = None
+
+    def start(self) -> None:
+        self.failure.step("camera_start")
+        self._started = time.monotonic()
+
+    def stop(self) -> list[Frame]:
+        started, self._started = self._started, None
+        times = np.arange(started, time.monotonic(), 1.0 / self.fps)
+        return [Frame(np.zeros((8, 8, 3), np.uint8), float(t)) for t in times]
+
+    def close(self) -> None:
+        self._started = None
+
+
+class FakeTracker:
+    """A capsule that moves at ``velocity(T, D)`` of the drive the PWM was given."""
+
+    def __init__(self, pwm: FakePwm, velocity: Velocity):
+        self.pwm, self.velocity = pwm, velocity
+
+    def track(self, frames, pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
+        period, duty, _ = self.pwm.configured
+        v = self.velocity(period, duty)
+        t = np.array([f.t for f in frames]) - pulse_start_host
+        n = t.size
+        return TrackedTrial(t=t, x=v * t, y=np.zeros(n), confidence=np.ones(n), uncertainty=np.full(n, 1e-5),
+                            lost=np.zeros(n, bool), velocity=v, velocity_uncertainty=2e-5, window=window,
+                            t0_host=pulse_start_host, mm_per_px=0.1)
+
+
+class FakePredictor:
+    """The model as ``velocity(T, D)``; impacting above duty ``grazing``."""
+
+    def __init__(self, velocity: Velocity, grazing: float = 0.5):
+        self.velocity, self.grazing = velocity, grazing
+        self.warmed = threading.Event()
+
+    def warm_up(self) -> None:
+        self.warmed.set()
+
+    def predict(self, period: float, duty: float, force: float, time_constant: float = 0.0) -> Prediction:
+        return Prediction(self.velocity(period, duty), 2 * force, duty > self.grazing)
+
+    def as_measured(self, period, duty, force, time_constant, window) -> float:
+        return self.velocity(period, duty)
+
+
+class FakeBench:
+    """A :class:`Rig` of fakes with the tracker and the predictor."""
+
+    def __init__(self, measured: Velocity, model: Velocity | None = None, pwm_failure: Failure | None = None,
+                 supply_failure: Failure | None = None, camera_failure: Failure | None = None):
+        config = RigConfig()
+        coil = coil_calibration(config)
+        self.pwm = FakePwm(pwm_failure)
+        self.supply = FakeSupply(coil.coil_resistance, supply_failure)
+        self.camera = FakeCamera(camera_failure)
+        self.rig = Rig(kind="sim", pwm=self.pwm, supply=self.supply, camera=self.camera, coil=coil,
+                       limits=config.limits, model_params=ModelParams())
+        self.tracker = FakeTracker(self.pwm, measured)
+        self.predictor = FakePredictor(model or measured)
+
+    @property
+    def coil_safe(self) -> bool:
+        return not self.pwm.high and not self.supply.on
