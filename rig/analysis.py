@@ -52,13 +52,15 @@ class Tracker(Protocol):
 
 @dataclass(frozen=True)
 class Prediction:
-    """The model's steady state: V_avg [m/s], A_f [N], whether the magnet hits an end stop."""
+    """The model's steady state: V_avg [m/s], A_f [N], whether the magnet hits an end stop,
+    the orbit's period in excitation periods, and the solver's word on convergence."""
 
     velocity: float
     max_force: float
     impacting: bool
     period_multiplicity: int = 1
     converged: bool = True
+    message: str = ""
 
 
 class Predictor(Protocol):

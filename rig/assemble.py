@@ -17,7 +17,7 @@ from rig.coil_calibration import CoilCalibration
 from rig.config import RigConfig
 from rig.instruments.ka3005p import Ka3005pSupply
 from rig.instruments.pwm_board import PwmBoard
-from rig.instruments.pwm_source import open_pwm_source
+from rig.instruments.pwm_sources import open_pwm_source
 from rig.rig import Rig
 from sim_bench.coil import CoilDrive
 

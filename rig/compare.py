@@ -31,7 +31,10 @@ import numpy as np  # noqa: E402
 from rig.agreement import DRAWS, Z_LIMIT, Agreement, SettingAgreement, comparable  # noqa: E402
 from rig.analysis import Predictor  # noqa: E402
 from rig.campaign_comparison import compare_campaign, recorded_calibration  # noqa: E402
+from rig.plan import Adaptive, Plan  # noqa: E402
 from rig.recording import read_recording  # noqa: E402
+from rig.records import outcome_lines  # noqa: E402
+from rig.search_figure import search_figure  # noqa: E402
 from rig.store import RESULT_COLUMNS, RunStore  # noqa: E402
 from rig.sweep_model import SweepModel, sweep_model  # noqa: E402
 
@@ -362,6 +365,9 @@ def _html(summary: dict, agreement: Agreement, trials: list[dict], figures: list
     ]
     if summary["model_curve"] and summary["model_curve"]["note"]:
         facts.append(("model curve", html.escape(summary["model_curve"]["note"])))
+    for line in outcome_lines(summary["outcome"]):
+        name, _, text = line.partition(":")
+        facts.append((f"search {name}", html.escape(text.strip())))
     state = "agree" if agreement.agree else "disagree"
     images = "".join(f'<figure><img src="{html.escape(f)}" alt="{html.escape(f)}"></figure>' for f in figures)
     return f"""<!doctype html>
@@ -394,6 +400,14 @@ after the settle time) against the capsule model predicted the way it was measur
 """
 
 
+def _adaptive(row) -> Adaptive | None:
+    """The adaptive section of the campaign's plan, None for a grid (or a plan that no longer validates)."""
+    try:
+        return Plan.model_validate(row.plan).adaptive
+    except ValueError:
+        return None
+
+
 def _figures(folder: Path, row, agreement: Agreement, trials: list[dict], predictor: Predictor) -> tuple[list[str], dict]:
     """Draw the report's figures; returns their file names and the facts of the sweep."""
     figures = []
@@ -410,6 +424,12 @@ def _figures(folder: Path, row, agreement: Agreement, trials: list[dict], predic
     if _spans_plane(agreement.settings):
         _plane_figure(folder / "plane.png", agreement.settings, trials, predictor)
         figures.append("plane.png")
+    adaptive = _adaptive(row)
+    if adaptive is not None:
+        force, tau = delivered_excitation(trials) if trials else (row.plan["defaults"].get("force_mN", 0.0), 0.0)
+        fixed = {**{k: row.plan["defaults"].get(k) for k in ("period_ms", "duty")}, "force_mN": force}
+        search_figure(folder / "search.png", adaptive, fixed, tau, trials, row.outcome, predictor)
+        figures.insert(0, "search.png")
     picks = _history_picks(trials)
     if picks and Path(row.mcap_path).exists():
         _history_figure(folder / "histories.png", read_recording(row.mcap_path), picks, predictor)
@@ -428,7 +448,7 @@ def build_report(store: RunStore, campaign_id: str, predictor: Predictor, draws:
     figures, facts = _figures(folder, row, agreement, trials, predictor)
     summary = {"campaign_id": campaign_id, **facts, "rms_difference_mm_s": rms_difference(agreement),
                "trials_ok": sum(1 for t in trials if t["status"] == "ok"), "trials_total": len(trials),
-               "agreement": agreement.to_json()}
+               "outcome": row.outcome, "agreement": agreement.to_json()}
     _write_csv(folder / "results.csv", trials, (*RESULT_COLUMNS, "difference_mm_s"))
     rows = setting_rows(agreement)
     _write_csv(folder / "settings.csv", rows, rows[0] if rows else SETTING_COLUMNS)

@@ -32,7 +32,7 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from calibration.file import CalibrationFile
 from rig.safety import SafetyLimits
@@ -45,9 +45,18 @@ class ConfigError(ValueError):
 
 class PwmConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    kind: str = Field("board", pattern="^(board|keysight-33500b|rigol-dg1000z|siglent-sdg1000x)$")
+    kind: str = "board"
     url: str = Field(min_length=1)
     watchdog_s: float = Field(2.0, ge=0.05, le=60)
+
+    @field_validator("kind")
+    @classmethod
+    def _registered(cls, kind: str) -> str:
+        from rig.instruments.pwm_sources import PWM_SOURCES
+
+        if kind not in PWM_SOURCES:
+            raise ValueError(f"{kind!r} is not a PWM source; allowed: {', '.join(PWM_SOURCES)}")
+        return kind
 
 
 class SupplyConfig(BaseModel):

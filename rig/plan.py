@@ -212,7 +212,8 @@ class Adaptive(BaseModel):
     @model_validator(mode="after")
     def _fits_objective(self) -> "Adaptive":
         foreign = [name for other, names in _OBJECTIVE_FIELDS.items() if other != self.objective
-                   for name in names if name in self.model_fields_set]
+                   for name in names if name in self.model_fields_set
+                   and getattr(self, name) != type(self).model_fields[name].default]
         if foreign:
             raise ValueError(f"{', '.join(foreign)}: not a field of objective = {self.objective!r} "
                              f"(its own: {', '.join(_OBJECTIVE_FIELDS[self.objective])})")

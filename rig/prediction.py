@@ -33,6 +33,7 @@ class ModelPredictor:
             impacting=orbit.touches_k1 or orbit.touches_k2,
             period_multiplicity=orbit.multiplicity,
             converged=orbit.converged,
+            message=orbit.message,
         )
 
     def _window(self, period: float, duty: float, force: float, time_constant: float, t0: float, t1: float) -> float:

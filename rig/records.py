@@ -138,7 +138,8 @@ class TrialResult(Record):
     model_impacting: bool | None = None
     impacting_measured: bool | None = Field(
         None, description="impacting orbit, told from the tracked displacement alone; null when it cannot be told")
-    impacting_confidence: float | None = Field(None, description="probability that impacting_measured is right")
+    impacting_confidence: float | None = Field(
+        None, description="impacting: 1 - p of the backward step; not impacting: the power to have seen one (rig.regime)")
     frames: int = Field(0, ge=0)
     frames_lost: int = Field(0, ge=0)
     window_start_s: float | None = Field(None, description="start of the v_avg window, seconds since the first pulse")
@@ -175,6 +176,20 @@ class CampaignStop(Record):
     def outcome(self) -> dict:
         """``optimum`` and/or ``boundary``, those the plan concluded."""
         return {name: value for name in ("optimum", "boundary") if (value := getattr(self, name)) is not None}
+
+
+def outcome_lines(outcome: dict) -> list[str]:
+    """What an adaptive plan concluded (a :class:`CampaignStop`'s optimum and boundary), as text lines."""
+    lines = []
+    if optimum := outcome.get("optimum"):
+        lines.append(f"optimum:   T = {optimum['period_ms']:.2f} ms, D = {optimum['duty']:.3f}, P_d = {optimum['force_mN']:.2f} mN: "
+                     f"v = {optimum['velocity_mm_s']:.3f} ± {optimum['velocity_uncertainty_mm_s']:.3f} mm/s")
+    if boundary := outcome.get("boundary"):
+        points = ", ".join(f"T = {p['period_ms']:.1f} ms: " + (f"D* = {p['duty']:.3f}" if p.get("duty") is not None
+                                                               else f"{p.get('regime') or 'one regime'} throughout")
+                           for p in boundary)
+        lines.append(f"boundary:  {points}")
+    return lines
 
 
 class TwinTruth(Record):

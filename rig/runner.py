@@ -41,6 +41,7 @@ from rig.delivered import delivered_force
 from rig.events import EventBus
 from rig.plan import Plan, TrialSpec, envelope, procedure
 from rig.recording import CampaignRecorder
+from rig.regime import detect_regime
 from rig.records import (CampaignStart, CampaignStop, PowerDown, PwmEvent, Record, SupplyReadback, TrackedCapsule, TrialResult,
                          TrialSpecRecord, TwinTrial, TwinTruth)
 from rig.rig import Frame, Rig, retried, steps_done
@@ -239,7 +240,7 @@ class CampaignEngine:
     # -- the campaign --------------------------------------------------------------------
 
     def _begin(self, plan: Plan) -> str:
-        trials = self.prepare(plan)
+        self.prepare(plan)
         with self._lock:
             if self._active:
                 raise CampaignBusy(self._status.campaign_id or "")
@@ -250,13 +251,13 @@ class CampaignEngine:
             self._abort.clear()
             self._emergency.clear()
         try:
-            row = self.store.create_campaign(campaign_id, plan.name, self.rig.kind, plan.model_dump(mode="json"), len(trials))
+            row = self.store.create_campaign(campaign_id, plan.name, self.rig.kind, plan.model_dump(mode="json"), plan.trial_count)
         except BaseException:
             with self._lock:
                 self._active = False
             raise
         with self._lock:
-            self._status = CampaignStatus(campaign_id, plan.name, "queued", "", len(trials), mcap_path=row.mcap_path)
+            self._status = CampaignStatus(campaign_id, plan.name, "queued", "", plan.trial_count, mcap_path=row.mcap_path)
         return campaign_id
 
     def _now(self) -> float:
@@ -652,6 +653,9 @@ class CampaignEngine:
         result.model_impacting = bool(prediction.impacting)
         result.frames, result.frames_lost = tracked.frames, tracked.frames_lost
         result.window_start_s, result.window_end_s = window
+        regime = detect_regime(tracked.t, tracked.x, tracked.uncertainty, tracked.lost, period, duty, window)
+        result.impacting_measured = regime.impacting
+        result.impacting_confidence = regime.confidence if regime.impacting is not None else None
         if result.velocity_mm_s is None:
             result.status = "failed"
             result.message = f"analysis: tracking gave no velocity ({tracked.frames_lost} of {tracked.frames} frames lost)"

@@ -7,9 +7,10 @@ from functools import lru_cache
 
 import numpy as np
 
+from rig.analysis import Prediction
 from rig.api.schemas import ModelPrediction
-from sim_bench.model import SteadyState, steady_state
-from sim_bench.params import Excitation, ModelParams
+from rig.prediction import ModelPredictor
+from sim_bench.params import ModelParams
 
 SWEPT = ("period_ms", "duty", "force_mN")
 
@@ -18,29 +19,29 @@ def _finite(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _edge(result: SteadyState) -> ModelPrediction:
-    excitation = result.excitation
+@lru_cache(maxsize=16)
+def predictor(params: ModelParams) -> ModelPredictor:
+    """The one model predictor (and its cache) of a parameter set."""
+    return ModelPredictor(params)
+
+
+def _edge(period_ms: float, duty: float, force_mN: float, result: Prediction) -> ModelPrediction:
     return ModelPrediction(
-        period_ms=excitation.period * 1e3,
-        duty=excitation.duty,
-        force_mN=excitation.force * 1e3,
+        period_ms=period_ms,
+        duty=duty,
+        force_mN=force_mN,
         velocity_mm_s=_finite(result.velocity * 1e3),
         max_force_mN=_finite(result.max_force * 1e3),
-        impacting=result.touches_k1 or result.touches_k2,
-        period_multiplicity=result.multiplicity,
+        impacting=result.impacting,
+        period_multiplicity=result.period_multiplicity,
         converged=result.converged,
         message=result.message,
     )
 
 
-@lru_cache(maxsize=4096)
-def _solve(params: ModelParams, period: float, duty: float, force: float) -> SteadyState:
-    return steady_state(params, Excitation(period=period, duty=duty, force=force))
-
-
 def predict(params: ModelParams, period_ms: float, duty: float, force_mN: float) -> ModelPrediction:
     """The steady-state V_avg and A_f for one excitation given in edge units."""
-    return _edge(_solve(params, period_ms * 1e-3, duty, force_mN * 1e-3))
+    return _edge(period_ms, duty, force_mN, predictor(params).predict(period_ms * 1e-3, duty, force_mN * 1e-3))
 
 
 def sweep(params: ModelParams, parameter: str, start: float, stop: float, points: int, fixed: dict[str, float]) -> list[ModelPrediction]:

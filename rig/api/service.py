@@ -367,7 +367,7 @@ class RigService:
                     raise _busy(error.campaign_id) from None
             self._active = CampaignView(self.store.campaign(campaign_id), _planned(plan), {}, None, True)
             self._last_stop = None
-        return campaign_id, len(trials)
+        return campaign_id, plan.trial_count
 
     def _engine_for(self, campaign_id: str) -> CampaignEngine:
         view = self.campaign(campaign_id)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from rig.events import CampaignEvent
 from rig.plan import PlanError, envelope, load_plan
+from rig.records import outcome_lines
 from rig.safety import PlanRefused, check_plan
 from rig.store import DATA_ENV, NoDataFolder, RunStore, UnknownCampaign, default_data_dir
 
@@ -84,17 +85,6 @@ def _terminate(signum, frame) -> None:
     raise SystemExit(128 + signum)
 
 
-def _outcome_lines(outcome: dict) -> list[str]:
-    lines = []
-    if optimum := outcome.get("optimum"):
-        lines.append(f"optimum:   T = {optimum['period_ms']:.2f} ms, D = {optimum['duty']:.3f}, P_d = {optimum['force_mN']:.2f} mN: "
-                     f"v = {optimum['velocity_mm_s']:.3f} ± {optimum['velocity_uncertainty_mm_s']:.3f} mm/s")
-    if boundary := outcome.get("boundary"):
-        points = ", ".join(f"T = {p['period_ms']:.1f} ms: D* = {p['duty']:.3f}" for p in boundary)
-        lines.append(f"boundary:  {points}")
-    return lines
-
-
 def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None, check_only: bool = False,
                  as_json: bool = False) -> int:
     """Load, check, connect, run, report; returns the exit code. With ``check_only`` the
@@ -156,7 +146,7 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
             print(_result_table(status.results))
             print()
             print(f"campaign {status.campaign_id}: {status.state} ({status.message}) in {time.monotonic() - started:.0f} s")
-            for line in _outcome_lines(status.outcome):
+            for line in outcome_lines(status.outcome):
                 print(line)
             print(f"recording: {status.mcap_path}")
             if status.report_path:
@@ -239,7 +229,7 @@ def _runs_show(args: argparse.Namespace, store: RunStore) -> int:
     print(f"recording: {row.mcap_path}")
     if row.report_path:
         print(f"report:    {row.report_path}")
-    for line in _outcome_lines(row.outcome):
+    for line in outcome_lines(row.outcome):
         print(line)
     print()
     print(_result_table(store.trials(row.id)))

@@ -1,6 +1,7 @@
 """The common interface of every PWM source (our board, a bench function generator).
 
-A runner holds a ``PwmSource`` and needs nothing else::
+A runner holds a ``PwmSource`` and needs nothing else (the kinds and how to open
+them are in :mod:`rig.instruments.pwm_sources`)::
 
     with open_pwm_source("board", "/dev/ttyACM0") as source:
         source.add_listener(print)
@@ -110,16 +111,3 @@ class PwmSource(ABC):
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def open_pwm_source(kind: str, url: str, **options) -> PwmSource:
-    """A connected PWM source: ``kind`` is ``board``, ``keysight-33500b``, ``rigol-dg1000z``
-    or ``siglent-sdg1000x``; ``url`` a port path or ``socket://host:port``."""
-    from rig.instruments.function_generator import DIALECTS
-    from rig.instruments.pwm_board import PwmBoard
-
-    if kind == "board":
-        return PwmBoard(url, **options)
-    if kind in DIALECTS:
-        return DIALECTS[kind](url, **options)
-    raise ValueError(f"kind={kind!r} is not a PWM source; allowed: board, {', '.join(DIALECTS)}")

@@ -6,7 +6,8 @@ import pytest
 
 from rig.instruments.errors import GarbledReply, ReplyTimeout, SettingOutOfRange, VersionMismatch
 from rig.instruments.function_generator import DIALECTS, Keysight33500B
-from rig.instruments.pwm_source import PwmSource, open_pwm_source
+from rig.instruments.pwm_source import PwmSource
+from rig.instruments.pwm_sources import open_pwm_source
 from sim_bench.devices.function_generator import SimulatedFunctionGenerator
 
 

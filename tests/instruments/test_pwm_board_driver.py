@@ -7,7 +7,8 @@ import pytest
 from rig.instruments.errors import (CommandRejected, GarbledReply, PortError, ReplyTimeout, SettingOutOfRange,
                                     VersionMismatch)
 from rig.instruments.pwm_board import PwmBoard
-from rig.instruments.pwm_source import PwmSource, open_pwm_source
+from rig.instruments.pwm_source import PwmSource
+from rig.instruments.pwm_sources import open_pwm_source
 from rig.rig import retried
 
 

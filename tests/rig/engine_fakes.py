@@ -183,6 +183,10 @@ class FakePredictor:
     def as_measured(self, period, duty, force, time_constant, window) -> float:
         return self.velocity(period, duty)
 
+    def displacement(self, period, duty, force, t_end, sample_rate, time_constant=0.0):
+        t = np.arange(0.0, t_end, 1.0 / sample_rate)
+        return t, self.velocity(period, duty) * t
+
 
 class FakeBench:
     """A :class:`Rig` of fakes with the tracker and the predictor."""

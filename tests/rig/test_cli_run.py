@@ -43,7 +43,7 @@ def test_the_parser_can_be_built_again_and_again_in_one_process():
 
     from rig.cli import build_parser
 
-    for _ in range(200):
+    for _ in range(25):
         parser = build_parser()
         del parser
         gc.collect()

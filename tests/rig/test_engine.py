@@ -238,3 +238,19 @@ def test_a_readback_fault_that_persists_fails_the_campaign_and_de_energises(tmp_
     assert status.state == "failed" and "IOUT1" in status.message
     assert failure.raised >= 3 and bench.coil_safe and bench.supply.switched_on == 1
     assert seen.of(PowerDown)[0].reason.startswith("end of trial 0 (failed)")
+
+
+def test_the_report_of_an_adaptive_campaign_shows_the_search_and_its_optimum(tmp_path, bench):
+    from rig.compare import build_report
+
+    plan = parse_plan({"name": "searched", "defaults": {"duty": 0.8, "force_mN": 6.8, "duration_s": 0.1, "settle_s": 0.02},
+                       "adaptive": {"objective": "max_velocity", "period_ms": [20.0, 60.0], "budget": 4, "seed": 2}})
+    store = RunStore(tmp_path / "data")
+    engine = CampaignEngine(bench.rig, store, bench.tracker, bench.predictor,
+                            report=lambda campaign_id: str(build_report(store, campaign_id, bench.predictor, draws=10)))
+    status = engine.run(plan)
+    assert status.state == "completed", status.message
+    report = tmp_path / "data" / status.campaign_id / "report"
+    assert (report / "search.png").stat().st_size > 10_000
+    page = (report / "index.html").read_text(encoding="utf-8")
+    assert 'src="search.png"' in page and "search optimum" in page
