@@ -67,10 +67,11 @@ def test_small_campaign_on_the_twin(tmp_path):
     truth = recording.on("/twin/truth")
     for result in results:
         assert abs(result["actual_period_ms"] - result["period_ms"]) < 1e-3
-        expected = truth_velocity(truth, result["trial"], result["window_s"], camera["exposure_s"])
+        window = (result["window_start_s"], result["window_end_s"])
+        expected = truth_velocity(truth, result["trial"], window, camera["exposure_s"])
         # the tracker's per-trial uncertainty, with its per-frame precision on rendered video
         # (0.05 px, its clean-video acceptance) at the two frames that end the window
-        span = result["window_s"][1] - result["window_s"][0]
+        span = window[1] - window[0]
         frame_term = np.sqrt(2) * FRAME_PRECISION_PX / camera["px_per_mm"] / span
         sigma = np.hypot(result["velocity_uncertainty_mm_s"], frame_term)
         assert abs(result["velocity_mm_s"] - expected) <= 3 * sigma, (result, expected)

@@ -153,16 +153,29 @@ def test_kernels_are_compiled_before_anything_is_energised_and_no_trial_compiles
         assert len(seen) == 1
 
 
-def test_a_lost_supply_reply_mid_trial_fails_the_trial_rather_than_record_an_unpowered_one(session):
+def test_one_lost_supply_reply_mid_trial_is_retried_and_the_campaign_completes(session):
     session.engine.submit(plan("lost", [30, 40], duration_s=3.0))
     board, supply = session.rig.twin["board"], session.rig.twin["supply"]
     assert wait_for(lambda: board.output_runs() and board.output_runs()[-1].t_stop_s is None)
     supply.faults.drop_replies = 1
     assert session.engine.wait(30)
     status = session.engine.status()
-    assert status.state == "failed" and status.trials_done == 1
-    assert status.results[0]["status"] == "failed" and "output off" in status.results[0]["message"]
+    assert status.state == "completed", status.message
+    assert [r["status"] for r in status.results] == ["ok", "ok"]
     assert coil_is_safe(session.rig)
+
+
+def test_a_supply_that_stops_answering_mid_trial_fails_the_campaign_with_the_coil_off(session):
+    session.engine.submit(plan("silent", [30, 40], duration_s=3.0))
+    board, supply = session.rig.twin["board"], session.rig.twin["supply"]
+    assert wait_for(lambda: board.output_runs() and board.output_runs()[-1].t_stop_s is None)
+    supply.faults.drop_replies = 4
+    assert session.engine.wait(30)
+    status = session.engine.status()
+    assert status.state == "failed" and status.trials_done == 1
+    assert status.results[0]["status"] == "failed" and "ReplyTimeout" in status.results[0]["message"]
+    assert board.output_runs()[-1].t_stop_s is not None
+    assert wait_for(lambda: coil_is_safe(session.rig), timeout=5)
 
 
 def test_an_emergency_stop_just_before_the_output_goes_on_keeps_the_coil_off(session):
