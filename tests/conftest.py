@@ -18,10 +18,9 @@ def _subprocess_pythonpath():
         os.environ["PYTHONPATH"] = old
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _compiled_kernels():
-    """Compile the model's, the window's and the twin world's numba kernels once, before any
-    test waits on a timeout (from a cold cache this takes about a minute; numba caches them)."""
+def _compile_kernels() -> None:
+    """Compile the model's, the window's and the twin world's numba kernels (from a cold
+    cache this takes about a minute; numba caches them on disk)."""
     from rig.prediction import ModelPredictor
     from sim_bench.coil import CoilDrive
     from sim_bench.params import ModelParams
@@ -29,3 +28,16 @@ def _compiled_kernels():
 
     ModelPredictor(ModelParams()).warm_up()
     World(WorldConfig(), CoilDrive(), SquareWaveDrive(0.03, 0.8, 3.0), 0.0).warm_up()
+
+
+def pytest_sessionstart(session):
+    """With ``-n`` workers, compile once in the controller before they start, so that each
+    loads the kernels from the cache rather than compiling them at the same time."""
+    if getattr(session.config.option, "numprocesses", None) and not hasattr(session.config, "workerinput"):
+        _compile_kernels()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_kernels():
+    """The kernels compiled (or loaded) once per test process, before any test waits on a timeout."""
+    _compile_kernels()
