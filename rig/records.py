@@ -40,16 +40,21 @@ class CampaignStart(Record):
     trials: int = Field(ge=0, description="trials planned (an adaptive plan's budget)")
 
 
-class TrialSpecRecord(Record):
-    """One trial as it is about to run, with the drive the limits allowed."""
+class TrialSetting(Record):
+    """Which trial, which setting and repeat, and the excitation it asked for."""
 
-    TOPIC: ClassVar[str] = "/trial/spec"
     trial: Count
     setting: Count
     repeat: Count
     period_ms: float
     duty: float
     force_mN: float
+
+
+class TrialSpecRecord(TrialSetting):
+    """One trial as it is about to run, with the drive the limits allowed."""
+
+    TOPIC: ClassVar[str] = "/trial/spec"
     cycles: Count
     duration_s: float
     settle_s: float
@@ -112,16 +117,10 @@ class TrackedCapsule(Record):
     lost: bool
 
 
-class TrialResult(Record):
+class TrialResult(TrialSetting):
     """One trial measured, analysed and predicted; ``status`` ok, failed or aborted."""
 
     TOPIC: ClassVar[str] = "/trial/result"
-    trial: Count
-    setting: Count
-    repeat: Count
-    period_ms: float
-    duty: float
-    force_mN: float
     actual_period_ms: float | None = None
     actual_duty: float | None = None
     voltage_V: float | None = None

@@ -153,28 +153,28 @@ def test_kernels_are_compiled_before_anything_is_energised_and_no_trial_compiles
         assert len(seen) == 1
 
 
-def test_one_lost_supply_reply_mid_trial_is_retried_and_the_campaign_completes(session):
-    session.engine.submit(plan("lost", [30, 40], duration_s=3.0))
+def _supply_dropping_replies_mid_trial(session, drops: int):
+    """Run two 3 s trials, the supply dropping ``drops`` replies once the first is under way; the final status."""
+    session.engine.submit(plan(f"drops-{drops}", [30, 40], duration_s=3.0))
     board, supply = session.rig.twin["board"], session.rig.twin["supply"]
     assert wait_for(lambda: board.output_runs() and board.output_runs()[-1].t_stop_s is None)
-    supply.faults.drop_replies = 1
+    supply.faults.drop_replies = drops
     assert session.engine.wait(30)
-    status = session.engine.status()
+    return session.engine.status()
+
+
+def test_one_lost_supply_reply_mid_trial_is_retried_and_the_campaign_completes(session):
+    status = _supply_dropping_replies_mid_trial(session, 1)
     assert status.state == "completed", status.message
     assert [r["status"] for r in status.results] == ["ok", "ok"]
     assert coil_is_safe(session.rig)
 
 
 def test_a_supply_that_stops_answering_mid_trial_fails_the_campaign_with_the_coil_off(session):
-    session.engine.submit(plan("silent", [30, 40], duration_s=3.0))
-    board, supply = session.rig.twin["board"], session.rig.twin["supply"]
-    assert wait_for(lambda: board.output_runs() and board.output_runs()[-1].t_stop_s is None)
-    supply.faults.drop_replies = 4
-    assert session.engine.wait(30)
-    status = session.engine.status()
+    status = _supply_dropping_replies_mid_trial(session, 4)
     assert status.state == "failed" and status.trials_done == 1
     assert status.results[0]["status"] == "failed" and "ReplyTimeout" in status.results[0]["message"]
-    assert board.output_runs()[-1].t_stop_s is not None
+    assert session.rig.twin["board"].output_runs()[-1].t_stop_s is not None
     assert wait_for(lambda: coil_is_safe(session.rig), timeout=5)
 
 
