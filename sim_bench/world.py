@@ -45,6 +45,7 @@ import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim_bench.model.fixed_step import capsule_step
 from sim_bench.params import ModelParams
 
 
@@ -133,8 +134,6 @@ def _integrate(state, t0, t1, dt, volts, resistance, inductance, phys, friction,
     """Advance ``state`` = [xc, vc, xm, vm, current] from t0 to t1 at constant amplifier
     output ``volts``; write (t, xc, xr, force) rows into ``out`` at every record time.
     Returns (number of rows written, next record time)."""
-    mm, mc, k, c, k1, k2, g1, g2, fs = phys[0], phys[1], phys[2], phys[3], phys[4], phys[5], phys[6], phys[7], phys[8]
-    use_velocity, fa, fb, fc = friction[0] > 0, friction[1], friction[2], friction[3]
     xc, vc, xm, vm, cur = state[0], state[1], state[2], state[3], state[4]
     steps = int(math.ceil((t1 - t0) / dt - 1e-9))
     if steps < 1:
@@ -147,32 +146,7 @@ def _integrate(state, t0, t1, dt, volts, resistance, inductance, phys, friction,
     for _ in range(steps):
         per_amp = np.interp(xm, table_z, table_f)
         force = cur * per_amp
-        xr = xm - xc
-        vr = vm - vc
-        fi = k * xr + c * vr
-        if xr >= g1:
-            fi += k1 * (xr - g1)
-        elif xr <= -g2:
-            fi += k2 * (xr + g2)
-        am = (force - fi) / mm
-        if vc == 0.0:
-            if abs(fi) <= fs:
-                ac = 0.0
-            else:
-                direction = 1.0 if fi > 0 else -1.0
-                kinetic = fc if use_velocity else fs
-                ac = (fi - direction * kinetic) / mc
-        else:
-            speed = abs(vc)
-            kinetic = (fa * speed**fb + fc) if use_velocity else fs
-            ac = (fi - (kinetic if vc > 0 else -kinetic)) / mc
-        vm += am * h
-        vc_new = vc + ac * h
-        if vc != 0.0 and vc_new * vc <= 0.0:
-            vc_new = 0.0
-        vc = vc_new
-        xm += vm * h
-        xc += vc * h
+        xc, vc, xm, vm = capsule_step(xc, vc, xm, vm, force, h, phys, friction)
         cur = final + (cur - final) * decay
         t += h
         while next_record <= t + 1e-12 and rows < out.shape[0]:
