@@ -106,12 +106,14 @@ def build_bench(config: RigConfig) -> Rig:
 
 
 def twin_camera_config(config: RigConfig):
-    """The twin camera's settings: 640 x 360 at 30 fps, 5 px/mm, 4 ms exposure, mild noise and JPEG, unless configured."""
+    """The twin camera's settings: 640 x 360 at 30 fps, 5 px/mm, 4 ms exposure, mild noise and JPEG, unless configured
+    (``[camera] fps``, as for the bench camera, then any field of ``[twin] camera``)."""
     from sim_bench.camera import CameraConfig
 
     defaults = {"width": 640, "height": 360, "fps": 30.0, "px_per_mm": 5.0, "noise_sigma": 2.0, "jpeg_quality": 90,
                 "exposure_s": 0.004}
-    return CameraConfig(**{**defaults, **config.twin.camera})
+    frame_rate = {} if config.camera.fps is None else {"fps": config.camera.fps}
+    return CameraConfig(**{**defaults, **frame_rate, **config.twin.camera})
 
 
 def build_twin(config: RigConfig) -> Rig:
