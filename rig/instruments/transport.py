@@ -23,6 +23,14 @@ from rig.instruments.errors import GarbledReply, PortError, ReplyTimeout
 log = logging.getLogger(__name__)
 Reply = TypeVar("Reply")
 
+try:
+    from termios import error as TerminalError
+except ImportError:  # no termios on Windows
+    TerminalError = OSError
+PORT_FAILURES = (serial.SerialException, OSError, TerminalError)
+"""What pyserial raises when the port dies: a write to a vanished pty or unplugged USB
+adapter fails in ``tcdrain`` with ``termios.error``, which is no ``OSError``."""
+
 
 class SerialTransport:
     """An open port: ``write``, ``read_exact``, ``read_line``, ``read_available``, ``close``.
@@ -71,14 +79,14 @@ class SerialTransport:
             try:
                 self._port.write(data)
                 self._port.flush()
-            except (serial.SerialException, OSError) as error:
+            except PORT_FAILURES as error:
                 raise self._fail("writing", error) from error
             self._last_activity = time.monotonic()
 
     def _read(self, size: int) -> bytes:
         try:
             data = self._port.read(size)
-        except (serial.SerialException, OSError, TypeError) as error:
+        except (*PORT_FAILURES, TypeError) as error:
             raise self._fail("reading", error) from error
         if data:
             self._last_activity = time.monotonic()
@@ -109,7 +117,7 @@ class SerialTransport:
         self._set_timeout(self.timeout_s if timeout_s is None else timeout_s)
         try:
             chunk = self._port.read_until(terminator, max_bytes - len(self._partial))
-        except (serial.SerialException, OSError, TypeError) as error:
+        except (*PORT_FAILURES, TypeError) as error:
             raise self._fail("reading", error) from error
         self._partial += chunk
         if not (self._partial.endswith(terminator) or len(self._partial) >= max_bytes):
@@ -134,7 +142,7 @@ class SerialTransport:
         self._partial.clear()
         try:
             self._port.reset_input_buffer()
-        except (serial.SerialException, OSError) as error:
+        except PORT_FAILURES as error:
             raise self._fail("flushing", error) from error
 
     def drain(self, quiet_s: float, max_s: float) -> bytes:
@@ -176,5 +184,5 @@ class SerialTransport:
             self.is_open = False
             try:
                 self._port.close()
-            except (serial.SerialException, OSError):
+            except PORT_FAILURES:
                 pass
