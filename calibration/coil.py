@@ -323,15 +323,37 @@ def fit_coil(position: np.ndarray, current: np.ndarray, mass: np.ndarray, geomet
     )
 
 
+def lead_polarity(table: BenchTable) -> np.ndarray:
+    """+1 or -1 per row from the bookkeeping column ``polarity`` (``+``: leads as wired,
+    ``-``: leads swapped, the current reversed through the coil); all +1 without one."""
+    label = table.label("polarity")
+    if label is None:
+        return np.ones(len(table))
+    signs = {"+": 1.0, "-": -1.0}
+    for row, cell in enumerate(label.values):
+        if cell not in signs:
+            raise CalibrationError(f"{table.path}: column '{label.header}' row {table.row_of(row)}: value {cell!r} "
+                                   f"is not a lead polarity (allowed: + or -)")
+    return np.array([signs[cell] for cell in label.values])
+
+
 def coil_from_table(table: BenchTable, **options) -> FitResult:
-    """Fit a balance file: columns position, current, mass (and optionally voltage)."""
+    """Fit a balance file: columns position, current, mass (and optionally voltage, polarity).
+
+    The current and voltage columns hold what the supply delivers (>= 0); a ``polarity``
+    column of ``+``/``-`` says which rows had the coil's leads swapped, whose current and
+    voltage the fit takes as negative (:func:`lead_polarity`).
+    """
     position = table.get("position", "m")
     current = table.require("current", "A", lambda i: i >= 0,
-                            "is not a drive current (must be >= 0 A: the supply drives the coil in one polarity)")
+                            "is not a drive current (must be >= 0 A: the supply drives the coil in one polarity; "
+                            "mark swapped leads in a polarity column)")
     mass = table.require("mass", "kg", lambda m: (m >= BALANCE_READING.low) & (m <= BALANCE_READING.high),
                          f"is not a balance reading (allowed: {BALANCE_READING.text('kg')})")
     voltage = None
     if table.has("voltage"):
         voltage = table.require("voltage", "V", lambda v: (v >= 0) | (current < ZERO_CURRENT),
                                 "is not the voltage of a driven coil (must be >= 0 V where the current is > 0 A)")
-    return fit_coil(position, current, mass, voltage=voltage, source=table, **options)
+    polarity = lead_polarity(table)
+    return fit_coil(position, polarity * current, mass, voltage=None if voltage is None else polarity * voltage,
+                    source=table, **options)
