@@ -16,6 +16,12 @@ fitted jointly with this one (``{"coil_axial_offset": -0.93}``, stated on both e
 model check) and ``uncertainty_budget`` (type A, each type-B term, combined) per entry.
 A value without a stated correlation is uncorrelated with the others.
 
+Optional ``identified``: values fitted to recorded campaigns by ``capsule-rig identify``
+(``{"values": {name: {"value", "uncertainty", "unit"}}, "correlation", "friction_law",
+"campaigns", "software_version", "date", ...}``). They take precedence over the bench
+values of the same name wherever the file is used; ``force_scale`` multiplies the coil's
+force (its magnet moment), the velocity law's coefficients are kept for the record.
+
 Names that are fields of :class:`sim_bench.params.ModelParams` (k, k1, k2, c, mu, ...)
 replace the model's values; the ``coil_*`` and ``magnet_length`` entries describe the
 coil drive the rig turns a wanted force into a supply voltage with. All values SI.
@@ -74,6 +80,43 @@ class CalibrationValue(BaseModel):
         return correlation
 
 
+class IdentifiedValue(BaseModel):
+    """A value fitted to recorded campaigns [SI ``unit``] with its standard uncertainty."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    value: float = Field(allow_inf_nan=False)
+    uncertainty: float = Field(ge=0, allow_inf_nan=False, description="standard (1 sigma)")
+    unit: str
+
+
+class IdentifiedSection(BaseModel):
+    """What ``capsule-rig identify --save`` wrote: the values, how they were found and from what."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    values: dict[str, IdentifiedValue]
+    correlation: dict[str, dict[str, float | None]] = Field(default_factory=dict)
+    friction_law: Literal["coulomb", "velocity"]
+    campaigns: list[str]
+    software_version: str
+    date: datetime
+    method: str = ""
+    rms_mm: float | None = None
+    heldout_rms_mm_s: float | None = None
+
+    @field_validator("values")
+    @classmethod
+    def _possible(cls, values: dict[str, IdentifiedValue]) -> dict[str, IdentifiedValue]:
+        for name, entry in values.items():
+            reason = out_of_range(name, entry.value)
+            if reason is not None:
+                raise ValueError(f"identified value {reason}")
+            if name == "force_scale" and not entry.value > 0:
+                raise ValueError(f"identified value force_scale = {entry.value:g} is outside the allowed range > 0")
+        return values
+
+
 class CalibrationFile(BaseModel):
     """All bench calibrations in force; an empty one means nominal values throughout."""
 
@@ -83,6 +126,7 @@ class CalibrationFile(BaseModel):
     version: Literal[1] = VERSION
     updated: datetime | None = None
     values: dict[str, CalibrationValue] = Field(default_factory=dict)
+    identified: IdentifiedSection | None = None
 
     @field_validator("values")
     @classmethod
@@ -195,7 +239,7 @@ class CalibrationFile(BaseModel):
                 correlation=result.correlations_of(estimate.name) or None,
                 details=details,
             )
-        return CalibrationFile(values=values, updated=date)
+        return CalibrationFile(values=values, updated=date, identified=self.identified)
 
     def uncertainties(self) -> dict[str, float]:
         """Standard uncertainty [SI] of every value, by name (0 for a value stated without one)."""
@@ -225,17 +269,23 @@ class CalibrationFile(BaseModel):
         return default
 
     def model_params(self, base: ModelParams | None = None) -> ModelParams:
-        """``base`` (Table 2 by default) with every calibrated model field replaced."""
+        """``base`` (Table 2 by default) with every calibrated model field replaced, the
+        identified ones taking precedence."""
         merged = (base or ModelParams()).model_dump()
         merged.update({n: e.value for n, e in self.values.items() if n in ModelParams.model_fields})
+        if self.identified is not None:
+            merged.update({n: e.value for n, e in self.identified.values.items() if n in ModelParams.model_fields})
         return ModelParams(**merged)
 
     def coil(self) -> CoilDrive:
-        """The coil drive (force from current, supply voltage for a force) as calibrated.
+        """The coil drive (force from current, supply voltage for a force) as calibrated,
+        its force multiplied by an identified ``force_scale``.
 
         Entries that are absent keep the nominal bench coil of :mod:`sim_bench.coil`.
         """
-        return drive_from_values({n: e.value for n, e in self.values.items()})
+        drive = drive_from_values({n: e.value for n, e in self.values.items()})
+        scale = self.identified.values.get("force_scale") if self.identified is not None else None
+        return drive if scale is None else drive.with_moment(drive.magnet.moment * scale.value)
 
     def magnet_position(self, default: float) -> float:
         """Calibrated magnet position on the bench [m] (balance datum), else ``default``."""

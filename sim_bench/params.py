@@ -37,13 +37,17 @@ class ModelParams(BaseModel):
     def from_dict(cls, data: dict) -> "ModelParams":
         """Build from a flat mapping of fields, or from a calibration file's mapping.
 
-        A calibration file carries ``{"values": {name: {"value": v, ...}}}``; every name
-        that is a field here replaces the default, the others are ignored.
+        A calibration file carries ``{"values": {name: {"value": v, ...}}}`` and perhaps
+        ``{"identified": {"values": {...}}}``; every name that is a field here replaces the
+        default, an identified value taking precedence over a calibrated one; the others
+        are ignored.
         """
         if "values" in data and isinstance(data["values"], dict):
+            sections = [data["values"], (data.get("identified") or {}).get("values") or {}]
             picked = {
                 name: entry["value"]
-                for name, entry in data["values"].items()
+                for section in sections
+                for name, entry in section.items()
                 if name in cls.model_fields and isinstance(entry, dict) and "value" in entry
             }
             return cls(**picked)

@@ -15,6 +15,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "rig.cli.run",
     "rig.cli.calibrate",
     "rig.cli.serve",
+    "rig.cli.identify",
 )
 
 

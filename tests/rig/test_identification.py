@@ -1,0 +1,119 @@
+"""Identification on synthetic histories of the exact model: recovery, what cannot be told,
+the CLI's JSON, --save and its error messages."""
+
+import json
+
+import numpy as np
+import pytest
+
+from calibration.file import CalibrationFile
+from rig.cli import main
+from rig.identification import IdentificationError, Problem, check_free, identify_parameters
+from rig.identification_data import TrialHistory
+from rig.identified_model import identify
+from rig.inline_executor import InlineExecutor
+from rig.recording import CampaignRecorder
+from rig.store import RunStore, new_campaign_id
+from sim_bench.model.window import capsule_positions
+from sim_bench.params import Excitation, ModelParams
+
+TRUTH = ModelParams(k=74.4, mu=0.21)
+PERIODS_MS = (25.0, 35.0, 50.0)
+DURATION_S = 0.8
+FPS = 30.0
+SIGMA_M = 2e-5
+
+
+def _trials(params=TRUTH, seed=1, repeats=2):
+    rng = np.random.default_rng(seed)
+    out = []
+    for setting, period_ms in enumerate(PERIODS_MS):
+        for _ in range(repeats):
+            excitation = Excitation(period=period_ms * 1e-3, duty=0.8, force=7.2e-3, time_constant=1.27e-3)
+            t = np.arange(0.01, DURATION_S, 1 / FPS)
+            x = capsule_positions(params, excitation, t) + rng.normal(0, SIGMA_M, t.size)
+            window = (0.2, float(t[-1]))
+            v = float(np.diff(capsule_positions(params, excitation, np.array(window)))[0] / (window[1] - window[0]))
+            out.append(TrialHistory("synthetic", len(out), (period_ms, 0.8, 6.8), excitation, t, x, np.full(t.size, SIGMA_M),
+                                    window, v, 1e-5))
+    return out
+
+
+def test_k_and_mu_are_recovered_within_their_intervals():
+    trials = _trials()
+    result = identify(trials, ModelParams(), ["k", "mu"], InlineExecutor(), friction="coulomb", bootstrap=0, folds=3)
+    document = result.to_json()
+    for name, truth in (("k", 74.4), ("mu", 0.21)):
+        entry = document["parameters"][name]
+        assert entry["value"] == pytest.approx(truth, rel=0.01)
+        low, high = entry["interval95"]
+        assert low <= truth <= high
+    assert document["converged"] is True
+    assert document["heldout_rms_mm_s"] < document["heldout_rms_before_mm_s"]
+    assert document["rms_mm"] < 2 * SIGMA_M * 1e3
+
+
+def test_a_parameter_the_data_cannot_tell_is_reported_without_a_number():
+    problem = Problem(tuple(_trials(repeats=1)), ModelParams(), ("mu", "g"))
+    estimate = identify_parameters(problem, InlineExecutor(), points=8, rounds=2, keep=1)
+    assert estimate.identifiable == {"mu": False, "g": False}
+    assert "separately from g" in estimate.reasons["mu"]
+
+
+@pytest.mark.parametrize("names, friction, words", [
+    (["stiffness"], "coulomb", ["'stiffness'", "allowed:", "k,"]),
+    (["friction_gain"], "coulomb", ["'friction_gain'", "velocity law", "--friction velocity"]),
+    (["k"], "viscous", ["--friction", "'viscous'", "coulomb, velocity"]),
+    (["k", "k"], "coulomb", ["k named more than once"]),
+])
+def test_a_bad_request_names_the_field_the_value_and_what_is_allowed(names, friction, words):
+    with pytest.raises(IdentificationError) as caught:
+        check_free(names, friction)
+    assert all(word in str(caught.value) for word in words)
+
+
+def _recorded_campaign(root, trials) -> str:
+    store = RunStore(root)
+    campaign = new_campaign_id("synthetic")
+    store.create_campaign(campaign, "synthetic", "sim", {}, len(trials))
+    row = store.campaign(campaign)
+    recorder = CampaignRecorder(row.mcap_path)
+    for trial in trials:
+        e = trial.excitation
+        for t, x in zip(trial.times, trial.x):
+            recorder.write("/tracking/capsule", {"trial": trial.trial, "t_s": float(t), "x_mm": float(x * 1e3), "y_mm": 0.0,
+                                                 "confidence": 1.0, "uncertainty_mm": SIGMA_M * 1e3, "lost": False})
+        store.record_trial(campaign, {
+            "trial": trial.trial, "setting": PERIODS_MS.index(trial.setting[0]), "repeat": 0, "period_ms": trial.setting[0],
+            "duty": e.duty, "force_mN": 6.8, "actual_period_ms": e.period * 1e3, "actual_duty": e.duty,
+            "delivered_force_mN": e.force * 1e3, "coil_time_constant_ms": e.time_constant * 1e3,
+            "velocity_mm_s": trial.velocity * 1e3, "velocity_uncertainty_mm_s": 0.01,
+            "window_start_s": trial.window[0], "window_end_s": trial.window[1], "status": "ok"})
+    recorder.close()
+    return campaign
+
+
+def test_identify_json_and_save_round_trip(tmp_path, capsys):
+    data = tmp_path / "runs"
+    campaign = _recorded_campaign(data, _trials(params=ModelParams(k=74.4), repeats=1))
+    saved = tmp_path / "calibration.json"
+    code = main(["identify", campaign, "--free", "k", "--friction", "coulomb", "--out", str(data), "--workers", "1",
+                 "--bootstrap", "0", "--folds", "0", "--save", str(saved), "--json"])
+    assert code == 0
+    document = json.loads(capsys.readouterr().out)
+    assert set(document) >= {"parameters", "correlation", "friction_law", "information_criteria", "rms_mm",
+                             "heldout_rms_mm_s", "converged", "campaigns"}
+    k = document["parameters"]["k"]
+    assert set(k) >= {"value", "uncertainty", "unit"} and k["unit"] == "N/m"
+    assert k["value"] == pytest.approx(74.4, rel=0.01)
+    assert document["campaigns"] == [campaign] and document["friction_law"] == "coulomb"
+    calibration = CalibrationFile.load(saved)
+    assert calibration.identified.campaigns == [campaign] and calibration.identified.software_version
+    assert calibration.model_params().k == pytest.approx(k["value"])
+    assert ModelParams.load(saved).k == pytest.approx(k["value"])
+
+
+def test_identify_refuses_an_unknown_parameter_by_name(tmp_path, capsys):
+    assert main(["identify", "any", "--free", "k,spring", "--out", str(tmp_path)]) == 2
+    error = capsys.readouterr().err
+    assert "'spring' is not a parameter" in error and "allowed:" in error and "force_scale" in error
