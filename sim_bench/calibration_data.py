@@ -106,7 +106,7 @@ def damping_data(rng: np.random.Generator, damping: float = ModelParams().c, sti
     omega_d = omega_n * math.sqrt(1.0 - zeta**2)
     t = np.arange(0.0, duration, 1.0 / sample_rate)
     tau = np.clip(t - hold, 0.0, None)
-    x = _free_vibration(tau, amplitude, zeta * omega_n, omega_d, dry_friction / stiffness)
+    x = free_vibration(tau, amplitude, zeta * omega_n, omega_d, dry_friction / stiffness)
     stand_off = 30e-3 + rng.uniform(-1e-3, 1e-3)
     drift = rng.normal(0.0, 10e-6)  # m/s, thermal
     reading = stand_off + drift * t + x + rng.normal(0.0, noise, t.size)
@@ -120,7 +120,7 @@ def damping_data(rng: np.random.Generator, damping: float = ModelParams().c, sti
     )
 
 
-def _free_vibration(tau: np.ndarray, amplitude: float, sigma: float, omega_d: float, shift: float) -> np.ndarray:
+def free_vibration(tau: np.ndarray, amplitude: float, sigma: float, omega_d: float, shift: float) -> np.ndarray:
     """Displacement after release from ``amplitude`` at rest: viscous decay ``sigma`` [1/s],
     damped frequency ``omega_d``, Coulomb friction shifting the equilibrium by ``shift``
     [m] against the motion in each half cycle; the block stops where |x| <= shift."""

@@ -127,6 +127,16 @@ class SerialTransport:
         self._partial.clear()
         return line[: -len(terminator)] if line.endswith(terminator) else line
 
+    def read_some(self, timeout_s: float) -> bytes:
+        """Whatever has arrived, waiting up to ``timeout_s`` [s] for the first byte (b"" if
+        none came): one system call per chunk, for a device that streams."""
+        self._set_timeout(timeout_s)
+        try:
+            waiting = self._port.in_waiting
+        except PORT_FAILURES as error:
+            raise self._fail("reading", error) from error
+        return self._read(max(waiting, 1))
+
     def read_available(self, quiet_s: float) -> bytes:
         """All bytes that arrive until the line has been quiet for ``quiet_s`` [s]."""
         data = bytearray()
