@@ -12,6 +12,7 @@ import math
 import sys
 from pathlib import Path
 
+from rig.cli.calibrate_acquire import ACQUIRE_KINDS, add_acquire_options
 from sim_bench.coil import NOMINAL_MAGNET_POSITION, AxialMagnet
 
 DEFAULT_FILE = Path("calibration.json")
@@ -111,6 +112,14 @@ def _print_result(result) -> None:
 def _run_fit(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from calibration import CalibrationError, CalibrationFile, fit_file
 
+    if args.acquire or args.resume is not None:
+        from rig.cli.calibrate_acquire import acquire
+
+        status = acquire(args, _fail)
+        if status is not None:
+            return status
+    elif args.file is None:
+        return _fail(args, "FILE.csv is required (or --acquire to measure it at the bench)")
     try:
         result = fit_file(args.kind, args.file, **_fit_options(args))
         if args.out is not None:
@@ -197,11 +206,12 @@ def _instrument_options(parser: argparse.ArgumentParser, kind: str) -> None:
         if kind in kinds:
             unit = option.rsplit("_", 1)[1].replace("percent", "%")
             group.add_argument("--" + option.replace("_", "-"),
-                               dest=option, type=_number(unit, field=option), help=text)
+                               dest=option, type=_number(unit, field=option), help=text.replace("%", "%%"))
 
 
 def register(commands: argparse._SubParsersAction) -> None:
-    """Add ``calibrate spring|damping|friction|coil|show|voltage``."""
+    """Add ``calibrate spring|damping|friction|coil|show|voltage`` (coil, damping and friction
+    also ``--acquire`` at the bench, :mod:`rig.cli.calibrate_acquire`)."""
     group = commands.add_parser(
         "calibrate", help="fit bench calibration data; show the calibration file",
         description="Fit bench calibration data (CSV with unit-suffixed headers) and manage the calibration file.",
@@ -214,7 +224,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     }
     for kind, text in helps.items():
         parser = group.add_parser(kind, help=text, description=text)
-        parser.add_argument("file", type=Path, metavar="FILE.csv", help="bench data")
+        parser.add_argument("file", type=Path, metavar="FILE.csv", nargs="?",
+                            help="bench data (with --acquire: the file to write)")
         parser.add_argument("--out", type=Path, help="merge the result into this calibration file (JSON)")
         parser.add_argument("--plot", type=_plot_path, help="write the lab-notebook plot here (PNG, PDF, SVG)")
         parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -240,7 +251,9 @@ def register(commands: argparse._SubParsersAction) -> None:
             parser.add_argument("--amplifier-drop-V", type=_number("V", field="amplifier_drop_V"),
                                 help="supply voltage the power amplifier loses at the drive current [V]")
         _instrument_options(parser, kind)
-        parser.set_defaults(handler=_run_fit, kind=kind)
+        if kind in ACQUIRE_KINDS:
+            add_acquire_options(parser, kind, _number)
+        parser.set_defaults(handler=_run_fit, kind=kind, acquire=False, resume=None)
 
     show = group.add_parser("show", help="print the calibration file", description="Print the calibration file.")
     show.add_argument("file", type=Path, nargs="?", help=f"calibration file (default ./{DEFAULT_FILE})")

@@ -1,0 +1,44 @@
+"""``calibrate damping --acquire`` end to end on the simulated displacement sensor over a real pty."""
+
+import json
+
+import pytest
+
+from rig.cli import main
+from sim_bench.devices.displacement_sensor import SimulatedDisplacementSensor
+from sim_bench.params import ModelParams
+
+
+class ReleasingOperator:
+    """Holds the block, then lets it go a moment after being told to."""
+
+    def __init__(self, sensor):
+        self.sensor = sensor
+
+    def __call__(self, prompt: str) -> str:
+        assert "hold it still" in prompt
+        self.sensor.release(after_s=0.5)
+        return ""
+
+
+@pytest.mark.parametrize("protocol, rate_hz", [("stream", 1000), ("keyence-lk-g", 400)])
+def test_damping_acquisition_recovers_the_twins_c(tmp_path, monkeypatch, capsys, protocol, rate_hz):
+    with SimulatedDisplacementSensor(protocol, rate_hz=rate_hz, seed=2) as sensor:
+        monkeypatch.setattr("builtins.input", ReleasingOperator(sensor))
+        csv_path = tmp_path / "free.csv"
+        status = main(["calibrate", "damping", "--acquire", str(csv_path), "--sensor", sensor.path,
+                       "--sensor-protocol", protocol, "--rate-hz", str(rate_hz), "--mass-g", "5", "--json"])
+    assert status == 0, capsys.readouterr().err
+    out = capsys.readouterr().out
+    assert "decayed: peak-to-peak" in out
+    result = json.loads(out.splitlines()[-1])
+    low, high = result["interval95"]
+    assert result["name"] == "c" and low <= ModelParams().c <= high
+    assert "# end: decayed" in csv_path.read_text()
+
+
+def test_a_cut_short_free_vibration_is_not_continued(tmp_path, capsys):
+    csv_path = tmp_path / "free.csv"
+    csv_path.write_text('# plan: {}\ntime_s,displacement_mm\n0,32\n0.001,31.99\n')
+    assert main(["calibrate", "damping", "--resume", str(csv_path), "--sensor", "/dev/null", "--mass-g", "5"]) == 2
+    assert "cut short at t = 0.001 s" in capsys.readouterr().err
