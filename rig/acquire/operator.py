@@ -37,8 +37,12 @@ class ConsoleOperator:
         self._say(message)
 
     def ask(self, message: str) -> str:
-        """The operator's answer to ``message``; :class:`AcquisitionStopped` on q/quit/stop."""
-        answer = self._ask(f"{message} ").strip()
+        """The operator's answer to ``message``; :class:`AcquisitionStopped` on q/quit/stop
+        or when there is no more input."""
+        try:
+            answer = self._ask(f"{message} ").strip()
+        except EOFError:
+            raise AcquisitionStopped(f"no operator input (end of file) at: {message}") from None
         if answer.lower() in STOP_WORDS:
             raise AcquisitionStopped(f"stopped by the operator at: {message}")
         return answer

@@ -14,7 +14,8 @@ import time
 import pytest
 
 from calibration import CalibrationFile
-from rig.acquire.coil import CoilPlan, coil_steps
+from rig.acquire.coil import HEADER, CoilPlan, CoilPlanError, coil_steps
+from rig.acquire.data_log import DataLog, DataLogError
 from rig.cli import main
 from sim_bench.devices.coil_on_balance import TWIN_AXIAL_OFFSET, SimulatedCoilCalibrationBench
 
@@ -134,3 +135,46 @@ def test_plan_values_out_of_range_are_refused_naming_field_value_and_range(bench
     assert not (tmp_path / "a.csv").exists()
     assert main(["calibrate", "coil", "--acquire", str(tmp_path / "b.csv"), "--supply", bench.supply_path]) == 2
     assert "--balance is required with --acquire" in capsys.readouterr().err
+
+
+def test_the_plan_swaps_the_leads_once_per_position_and_repeats_each_reading():
+    steps = coil_steps(CoilPlan((2e-3, 4e-3), (0.2, 0.4), repeats=2))
+    assert [(s.position_m * 1e3, s.polarity, s.current_A) for s in steps[:6]] == [
+        (2, "+", 0.0), (2, "+", 0.2), (2, "+", 0.2), (2, "+", 0.4), (2, "+", 0.4), (2, "-", 0.0)]
+    assert [s.polarity for s in steps if s.current_A == 0] == ["+", "-", "-", "+", "+"]
+    assert [s.index for s in steps] == list(range(len(steps)))
+    assert {s.polarity for s in coil_steps(CoilPlan((2e-3, 4e-3, 6e-3), (0.2,), reverse=False))} == {"+"}
+
+
+@pytest.mark.parametrize("fields, message", [
+    ({"repeats": 0}, "repeats: 0 is outside the allowed range 1..100"),
+    ({"voltage_limit_V": 31.0}, "voltage_limit_V: 31 V is outside the allowed range 0 < V <= 30 V"),
+    ({"currents_A": (-0.5,)}, "currents_A: -0.5 A is outside the allowed range"),
+    ({"positions_m": (float("nan"),)}, "positions_mm: nan is not a finite position"),
+])
+def test_plan_fields_are_checked(fields, message):
+    with pytest.raises(CoilPlanError, match=re.escape(message)):
+        CoilPlan(**{"positions_m": (2e-3,), "currents_A": (0.5,), **fields})
+
+
+def test_a_file_is_never_overwritten_and_resumes_only_with_its_own_header_and_complete_rows(tmp_path):
+    path = tmp_path / "balance.csv"
+    DataLog.create(path, HEADER, {"x": 1}, ["note"]).close()
+    with pytest.raises(DataLogError, match=rf"{path} exists: continue it with --resume {path}"):
+        DataLog.create(path, HEADER, {}, [])
+    with pytest.raises(DataLogError, match=r"header 'position_mm,current_A,mass_g,voltage_V,polarity,step' is not"):
+        DataLog.resume(path, ["time_s", "displacement_mm"])
+    with path.open("a") as stream:
+        stream.write("2,0,25.3")
+    with pytest.raises(DataLogError, match="the last row is incomplete"):
+        DataLog.resume(path, HEADER)
+    (tmp_path / "typed.csv").write_text("position_mm,current_A,mass_g\n")
+    with pytest.raises(DataLogError, match=r"no '# plan:' line \(not written by --acquire\)"):
+        DataLog.resume(tmp_path / "typed.csv", HEADER)
+
+
+def test_resuming_with_another_plan_is_refused(bench, tmp_path, capsys):
+    path = tmp_path / "balance.csv"
+    DataLog.create(path, HEADER, CoilPlan(POSITIONS_M, (0.5,)).to_json(), []).close()
+    assert main(coil_command(bench, "--resume", str(path), "--currents", "0.25")) == 2
+    assert "differs from the file's" in capsys.readouterr().err
