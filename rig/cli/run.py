@@ -68,15 +68,19 @@ class ProgressPrinter:
 
 
 def _result_table(results: list[dict]) -> str:
-    head = f"{'trial':>5} {'rep':>3} {'T [ms]':>8} {'D':>6} {'P_d [mN]':>8} {'v [mm/s]':>9} {'± [mm/s]':>8} {'model':>7} {'impact':>6}  status"
+    head = (f"{'trial':>5} {'rep':>3} {'T [ms]':>8} {'D':>6} {'P_d [mN]':>8} {'v [mm/s]':>9} {'± [mm/s]':>8} {'model':>7} "
+            f"{'impact':>6} {'seen':>4}  status")
     lines = [head]
     for r in results:
         def num(key, fmt):
             return format(r[key], fmt) if r.get(key) is not None else "–"
+
+        def flag(key):
+            return "–" if r.get(key) is None else ("yes" if r[key] else "no")
         lines.append(
             f"{r['trial']:>5} {r['repeat']:>3} {num('actual_period_ms', '8.3f'):>8} {num('actual_duty', '6.3f'):>6} "
             f"{r['force_mN']:>8.2f} {num('velocity_mm_s', '9.3f'):>9} {num('velocity_uncertainty_mm_s', '8.3f'):>8} "
-            f"{num('model_velocity_mm_s', '7.3f'):>7} {('yes' if r['model_impacting'] else 'no') if r.get('model_impacting') is not None else '–':>6}  {r['status']}"
+            f"{num('model_velocity_mm_s', '7.3f'):>7} {flag('model_impacting'):>6} {flag('impacting_measured'):>4}  {r['status']}"
         )
     return "\n".join(lines)
 

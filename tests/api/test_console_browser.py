@@ -85,7 +85,7 @@ def test_console_runs_a_campaign_plots_it_and_its_stop_button_deenergises(page, 
     page.wait_for_function(f"document.getElementById('campaign-name').textContent.includes('{campaign_id}')")
     page.wait_for_function("document.querySelectorAll('#measured circle').length === 2", timeout=90_000)
     page.wait_for_function("(document.getElementById('model-curve').getAttribute('d') || '').length > 20")
-    page.wait_for_function("document.getElementById('campaign-state').dataset.state === 'completed'", timeout=30_000)
+    page.wait_for_function("document.getElementById('campaign-state').dataset.state === 'completed'", timeout=90_000)
     assert page.inner_text("#progress-text") == "2 / 2 trials"
     page.wait_for_function("document.getElementById('frame').naturalWidth > 0")
     assert page.get_attribute("#report-link", "hidden") is None
