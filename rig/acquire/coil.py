@@ -138,13 +138,14 @@ class CoilAcquisition:
         self.operator = operator
         self.log = log
         self.stable_timeout_s = stable_timeout_s
+        self.steps = coil_steps(plan)
         self._position: float | None = None
         self._leads: str | None = None
         self._current_limit: float | None = None
 
     def run(self) -> None:
         """Take every step not yet in the file; the supply output is off whenever this returns or raises."""
-        steps = coil_steps(self.plan)
+        steps = self.steps
         start = steps_done(self.log)
         if start >= len(steps):
             self.operator.say(f"all {len(steps)} readings of the plan are in {self.log.path}")
@@ -205,9 +206,9 @@ class CoilAcquisition:
         self.log.append({"position_mm": step.position_m * 1e3, "current_A": current, "mass_g": mass * 1e3,
                          "voltage_V": voltage, "polarity": step.polarity,
                          "step": label or step.index})
-        total = len(coil_steps(self.plan))
         what = "zero" if not current else f"{step.polarity}{current:.3f} A, {voltage:.2f} V"
-        self.operator.say(f"[{step.index + 1}/{total}] {step.position_m * 1e3:g} mm {what}: {mass * 1e3:.4f} g")
+        self.operator.say(f"[{step.index + 1}/{len(self.steps)}] {step.position_m * 1e3:g} mm {what}: "
+                          f"{mass * 1e3:.4f} g")
 
 
 def open_coil_log(path, plan: CoilPlan | None, resume: bool, notes: list[str]) -> tuple[DataLog, CoilPlan]:

@@ -171,19 +171,24 @@ def acquire(args: argparse.Namespace, fail: Callable[[argparse.Namespace, str], 
         path, resume = _target(args)
     except ValueError as exc:
         return fail(args, str(exc))
-    off = "supply output off; " if args.kind == "coil" else ""
-    keep = f"the rows so far are in {path}; continue with --resume {path}"
+    def said(what: str) -> str:
+        """``what``, then that the supply is off (coil) and where the rows are, when there are any."""
+        parts = [what] + (["supply output off"] if args.kind == "coil" else [])
+        if path.exists():
+            parts.append(f"the rows so far are in {path}; continue with --resume {path}")
+        return "; ".join(parts)
+
     try:
         ACQUISITIONS[args.kind](args, path, resume, ConsoleOperator())
     except KeyboardInterrupt:
-        fail(args, f"interrupted: {off}{keep}")
+        fail(args, said("interrupted"))
         return INTERRUPTED
     except AcquisitionStopped as exc:
-        fail(args, f"{exc}; {keep}")
+        fail(args, said(str(exc)))
         return STOPPED
     except (DataLogError, CoilPlanError, NoRelease, ValueError) as exc:
         return fail(args, str(exc))
     except InstrumentError as exc:
-        return fail(args, f"{exc}; {off}{keep}" if path.exists() else f"{exc}; {off}".rstrip("; "))
+        return fail(args, said(str(exc)))
     args.file = path
     return None

@@ -64,7 +64,8 @@ class BalanceReading:
 def _mass(value: str, unit: str, line: str, where: str) -> float:
     factor = MASS_UNITS_KG.get(unit.lower())
     if factor is None:
-        raise GarbledReply(f"{where}: unit {unit!r} in {line!r} is not a mass unit (allowed: {', '.join(MASS_UNITS_KG)})")
+        raise GarbledReply(f"{where}: unit {unit!r} in {line!r} is not a mass unit "
+                           f"(allowed: {', '.join(MASS_UNITS_KG)})")
     try:
         return float(value.replace(" ", "")) * factor
     except ValueError:

@@ -101,7 +101,7 @@ def test_ctrl_c_leaves_the_supply_off_and_the_rows_then_resume_completes(bench, 
     threading.Thread(target=press_ctrl_c_while_energised, daemon=True).start()
     assert main(coil_command(bench, str(csv_path))) == 130
     err = capsys.readouterr().err
-    assert "interrupted: supply output off" in err and f"--resume {csv_path}" in err
+    assert "interrupted; supply output off" in err and f"--resume {csv_path}" in err
     assert not bench.supply.state.output_on
     rows_before = data_rows(csv_path)
     assert 4 <= len(rows_before) <= 7
