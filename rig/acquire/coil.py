@@ -39,6 +39,10 @@ SHORT_CURRENT_FRACTION = 0.97
 LEADS = {"+": "as wired (+)", "-": "swapped (-), so that the current reverses"}
 
 
+class SupplyNotSwitchedOff(InstrumentError):
+    """The acquisition failed and the supply did not confirm that its output is off."""
+
+
 class CoilPlanError(ValueError):
     """A plan value outside its allowed range; the message names the field, value and range."""
 
@@ -159,11 +163,12 @@ class CoilAcquisition:
                 if step.index == start and start and step.current_A:
                     self._record(step, self._zero_reading(), label="resume")
                 self._record(step, self._loaded_reading(step) if step.current_A else self._zero_reading())
-        except BaseException:
+        except BaseException as error:
             try:
                 self.supply.output_off()
-            except InstrumentError:
-                pass
+            except InstrumentError as off_error:
+                raise SupplyNotSwitchedOff(f"{error or type(error).__name__}; the supply did not confirm its output "
+                                           f"off ({off_error}): switch it off by hand") from error
             raise
         retried(self.supply.output_off)
         self.operator.say(f"all {len(steps)} readings taken; supply output off")

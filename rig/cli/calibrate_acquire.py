@@ -161,7 +161,7 @@ ACQUISITIONS = {"coil": _coil, "damping": _damping, "friction": _friction}
 def acquire(args: argparse.Namespace, fail: Callable[[argparse.Namespace, str], int]) -> int | None:
     """Run the acquisition of ``args.kind``; None when FILE.csv (``args.file``) is ready to fit,
     else the exit status after ``fail`` has said why."""
-    from rig.acquire.coil import CoilPlanError
+    from rig.acquire.coil import CoilPlanError, SupplyNotSwitchedOff
     from rig.acquire.damping import NoRelease
     from rig.acquire.data_log import DataLogError
     from rig.acquire.operator import AcquisitionStopped, ConsoleOperator
@@ -171,9 +171,9 @@ def acquire(args: argparse.Namespace, fail: Callable[[argparse.Namespace, str], 
         path, resume = _target(args)
     except ValueError as exc:
         return fail(args, str(exc))
-    def said(what: str) -> str:
-        """``what``, then that the supply is off (coil) and where the rows are, when there are any."""
-        parts = [what] + (["supply output off"] if args.kind == "coil" else [])
+    def said(what: str, supply_off: bool = args.kind == "coil") -> str:
+        """``what``, then that the supply is off and where the rows are, when there are any."""
+        parts = [what] + (["supply output off"] if supply_off else [])
         if path.exists():
             parts.append(f"the rows so far are in {path}; continue with --resume {path}")
         return "; ".join(parts)
@@ -188,6 +188,8 @@ def acquire(args: argparse.Namespace, fail: Callable[[argparse.Namespace, str], 
         return STOPPED
     except (DataLogError, CoilPlanError, NoRelease, ValueError) as exc:
         return fail(args, str(exc))
+    except SupplyNotSwitchedOff as exc:
+        return fail(args, said(str(exc), supply_off=False))
     except InstrumentError as exc:
         return fail(args, said(str(exc)))
     args.file = path

@@ -129,6 +129,21 @@ def test_a_vanished_balance_stops_the_acquisition_with_the_supply_off(bench, tmp
     output_on_spans(bench.supply)
 
 
+def test_a_vanished_supply_is_reported_as_not_switched_off(bench, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("builtins.input", CoilOperator(bench))
+
+    def unplug_while_energised():
+        while not bench.supply.state.output_on:
+            time.sleep(0.002)
+        bench.supply.port.close()
+
+    threading.Thread(target=unplug_while_energised, daemon=True).start()
+    assert main(coil_command(bench, str(tmp_path / "balance.csv"))) == 2
+    err = capsys.readouterr().err
+    assert "the supply did not confirm its output off" in err and "switch it off by hand" in err
+    assert "; supply output off" not in err
+
+
 def test_plan_values_out_of_range_are_refused_naming_field_value_and_range(bench, tmp_path, capsys):
     assert main(coil_command(bench, str(tmp_path / "a.csv"), "--currents", "6")) == 2
     assert "currents_A: 6 A is outside the allowed range 0 < I <= 5 A" in capsys.readouterr().err
