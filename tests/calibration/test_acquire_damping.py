@@ -35,6 +35,8 @@ def test_damping_acquisition_recovers_the_twins_c(tmp_path, monkeypatch, capsys,
     low, high = result["interval95"]
     assert result["name"] == "c" and low <= ModelParams().c <= high
     assert "# end: decayed" in csv_path.read_text()
+    assert main(["calibrate", "damping", "--resume", str(csv_path), "--sensor", "/dev/null", "--mass-g", "5"]) == 0
+    assert "the record is complete" in capsys.readouterr().out
 
 
 def test_a_cut_short_free_vibration_is_not_continued(tmp_path, capsys):
