@@ -119,7 +119,8 @@ def _run_fit(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if status is not None:
             return status
     elif args.file is None:
-        return _fail(args, "FILE.csv is required (or --acquire to measure it at the bench)")
+        hint = " (or --acquire to measure it at the bench)" if args.kind in ACQUIRE_KINDS else ""
+        return _fail(args, f"FILE.csv is required{hint}")
     try:
         result = fit_file(args.kind, args.file, **_fit_options(args))
         if args.out is not None:
