@@ -26,6 +26,14 @@ the alternative PWM source: ``runs()`` → ``[GeneratorRun(t_start_s, t_stop_s,
 period_s, duty, high_V, low_V, burst_cycles, cycles_done)]``.
 
 ``simulated_devices.SimulatedDevices`` starts all three (``paths`` for the drivers).
+
+The calibration set-ups have their own: ``balance.SimulatedBalance`` (MT-SICS, Ohaus or
+Sartorius on a pty; reading = tare + ``pan_force_N(t)`` / g through a settling lag, with
+drift, noise and ``faults``), ``coil_on_balance.SimulatedCoilCalibrationBench`` (that
+balance under the coil fed by a simulated KA3005P; ``setup.position_m`` and
+``setup.leads_swapped`` are the operator's hands) and
+``displacement_sensor.SimulatedDisplacementSensor`` (the twin's free vibration after
+``release()``, streamed or Keyence LK-G polled).
 The coil drive at time t is then, for the board::
 
     high = devices.board.drive_level(t)                       # amplifier input 0/1
