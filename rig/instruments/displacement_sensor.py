@@ -14,7 +14,7 @@ terminated): the host polls ``M1`` and the controller answers ``M1,<value>`` wit
 OUT1 value in mm as a sign and seven characters (``M1,+01.2345``); ``M1,+FFFFFFF`` (or
 ``-FFFFFFF``) is out of range (no target, beyond the measuring range) and an error
 is ``ER,M1,<code>`` (00 command, 01 status, 20 length, 21 parameter count, 22
-parameter, 88 timeout, 99 other). Samples are timed by the host clock at each reply,
+parameter, 88 timeout, 99 other). Samples are timed by the host clock halfway through each poll,
 polled at ``rate_hz`` at most.
 """
 
@@ -133,14 +133,15 @@ class KeyenceLkG:
         return parse_keyence_value(line.decode("ascii", "replace"), "M1", self.name)
 
     def samples(self) -> Iterator[tuple[float, float]]:
-        """Polled samples, each timed by the host clock when its reply came; a lost or
-        garbled reply is polled again (the record then has a gap), up to
-        ``MAX_LOST_POLLS`` in a row."""
+        """Polled samples, each timed by the host clock halfway between the poll and its
+        reply (the sensor latches the value in between); a lost or garbled reply is polled
+        again (the record then has a gap), up to ``MAX_LOST_POLLS`` in a row."""
         interval = 1.0 / self.rate_hz
         start = time.monotonic()
         next_poll = start
         lost = 0
         while True:
+            polled = time.monotonic()
             try:
                 value = self.read()
             except (ReplyTimeout, GarbledReply):
@@ -149,7 +150,7 @@ class KeyenceLkG:
                     raise
                 continue
             lost = 0
-            yield time.monotonic() - start, value
+            yield (polled + time.monotonic()) / 2 - start, value
             next_poll += interval
             wait = next_poll - time.monotonic()
             if wait > 0:

@@ -21,7 +21,7 @@ class ReleasingOperator:
         return ""
 
 
-@pytest.mark.parametrize("protocol, rate_hz", [("stream", 1000), ("keyence-lk-g", 400)])
+@pytest.mark.parametrize("protocol, rate_hz", [("stream", 1000), ("keyence-lk-g", 300)])
 def test_damping_acquisition_recovers_the_twins_c(tmp_path, monkeypatch, capsys, protocol, rate_hz):
     with SimulatedDisplacementSensor(protocol, rate_hz=rate_hz, seed=2) as sensor:
         monkeypatch.setattr("builtins.input", ReleasingOperator(sensor))
