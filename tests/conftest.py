@@ -1,5 +1,6 @@
 import os
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -41,3 +42,24 @@ def pytest_sessionstart(session):
 def _compiled_kernels():
     """The kernels compiled (or loaded) once per test process, before any test waits on a timeout."""
     _compile_kernels()
+
+
+@pytest.fixture
+def cli_in_process(monkeypatch, capsys):
+    """``capsule-rig ARGS`` run in this process (``rig.cli.main``, what the console script
+    calls), in the folder ``cwd`` when given: its exit code as ``returncode``, ``stdout``,
+    ``stderr``. The end-to-end tests run the command as a process."""
+    from rig.cli import main
+
+    def run(*args, cwd=None):
+        if cwd is not None:
+            monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exit_:
+            code = exit_.code
+        captured = capsys.readouterr()
+        return SimpleNamespace(returncode=code, stdout=captured.out, stderr=captured.err)
+
+    return run

@@ -353,7 +353,7 @@ class RigService:
             raise Conflict("rig_not_connected", "the rig is not connected; POST /rig/connect first")
         if running := self._active_campaign_id():
             raise _busy(running)
-        trials = self.check(plan)
+        self.check(plan)
         with self._lock:
             if self._engine is not engine:
                 raise Conflict("rig_not_connected", "the rig was disconnected while the plan was checked; connect and submit again")

@@ -62,16 +62,16 @@ def _get(url: str) -> str | None:
         return None
 
 
-def test_serve_errors_are_one_line_with_exit_code_2(tmp_path):
+def test_serve_errors_are_one_line_with_exit_code_2(tmp_path, cli_in_process, monkeypatch):
     data = tmp_path / "data"
     data.mkdir()
     (data / "api-token").write_text("secret\n")
     (data / "api-token").chmod(0o644)
-    unsafe = subprocess.run([sys.executable, "-m", "rig.cli", "serve", "--data", str(data)], capture_output=True, text=True, env=_environment())
+    monkeypatch.delenv("CAPSULE_RIG_TOKEN", raising=False)
+    unsafe = cli_in_process("serve", "--data", data)
     assert unsafe.returncode == 2
     assert unsafe.stderr.count("\n") == 1 and "owner only" in unsafe.stderr
-    bench = subprocess.run([sys.executable, "-m", "rig.cli", "serve", "--rig", "bench", "--data", str(tmp_path / "other")],
-                           capture_output=True, text=True, env=_environment())
+    bench = cli_in_process("serve", "--rig", "bench", "--data", tmp_path / "other")
     assert bench.returncode == 2 and bench.stderr.count("\n") == 1 and "[pwm]" in bench.stderr
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))

@@ -1,6 +1,4 @@
 import json
-import subprocess
-import sys
 
 import matplotlib.image
 import pytest
@@ -8,12 +6,12 @@ import pytest
 from rig.cli import main
 
 
-def run(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "rig.cli", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=120)
+@pytest.fixture
+def run(cli_in_process):
+    return cli_in_process
 
 
-def test_generate_fit_merge_plot_show_and_voltage(tmp_path):
+def test_generate_fit_merge_plot_show_and_voltage(tmp_path, run):
     generated = run("sim", "calibration-data", "coil", "--out", "coil.csv", "--seed", "4", "--json", cwd=tmp_path)
     assert generated.returncode == 0, generated.stderr
     assert json.loads(generated.stdout)["truth"]["moment"] == 0.24
@@ -48,7 +46,7 @@ def test_generate_fit_merge_plot_show_and_voltage(tmp_path):
 
 
 @pytest.mark.parametrize("kind,options", [("spring", ["--constraint", "k1"]), ("friction", ["--form", "base"])])
-def test_spring_and_friction_commands(tmp_path, kind, options):
+def test_spring_and_friction_commands(tmp_path, run, kind, options):
     run("sim", "calibration-data", kind, "--out", "data.csv", "--seed", "1", *options, cwd=tmp_path)
     extra = ["--name", "k1"] if kind == "spring" else []
     done = run("calibrate", kind, "data.csv", *extra, "--json", "--plot", "fit.png", cwd=tmp_path)
@@ -60,7 +58,7 @@ def test_spring_and_friction_commands(tmp_path, kind, options):
     assert (tmp_path / "fit.png").stat().st_size > 10_000
 
 
-def test_bad_input_is_one_line_with_exit_code_2(tmp_path):
+def test_bad_input_is_one_line_with_exit_code_2(tmp_path, run):
     (tmp_path / "bad.csv").write_text("time_s,displacement_mm\n0,1\n0.001,x\n")
     bad = run("calibrate", "damping", "bad.csv", "--mass-g", "5", cwd=tmp_path)
     assert bad.returncode == 2

@@ -1,4 +1,4 @@
-"""``capsule-rig model point|sweep|map`` run as real subprocesses."""
+"""``capsule-rig model point|sweep|map``: one run as a real subprocess, the others in process."""
 
 import csv
 import json
@@ -32,14 +32,18 @@ SWEEP_COLUMNS = {
 }
 
 
-def cli(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "rig.cli", "model", *args], capture_output=True, text=True, timeout=120, cwd=cwd
-    )
+def process(*args):
+    return subprocess.run([sys.executable, "-m", "rig.cli", "model", *args], capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture
+def cli(cli_in_process):
+    """``capsule-rig model ARGS`` in process."""
+    return lambda *args, cwd=None: cli_in_process("model", *args, cwd=cwd)
 
 
 def test_point_json():
-    r = cli("point", "--period-ms", "26.839", "--duty", "0.8", "--force-mN", "6.8", "--json")
+    r = process("point", "--period-ms", "26.839", "--duty", "0.8", "--force-mN", "6.8", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert POINT_KEYS <= set(out)
@@ -48,7 +52,7 @@ def test_point_json():
     assert out["touches_k2"] is True and out["converged"] is True and out["period_multiplicity"] == 1
 
 
-def test_point_with_calibration_file_and_text_output(tmp_path):
+def test_point_with_calibration_file_and_text_output(tmp_path, cli):
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"version": 1, "values": {"mu": {"value": 50.0, "uncertainty": 0.1}}}))
     r = cli("point", "--period-ms", "30", "--duty", "0.8", "--force-mN", "6.8", "--params", str(cal))
@@ -56,7 +60,7 @@ def test_point_with_calibration_file_and_text_output(tmp_path):
     assert "V_avg = 0 mm/s" in r.stdout and "capsule sticks: true" in r.stdout
 
 
-def test_sweep_csv_and_plot(tmp_path):
+def test_sweep_csv_and_plot(tmp_path, cli):
     out, png = tmp_path / "sweep.csv", tmp_path / "sweep.png"
     r = cli("sweep", "--period-ms", "25:27:0.5", "--duty", "0.8", "--force-mN", "6.8", "--out", str(out), "--plot", str(png))
     assert r.returncode == 0, r.stderr
@@ -69,7 +73,7 @@ def test_sweep_csv_and_plot(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_map_50_by_50_csv_and_plot(tmp_path):
+def test_map_50_by_50_csv_and_plot(tmp_path, cli):
     out, png = tmp_path / "map.csv", tmp_path / "map.png"
     r = cli(
         "map", "--period-ms", "20:78.8:1.2", "--duty", "0.1:0.884:0.016", "--force-mN", "6.8",
@@ -114,7 +118,7 @@ def test_map_help_offers_a_range_only_where_one_is_accepted(capsys):
     assert "P_d [mN] (value)" in text
 
 
-def test_params_file_with_a_wrong_field(tmp_path):
+def test_params_file_with_a_wrong_field(tmp_path, cli):
     bad = tmp_path / "p.json"
     bad.write_text(json.dumps({"stiffnes": 62.0}))
     r = cli("point", "--period-ms", "30", "--duty", "0.5", "--force-mN", "6.8", "--params", str(bad))
@@ -122,7 +126,7 @@ def test_params_file_with_a_wrong_field(tmp_path):
     assert r.stderr.count("\n") == 1 and "--params" in r.stderr and "stiffnes" in r.stderr
 
 
-def test_map_on_a_dask_scheduler(tmp_path):
+def test_map_on_a_dask_scheduler(tmp_path, cli):
     distributed = pytest.importorskip("dask.distributed")
     out = tmp_path / "map.csv"
     with distributed.LocalCluster(

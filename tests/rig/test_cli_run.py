@@ -1,14 +1,14 @@
 """``capsule-rig run`` refuses bad input with one line and exit code 2, before anything moves."""
 
-import subprocess
-import sys
+import pytest
 
 
-def run(*args):
-    return subprocess.run([sys.executable, "-m", "rig.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
+@pytest.fixture
+def run(cli_in_process):
+    return cli_in_process
 
 
-def test_refused_plan_lists_every_violation_and_starts_nothing(tmp_path):
+def test_refused_plan_lists_every_violation_and_starts_nothing(tmp_path, run):
     plan = tmp_path / "hot.toml"
     plan.write_text('name = "hot"\n[defaults]\nduty = 0.8\ncycles = 50\n[grid]\nperiod_ms = [2.0, 30.0]\nforce_mN = [6.8, 900.0]\n')
     result = run("run", plan, "--rig", "sim", "--out", tmp_path / "data")
@@ -19,7 +19,7 @@ def test_refused_plan_lists_every_violation_and_starts_nothing(tmp_path):
     assert not (tmp_path / "data").exists()
 
 
-def test_bad_plan_and_bad_config_are_one_line_errors(tmp_path):
+def test_bad_plan_and_bad_config_are_one_line_errors(tmp_path, run):
     plan = tmp_path / "bad.toml"
     plan.write_text('name = "bad"\n[defaults]\nduty = 1.4\nforce_mN = 6.8\ncycles = 5\n[grid]\nperiod_ms = [30.0]\n')
     result = run("run", plan, "--rig", "sim")

@@ -1,8 +1,6 @@
 """Continuation of the capsule's periodic orbits: exact Jacobians, branches, special points, curves, CLI."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -218,13 +216,15 @@ def test_grazing_curve_passes_through_one_parameter_grazing_points(result):
         assert min(abs(g - period) for g in grazing) < 1e-6 * period
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "rig.cli", "model", *args], capture_output=True, text=True, timeout=300)
+@pytest.fixture
+def model_cli(cli_in_process):
+    """``capsule-rig model ARGS`` in process."""
+    return lambda *args: cli_in_process("model", *args)
 
 
-def test_cli_continue_json_csv_plot(tmp_path):
+def test_cli_continue_json_csv_plot(tmp_path, model_cli):
     out, plot = tmp_path / "branch.csv", tmp_path / "branch.png"
-    proc = _cli("continue", "--period-ms", "24:27", "--duty", "0.8", "--force-mN", "6.8",
+    proc = model_cli("continue", "--period-ms", "24:27", "--duty", "0.8", "--force-mN", "6.8",
                 "--out", str(out), "--plot", str(plot), "--json")
     assert proc.returncode == 0, proc.stderr
     points = json.loads(proc.stdout)

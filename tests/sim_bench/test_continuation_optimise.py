@@ -1,8 +1,6 @@
 """Safe-speed optimisation and the two-parameter curves behind it."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -50,14 +48,16 @@ def test_least_force_for_a_wanted_speed_beats_a_refined_grid():
         assert all(f >= best.max_force * (1 - 1e-9) for f in fast)
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "rig.cli", "model", *args], capture_output=True, text=True, timeout=300)
+@pytest.fixture
+def model_cli(cli_in_process):
+    """``capsule-rig model ARGS`` in process."""
+    return lambda *args: cli_in_process("model", *args)
 
 
-def test_cli_optimise_and_iso_force_curve(tmp_path, fastest, capsys):
+def test_cli_optimise_and_iso_force_curve(tmp_path, fastest, capsys, model_cli):
     from rig.cli import main
 
-    proc = _cli("optimise", "--max-force-mN", "11.05")
+    proc = model_cli("optimise", "--max-force-mN", "11.05")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert out["period_ms"] == pytest.approx(fastest.period * 1e3, rel=1e-6)
@@ -73,9 +73,9 @@ def test_cli_optimise_and_iso_force_curve(tmp_path, fastest, capsys):
     assert all(abs(float(r.split(",")[4]) - 11.05) < 1e-8 for r in rows[1:])
 
 
-def test_cli_grazing_curves_plot(tmp_path):
+def test_cli_grazing_curves_plot(tmp_path, model_cli):
     png = tmp_path / "grazing.png"
-    proc = _cli("curve", "--kind", "grazing", "--period-range-ms", "30:34", "--duty-range", "0.7:0.85",
+    proc = model_cli("curve", "--kind", "grazing", "--period-range-ms", "30:34", "--duty-range", "0.7:0.85",
                 "--plot", str(png), "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)

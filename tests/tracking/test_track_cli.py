@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -12,8 +10,10 @@ from sim_bench.camera import CameraConfig
 from tracking_films import film, ramp
 
 
-def _run(*args):
-    return subprocess.run([sys.executable, "-m", "rig.cli", "track", *map(str, args)], capture_output=True, text=True, timeout=120)
+@pytest.fixture
+def track_cli(cli_in_process):
+    """``capsule-rig track ARGS`` in process."""
+    return lambda *args: cli_in_process("track", *args)
 
 
 @pytest.fixture(scope="module")
@@ -22,9 +22,9 @@ def small_film(films_dir):
     return film(films_dir, "cli", CameraConfig(width=640, height=360, px_per_mm=5.0, marker_mm=8.0), t, x, 0.2, 1.4)
 
 
-def test_track_json_csv_and_plot(small_film, tmp_path):
+def test_track_json_csv_and_plot(small_film, tmp_path, track_cli):
     out, plot = tmp_path / "track.csv", tmp_path / "track.png"
-    proc = _run(small_film.path, "--marker-mm", 8, "--window", "0.1:1.1", "--out", out, "--plot", plot, "--json")
+    proc = track_cli(small_film.path, "--marker-mm", 8, "--window", "0.1:1.1", "--out", out, "--plot", plot, "--json")
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
     for key in ("velocity_mm_s", "velocity_uncertainty_mm_s", "mm_per_px", "frames", "frames_lost"):
@@ -37,8 +37,8 @@ def test_track_json_csv_and_plot(small_film, tmp_path):
     assert plot.stat().st_size > 1000
 
 
-def test_track_text_output(small_film, tmp_path):
-    proc = _run(small_film.path, "--marker-mm", 8, "--out", tmp_path / "t.csv")
+def test_track_text_output(small_film, tmp_path, track_cli):
+    proc = track_cli(small_film.path, "--marker-mm", 8, "--out", tmp_path / "t.csv")
     assert proc.returncode == 0, proc.stderr
     assert "v_avg = " in proc.stdout and "mm/s" in proc.stdout and "mm/px" in proc.stdout
 
@@ -51,10 +51,10 @@ def test_track_text_output(small_film, tmp_path):
     (("--marker-mm", "-3"), "--marker-mm"),
     (("--min-confidence", "1.5"), "--min-confidence"),
 ])
-def test_track_bad_input_is_one_line_exit_2(tmp_path, extra, message):
+def test_track_bad_input_is_one_line_exit_2(tmp_path, extra, message, track_cli):
     bad = tmp_path / "bad.avi"
     bad.write_bytes(b"garbage")
-    proc = _run(bad, "--out", tmp_path / "o.csv", *extra)
+    proc = track_cli(bad, "--out", tmp_path / "o.csv", *extra)
     assert proc.returncode == 2
     lines = [line for line in proc.stderr.strip().splitlines() if line]
     assert len(lines) == 1 and message in lines[0]
