@@ -2,21 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 from datetime import datetime, timezone
 from pathlib import Path
 
 from calibration.file import CalibrationFile, IdentifiedSection, IdentifiedValue
+from rig import software_version
 from rig.identification import UNITS
 from rig.identified_model import Identification
-
-
-def software_version() -> str:
-    """The installed capsule-rig version."""
-    try:
-        return importlib.metadata.version("capsule-rig")
-    except importlib.metadata.PackageNotFoundError:
-        return "not installed"
 
 
 def identified_section(result: Identification) -> IdentifiedSection:

@@ -74,14 +74,18 @@ class CampaignRecorder:
             t_ns,
         )
 
-    def log(self, level: int, message: str, name: str = "capsule-rig", t_ns: int | None = None) -> None:
-        """Record a ``foxglove.Log`` line (``level`` as in :mod:`logging`)."""
+    def log(self, level: int, message: str, name: str = "capsule-rig", t_ns: int | None = None, file: str = "",
+            line: int = 0) -> None:
+        """Record a ``foxglove.Log`` line (``level`` as in :mod:`logging`; ``file`` and ``line``
+        where it was logged, when it comes from Python logging)."""
         t_ns = time.time_ns() if t_ns is None else t_ns
         self.write(
             "/log",
-            {"timestamp": stamp(t_ns), "level": LOG_LEVELS.get(level, 0), "message": message, "name": name, "file": "", "line": 0},
+            {"timestamp": stamp(t_ns), "level": LOG_LEVELS.get(level, 0), "message": message, "name": name, "file": file,
+             "line": line},
             t_ns,
         )
+
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         """An MCAP metadata record (software, firmware, calibration)."""
@@ -106,6 +110,22 @@ class CampaignRecorder:
             self._stream.flush()
             os.fsync(self._stream.fileno())
             self._stream.close()
+
+
+class RecordingLogHandler(logging.Handler):
+    """Python logging into a campaign's ``/log`` topic, with the logger's name and the file
+    and line that logged (driver warnings, retries, errors)."""
+
+    def __init__(self, recorder: CampaignRecorder, level: int = logging.WARNING):
+        super().__init__(level)
+        self.recorder = recorder
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self.recorder.log(record.levelno, record.getMessage(), name=record.name, t_ns=int(record.created * 1e9),
+                              file=record.pathname, line=record.lineno)
+        except Exception:
+            self.handleError(record)
 
 
 @dataclass

@@ -40,7 +40,7 @@ from rig.analysis import Prediction, Predictor, TrackedTrial, Tracker
 from rig.delivered import delivered_force
 from rig.events import EventBus
 from rig.plan import Plan, TrialSpec, envelope, procedure
-from rig.recording import CampaignRecorder
+from rig.recording import CampaignRecorder, RecordingLogHandler
 from rig.regime import detect_regime
 from rig.records import (CampaignStart, CampaignStop, PowerDown, PwmEvent, Record, SupplyReadback, TrackedCapsule, TrialResult,
                          TrialSpecRecord, TwinTrial, TwinTruth)
@@ -56,6 +56,8 @@ STOP_GRACE_S = 2.0
 CAMERA_TAIL_S = 0.15
 READBACK_TOLERANCE_V = 0.1
 IDLE_READBACK_S = 1.0
+LOGGED = ("rig", "sim_bench", "calibration", "tracking")
+"""Loggers whose warnings and errors a campaign records on ``/log``."""
 
 
 class CampaignBusy(RuntimeError):
@@ -285,7 +287,8 @@ class CampaignEngine:
                 self._active = False
             raise
         self._recorder = recorder
-        subscribers = [self.stream.subscribe(recording(recorder)), self.stream.subscribe(indexing(self.store, campaign_id))]
+        detach = [self.stream.subscribe(recording(recorder)), self.stream.subscribe(indexing(self.store, campaign_id)),
+                  _forward_logging(recorder)]
         state, message = "failed", "the campaign ended unexpectedly"
         try:
             self._start_recording(recorder, campaign_id, plan)
@@ -311,9 +314,9 @@ class CampaignEngine:
                 if failures:
                     state, message = "failed", f"{message}; COIL NOT CONFIRMED SAFE: {'; '.join(failures)}"
             finally:
-                self._finish(recorder, subscribers, state, message)
+                self._finish(recorder, detach, state, message)
 
-    def _finish(self, recorder: CampaignRecorder, subscribers: list[Callable[[], None]], state: str, message: str) -> None:
+    def _finish(self, recorder: CampaignRecorder, detach: list[Callable[[], None]], state: str, message: str) -> None:
         try:
             with self._lock:
                 outcome = dict(self._status.outcome)
@@ -324,8 +327,8 @@ class CampaignEngine:
         except Exception as error:
             log.error("recording the end of the campaign: %s", error)
         finally:
-            for unsubscribe in subscribers:
-                unsubscribe()
+            for stop in detach:
+                stop()
             self._recorder = None
         try:
             recorder.close()
@@ -663,6 +666,21 @@ class CampaignEngine:
     def _wall_ns(self, t_monotonic: float) -> int:
         """Host monotonic time [s] → wall clock [ns] (for MCAP log times)."""
         return int((self._wall_offset + t_monotonic) * 1e9)
+
+
+def _forward_logging(recorder: CampaignRecorder) -> Callable[[], None]:
+    """Send the rig's and the twin's Python log records (warnings and worse) to the
+    recording's ``/log`` while the campaign records; returns the function that stops it."""
+    handler = RecordingLogHandler(recorder)
+    loggers = [logging.getLogger(name) for name in LOGGED]
+    for logger in loggers:
+        logger.addHandler(handler)
+
+    def stop() -> None:
+        for logger in loggers:
+            logger.removeHandler(handler)
+
+    return stop
 
 
 def _finite(value) -> float | None:

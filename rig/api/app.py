@@ -17,7 +17,8 @@ from rig.api.errors import ApiError, ErrorBody, install_error_handlers
 from rig.api.guard import LOOPBACK_NAMES, RequestGuard
 from rig.api.routers import calibration, campaigns, console, events, health, model, rig
 from rig.api.routers.console import STATIC_DIR
-from rig.api.service import RigService, software_version
+from rig import software_version
+from rig.api.service import RigService
 from rig.plan import Plan
 
 DESCRIPTION = """

@@ -13,10 +13,10 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
-from importlib import metadata
 from pathlib import Path
 
 from calibration import CalibrationError
+from rig import software_version
 from rig.api.calibrations import CalibrationBook, FitOptionError, FitOptions
 from rig.api.errors import ApiError, Conflict, FieldError, InvalidInput, NotFound
 from rig.api.events import EventHub
@@ -42,14 +42,6 @@ STOP_LOCK_WAIT_S = 1.0
 
 class ServiceConfigError(ValueError):
     """The rig configuration cannot be used; the message names the field."""
-
-
-def software_version() -> str:
-    """The installed capsule-rig version, or ``0+unknown`` when run from a plain checkout."""
-    try:
-        return metadata.version("capsule-rig")
-    except metadata.PackageNotFoundError:
-        return "0+unknown"
 
 
 def _planned(plan: Plan) -> list[TrialSpec]:

@@ -6,6 +6,8 @@ import argparse
 import importlib
 import sys
 
+from rig import software_version
+
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "rig.cli.model",
     "rig.cli.model_continuation",
@@ -25,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="capsule-rig",
         description="Run the vibro-impact capsule bench, its digital twin, tracking and calibration.",
     )
+    parser.add_argument("--version", action="version", version=f"capsule-rig {software_version()}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(commands)

@@ -12,15 +12,21 @@ from __future__ import annotations
 
 from contextlib import ExitStack
 
+from sim_bench.coil import CoilDrive
 from sim_bench.devices.board import SimulatedBoard
 from sim_bench.devices.function_generator import SimulatedFunctionGenerator
 from sim_bench.devices.ka3005p import SimulatedKa3005p
 
 
 class SimulatedDevices:
-    """The PWM board, the KA3005P supply and a function generator of ``generator_dialect``."""
+    """The PWM board, the KA3005P supply and a function generator of ``generator_dialect``.
 
-    def __init__(self, generator_dialect: str = "keysight-33500b", supply_load_ohm: float = 8.0):
+    The supply drives a load of ``supply_load_ohm`` [Ω], by default the resistance of the
+    coil a rig configuration assumes when it calibrates none (``sim_bench.coil.CoilDrive``),
+    so that a ``--rig bench`` dry run against these devices sees the voltage it set."""
+
+    def __init__(self, generator_dialect: str = "keysight-33500b", supply_load_ohm: float | None = None):
+        supply_load_ohm = CoilDrive().coil_resistance if supply_load_ohm is None else supply_load_ohm
         with ExitStack() as started:
             self.board = started.enter_context(SimulatedBoard())
             self.supply = started.enter_context(SimulatedKa3005p(load_ohm=supply_load_ohm))

@@ -48,3 +48,10 @@ def test_the_parser_can_be_built_again_and_again_in_one_process():
         del parser
         gc.collect()
     assert build_parser().parse_args(["model", "point", "--period-ms", "30", "--duty", "0.8", "--force-mN", "6.8"]).command == "model"
+
+
+def test_version_names_the_installed_package(run):
+    from rig import software_version
+
+    result = run("--version")
+    assert result.returncode == 0 and result.stdout.strip() == f"capsule-rig {software_version()}"

@@ -225,6 +225,8 @@ def test_a_readback_hiccup_that_its_retry_clears_is_logged_not_fatal(tmp_path, c
     status = engine_on(bench, tmp_path).run(grid("hiccup", [30.0, 40.0]))
     assert status.state == "completed" and [r["status"] for r in status.results] == ["ok", "ok"]
     assert failure.raised == 1 and "retrying" in caplog.text and bench.coil_safe
+    [retry] = [line for line in read_recording(status.mcap_path).on("/log") if "retrying" in line["message"]]
+    assert retry["name"] == "rig.rig" and retry["file"].endswith("rig/rig.py") and retry["line"] > 0 and retry["level"] == 3
 
 
 def test_a_readback_fault_that_persists_fails_the_campaign_and_de_energises(tmp_path):

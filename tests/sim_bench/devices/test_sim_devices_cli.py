@@ -11,6 +11,7 @@ from rig.cli import main
 from rig.instruments.function_generator import Keysight33500B
 from rig.instruments.ka3005p import Ka3005pSupply
 from rig.instruments.pwm_board import PwmBoard
+from sim_bench.coil import CoilDrive
 
 
 def test_sim_devices_prints_paths_first_and_serves_them_until_ctrl_c():
@@ -23,7 +24,13 @@ def test_sim_devices_prints_paths_first_and_serves_them_until_ctrl_c():
         with PwmBoard(paths["pwm_board"]) as board:
             assert board.configure(35e-3, 0.8, 1) == (0.035, 0.8)
         with Ka3005pSupply(paths["supply"]) as supply:
-            supply.set_voltage(3.3)
+            coil_ohm = CoilDrive().coil_resistance
+            supply.set_current_limit(round(1.05 * 3.03 / coil_ohm, 3))
+            supply.set_voltage(3.03)
+            supply.output_on()
+            volts, amps = supply.measure()
+            supply.output_off()
+            assert volts == pytest.approx(3.03, abs=0.01) and amps == pytest.approx(3.03 / coil_ohm, abs=0.002)
         with Keysight33500B(paths["function_generator"]) as generator:
             assert generator.configure(20e-3, 0.5, 2) == (0.02, 0.5)
         process.send_signal(signal.SIGINT)
