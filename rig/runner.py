@@ -45,7 +45,7 @@ from rig.regime import detect_regime
 from rig.records import (CampaignStart, CampaignStop, PowerDown, PwmEvent, Record, SupplyReadback, TrackedCapsule, TrialResult,
                          TrialSpecRecord, TwinTrial, TwinTruth)
 from rig.rig import Frame, Rig, retried, steps_done
-from rig.safety import check_plan, trial_drive
+from rig.safety import HEAT_WINDOW_S, check_plan, trial_drive
 from rig.store import RunStore, new_campaign_id
 from rig.stream import RecordStream, indexing, publishing, recording
 
@@ -372,7 +372,8 @@ class CampaignEngine:
 
     def _trials(self, plan: Plan) -> tuple[str, str]:
         """Run the trials the plan's procedure proposes, each checked against the limits
-        together with those already run, until it ends or the campaign must stop."""
+        together with the trials already run that share a heat window with it, until it
+        ends or the campaign must stop."""
         steps = procedure(plan, self._prior)
         done: list[TrialSpec] = []
         failed = 0
@@ -383,7 +384,7 @@ class CampaignEngine:
                     self._rest(done[-1].rest)
                 if not self._checkpoint():
                     break
-                check_plan([*done, trial], self.rig.coil, self.rig.limits)
+                check_plan([*sharing_heat_window(done), trial], self.rig.coil, self.rig.limits)
                 result, fatal = self._trial(trial)
                 done.append(trial)
                 self._idle_readback()
@@ -666,6 +667,17 @@ class CampaignEngine:
     def _wall_ns(self, t_monotonic: float) -> int:
         """Host monotonic time [s] → wall clock [ns] (for MCAP log times)."""
         return int((self._wall_offset + t_monotonic) * 1e9)
+
+
+def sharing_heat_window(done: list[TrialSpec]) -> list[TrialSpec]:
+    """The last of ``done`` whose planned time (excitation and rest) reaches within
+    ``HEAT_WINDOW_S`` of the next trial's start: the only ones whose heat per minute the
+    next trial can change, so each check costs the same however long the campaign."""
+    span, start = 0.0, len(done)
+    while start > 0 and span < HEAT_WINDOW_S:
+        start -= 1
+        span += done[start].duration + done[start].rest
+    return done[start:]
 
 
 def _forward_logging(recorder: CampaignRecorder) -> Callable[[], None]:

@@ -40,10 +40,11 @@ STATES = ("queued", "running", "paused", "completed", "failed", "aborted")
 FINAL_STATES = ("completed", "failed", "aborted")
 OPEN_STATES = tuple(state for state in STATES if state not in FINAL_STATES)
 
-RESULT_COLUMNS = tuple(sql_columns(TrialResult))
+TRIAL_COLUMNS = sql_columns(TrialResult)
+RESULT_COLUMNS = tuple(TRIAL_COLUMNS)
 BOOLEAN_COLUMNS = tuple(name for name, field in TrialResult.model_fields.items() if field.annotation in (bool, bool | None))
 
-_TRIAL_COLUMNS = ",\n    ".join(f"{name} {kind}" for name, kind in sql_columns(TrialResult).items())
+_TRIAL_COLUMNS_SQL = ",\n    ".join(f"{name} {kind}" for name, kind in TRIAL_COLUMNS.items())
 _SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS campaigns (
     id TEXT PRIMARY KEY,
@@ -62,7 +63,7 @@ CREATE TABLE IF NOT EXISTS campaigns (
 );
 CREATE TABLE IF NOT EXISTS trials (
     campaign_id TEXT NOT NULL REFERENCES campaigns(id),
-    {_TRIAL_COLUMNS},
+    {_TRIAL_COLUMNS_SQL},
     PRIMARY KEY (campaign_id, trial)
 );
 """
@@ -161,7 +162,7 @@ class RunStore:
             if "outcome_json" not in {row[1] for row in db.execute("PRAGMA table_info(campaigns)")}:
                 db.execute("ALTER TABLE campaigns ADD COLUMN outcome_json TEXT")
             present = {row[1] for row in db.execute("PRAGMA table_info(trials)")}
-            for name, kind in sql_columns(TrialResult).items():
+            for name, kind in TRIAL_COLUMNS.items():
                 if name not in present:
                     db.execute(f"ALTER TABLE trials ADD COLUMN {name} {kind}")
 

@@ -109,8 +109,9 @@ class PlanChecked(BaseModel):
     """A plan that passed validation and the safety check; nothing was started."""
 
     name: str
-    trials: int = Field(ge=0, description="trials it expands to")
-    excitation_s: float = Field(ge=0, description="total excitation time of its trials [s]")
+    trials: int = Field(ge=0, description="trials it expands to (an adaptive plan: its budget)")
+    excitation_s: float = Field(ge=0, description="total excitation time of its trials [s] (an adaptive plan: of the "
+                                                  "trials checked, its box's corners and its budget at the worst one)")
     rest_s: float = Field(ge=0, description="total rest between trials [s]")
 
 

@@ -256,3 +256,20 @@ def test_the_report_of_an_adaptive_campaign_shows_the_search_and_its_optimum(tmp
     assert (report / "search.png").stat().st_size > 10_000
     page = (report / "index.html").read_text(encoding="utf-8")
     assert 'src="search.png"' in page and "search optimum" in page
+
+
+def test_each_proposed_trial_is_checked_with_the_trials_that_share_its_heat_window(bench):
+    from rig.plan import expand
+    from rig.runner import sharing_heat_window
+    from rig.safety import check_trials
+
+    trials = expand(grid("long", [30.0 + i for i in range(40)], duration_s=5.0, rest_s=2.0))
+    done, proposed = trials[:-1], trials[-1]
+    recent = sharing_heat_window(done)
+    assert [t.index for t in recent] == list(range(30, 39))
+    limits = bench.rig.limits.model_copy(update={"minute_heat_max_J": 0.5})
+    whole, trimmed = ([v for v in check_trials([*before, proposed], bench.rig.coil, limits) if v.trial == proposed.index]
+                      for before in (done, recent))
+    assert [(v.field, v.allowed) for v in whole] == [(v.field, v.allowed) for v in trimmed] == [
+        ("heat_per_minute_J", "<= 0.5 J within 60 s")]
+    assert trimmed[0].value == pytest.approx(whole[0].value, rel=1e-12)

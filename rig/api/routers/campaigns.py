@@ -159,7 +159,7 @@ async def submit_campaign(request: Request, response: Response, service: RigServ
 async def check_plan(request: Request, service: RigService = Depends(get_service)) -> PlanChecked:
     plan = await read_plan(request)
     trials = await run_in_threadpool(service.check, plan)
-    return PlanChecked(name=plan.name, trials=len(trials), excitation_s=sum(t.duration for t in trials),
+    return PlanChecked(name=plan.name, trials=plan.trial_count, excitation_s=sum(t.duration for t in trials),
                        rest_s=sum(t.rest for t in trials[:-1]))
 
 
