@@ -13,12 +13,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from rig.coil_calibration import CoilCalibration
+from rig.ports.coil_calibration import CoilCalibration
 from rig.config import RigConfig
 from rig.instruments.ka3005p import Ka3005pSupply
 from rig.instruments.pwm_board import PwmBoard
 from rig.instruments.pwm_sources import open_pwm_source
-from rig.rig import Rig
+from rig.ports.rig import Rig
 from sim_bench.coil import CoilDrive
 
 TRUTH_INTERVAL_S = 2e-3
@@ -79,7 +79,7 @@ def build_rig(kind: str, config: RigConfig) -> Rig:
 
 def build_bench(config: RigConfig) -> Rig:
     """Connect the bench instruments named in the configuration."""
-    from rig.camera import OpenCvCamera
+    from rig.ports.camera import OpenCvCamera
 
     config.require_bench()
     coil = coil_calibration(config)

@@ -9,13 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rig.assemble import build_rig
-from rig.compare import build_report
+from rig.data.compare import build_report
 from rig.config import RigConfig
-from rig.prediction import ModelPredictor
-from rig.rig import Rig
-from rig.runner import CampaignEngine
-from rig.store import RunStore, default_data_dir
-from rig.tracker import VideoTracker
+from rig.ports.prediction import ModelPredictor
+from rig.ports.rig import Rig
+from rig.engine.runner import CampaignEngine
+from rig.data.store import RunStore, default_data_dir
+from rig.ports.tracker import VideoTracker
 
 @dataclass
 class Session:
@@ -38,7 +38,7 @@ class Session:
 
 def open_session(kind: str, config: RigConfig, data_dir: str | Path | None = None) -> Session:
     """Connect the rig (``sim`` or ``bench``) and build its engine over the data folder
-    (default :func:`rig.store.default_data_dir`)."""
+    (default :func:`rig.data.store.default_data_dir`)."""
     store = RunStore(default_data_dir() if data_dir is None else data_dir)
     store.reconcile()
     rig = build_rig(kind, config)

@@ -35,7 +35,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from calibration.file import CalibrationFile
-from rig.safety import SafetyLimits
+from rig.engine.safety import SafetyLimits
 from sim_bench.params import ModelParams
 
 

@@ -174,16 +174,18 @@ def on_phase_current_factor(resistance: float, inductance: float, on_time: float
     if on_time <= 0:
         raise ValueError(f"on_time must be > 0 s, got {on_time} s")
     tau = inductance / resistance
-    rise = math.exp(-on_time / tau)
+    on = on_time / tau
     start = 0.0
     if period is not None:
         if period <= on_time:
             raise ValueError(f"period must exceed on_time {on_time} s, got {period} s")
-        fall = math.exp(-(period - on_time) / tau)
-        # i_on_end = 1 + (start - 1) rise ; start = i_on_end * fall  ->  solve for start
-        start = fall * (1.0 - rise) / (1.0 - fall * rise)
+        off = (period - on_time) / tau
+        # i_on_end = 1 + (start - 1) exp(-on) ; start = i_on_end exp(-off)  ->  solve for start
+        start = math.exp(-off) * (math.expm1(-on) / math.expm1(-(on + off)) if on + off > 0 else 1.0)
+    if on == 0.0:
+        return start
     # mean of 1 + (start - 1) exp(-t/tau) over [0, on_time]
-    return 1.0 + (start - 1.0) * tau / on_time * (1.0 - rise)
+    return 1.0 + (start - 1.0) * -math.expm1(-on) / on
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ def _subprocess_pythonpath():
 def _compile_kernels() -> None:
     """Compile the model's, the window's and the twin world's numba kernels (from a cold
     cache this takes about a minute; numba caches them on disk)."""
-    from rig.prediction import ModelPredictor
+    from rig.ports.prediction import ModelPredictor
     from sim_bench.coil import CoilDrive
     from sim_bench.params import ModelParams
     from sim_bench.world import SquareWaveDrive, World, WorldConfig

@@ -8,7 +8,7 @@ then ``+``), each polarity group opened by its own zero reading, and the run clo
 final one. The supply drives the coil in constant current: its voltage set to the
 plan's limit, its current limit to the wanted current; its output is on only while a
 loaded reading is taken, and off between readings and on any error or interrupt. A
-lost or garbled supply reply is retried (:func:`rig.rig.retried`); the driver has
+lost or garbled supply reply is retried (:func:`rig.ports.rig.retried`); the driver has
 switched the output off before the retry.
 
 Rows (:data:`HEADER`) are what :func:`calibration.coil.coil_from_table` reads: the
@@ -28,7 +28,7 @@ from rig.acquire.operator import Operator
 from rig.instruments.balance import Balance
 from rig.instruments.errors import InstrumentError
 from rig.instruments.ka3005p import Ka3005pSupply
-from rig.rig import retried
+from rig.ports.rig import retried
 
 HEADER = ["position_mm", "current_A", "mass_g", "voltage_V", "polarity", "step"]
 CURRENT_RANGE_A = (0.0, Ka3005pSupply.CURRENT_RANGE_A[1])

@@ -19,7 +19,7 @@ from rig.api.routers import calibration, campaigns, console, events, health, mod
 from rig.api.routers.console import STATIC_DIR
 from rig import software_version
 from rig.api.service import RigService
-from rig.plan import Plan
+from rig.engine.plan import Plan
 
 DESCRIPTION = """
 Drive the capsule bench (or its digital twin) over HTTP.

@@ -11,7 +11,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ValidationError, field_validator
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from rig.plan import shown_value
+from rig.engine.plan import shown_value
 
 _BOUNDS = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
 _KINDS = {"float": "a number", "int": "an integer", "bool": "true or false", "string": "a string", "dict": "an object", "list": "an array"}

@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 from rig.api.events import EventHub
 from rig.api.schemas import PwmStatus, StopReport, SupplyReadback
-from rig.events import CampaignEvent
+from rig.engine.events import CampaignEvent
 
 
 class LiveState:

@@ -12,7 +12,7 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from rig.api.errors import ApiError, FieldError, InvalidInput, field_errors, model_bounds
-from rig.plan import MAX_PLAN_BYTES, Plan, PlanError, parse_plan_text
+from rig.engine.plan import MAX_PLAN_BYTES, Plan, PlanError, parse_plan_text
 
 
 @dataclass(frozen=True)

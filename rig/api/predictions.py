@@ -7,9 +7,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from rig.analysis import Prediction
+from rig.ports.analysis import Prediction
 from rig.api.schemas import ModelPrediction
-from rig.prediction import ModelPredictor
+from rig.ports.prediction import ModelPredictor
 from sim_bench.params import ModelParams
 
 SWEPT = ("period_ms", "duty", "force_mN")

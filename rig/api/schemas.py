@@ -6,7 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from rig.records import TrialResult
+from rig.data.records import TrialResult
 
 CAMPAIGN_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
 CampaignState = Literal["queued", "running", "paused", "completed", "aborted", "failed", "stopped"]

@@ -23,15 +23,15 @@ from rig.api.events import EventHub
 from rig.api.frames import FrameTap
 from rig.api.live import LiveState
 from rig.api.schemas import CalibrationFit, CalibrationState, CampaignComparison, DeviceInfo, Health, PwmStatus, RigStatus, StopReport, SupplyReadback
-from rig.agreement import DRAWS
+from rig.data.agreement import DRAWS
 from rig.campaign import Session, open_session
-from rig.campaign_comparison import compare_campaign
+from rig.data.campaign_comparison import compare_campaign
 from rig.config import ConfigError, RigConfig, load_rig_config
-from rig.plan import Plan, PlanError, TrialSpec, envelope, expand
-from rig.rig import steps_done
-from rig.runner import CampaignBusy, CampaignEngine
-from rig.safety import PlanRefused
-from rig.store import FINAL_STATES, STATES as CAMPAIGN_STATES, CampaignRow, RunStore, UnknownCampaign, validate_campaign_id
+from rig.engine.plan import Plan, PlanError, TrialSpec, envelope, expand
+from rig.ports.rig import steps_done
+from rig.engine.runner import CampaignBusy, CampaignEngine
+from rig.engine.safety import PlanRefused
+from rig.data.store import FINAL_STATES, STATES as CAMPAIGN_STATES, CampaignRow, RunStore, UnknownCampaign, validate_campaign_id
 from sim_bench.params import ModelParams
 
 CALIBRATION_FILE = "calibration.json"
@@ -325,7 +325,7 @@ class RigService:
             if engine is not None:
                 return engine.prepare(plan)
             from rig.assemble import coil_calibration
-            from rig.safety import check_plan
+            from rig.engine.safety import check_plan
 
             trials = envelope(plan)
             check_plan(trials, coil_calibration(self.config), self.config.limits)
@@ -435,7 +435,7 @@ class RigService:
         return path
 
     def comparison(self, campaign_id: str, draws: int = DRAWS) -> CampaignComparison:
-        """The campaign against the model (:func:`rig.campaign_comparison.compare_campaign`, ``draws``
+        """The campaign against the model (:func:`rig.data.campaign_comparison.compare_campaign`, ``draws``
         Monte Carlo draws per setting); 404 when unknown, 409 while it has no recording yet."""
         row = self.campaign(campaign_id).row
         if not Path(row.mcap_path).is_file():

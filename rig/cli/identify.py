@@ -31,12 +31,12 @@ def _table(result: dict) -> str:
 
 def _run(args: argparse.Namespace, parser) -> int:
     from calibration import CalibrationError
-    from rig.campaign_comparison import file_calibration, recorded_calibration
+    from rig.data.campaign_comparison import file_calibration, recorded_calibration
     from rig.cli.model import ArgumentError, _executor
-    from rig.identification import IdentificationError, check_free
-    from rig.identification_data import campaign_histories
-    from rig.identification_save import save_identified
-    from rig.store import NoDataFolder, RunStore, UnknownCampaign, default_data_dir
+    from rig.identification.fit import IdentificationError, check_free
+    from rig.identification.data import campaign_histories
+    from rig.identification.save import save_identified
+    from rig.data.store import NoDataFolder, RunStore, UnknownCampaign, default_data_dir
 
     free = [name.strip() for name in args.free.split(",") if name.strip()]
     try:
@@ -75,8 +75,8 @@ def _run(args: argparse.Namespace, parser) -> int:
 def _identify(trials, base, free, args, executor):
     from concurrent.futures import ProcessPoolExecutor
 
-    from rig.identified_model import identify
-    from rig.inline_executor import InlineExecutor
+    from rig.identification.identified import identify
+    from rig.identification.inline_executor import InlineExecutor
 
     if executor is not None:
         return identify(trials, base, free, executor, args.friction, args.bootstrap, args.folds, args.seed)

@@ -10,11 +10,11 @@ import threading
 import time
 from pathlib import Path
 
-from rig.events import CampaignEvent
-from rig.plan import PlanError, envelope, load_plan
-from rig.records import outcome_lines
-from rig.safety import PlanRefused, check_plan
-from rig.store import DATA_ENV, NoDataFolder, RunStore, UnknownCampaign, default_data_dir
+from rig.engine.events import CampaignEvent
+from rig.engine.plan import PlanError, envelope, load_plan
+from rig.data.records import outcome_lines
+from rig.engine.safety import PlanRefused, check_plan
+from rig.data.store import DATA_ENV, NoDataFolder, RunStore, UnknownCampaign, default_data_dir
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DEMO_PLAN = "fig15a.toml"
@@ -277,7 +277,7 @@ def _agreement_table(agreement) -> str:
 @_reading
 def _runs_compare(args: argparse.Namespace, store: RunStore) -> int:
     from calibration import CalibrationError
-    from rig.campaign_comparison import compare_campaign
+    from rig.data.campaign_comparison import compare_campaign
 
     try:
         agreement = compare_campaign(store, args.id, args.calibration)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from rig.agreement import Agreement, SettingAgreement
-from rig.campaign_comparison import compare_campaign
+from rig.data.agreement import Agreement, SettingAgreement
+from rig.data.campaign_comparison import compare_campaign
 
 from tests.api.conftest import FINAL_STATES, wait_for_state
 

@@ -8,7 +8,7 @@ import pytest
 from calibration import CalibrationError, CalibrationFile, fit_file
 from calibration.coil import fit_coil
 from rig.cli import main
-from rig.coil_calibration import CoilCalibration
+from rig.ports.coil_calibration import CoilCalibration
 from sim_bench.calibration_data import coil_data, generate
 from sim_bench.coil import CoilDrive
 

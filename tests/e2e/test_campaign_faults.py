@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from campaign_helpers import capsule_rig, wait_for, write_plan
-from rig.recording import read_recording
-from rig.store import RunStore
+from rig.data.recording import read_recording
+from rig.data.store import RunStore
 from sim_bench.devices.board import SimulatedBoard
 from sim_bench.devices.ka3005p import SimulatedKa3005p
 

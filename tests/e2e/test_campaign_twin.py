@@ -12,9 +12,9 @@ import jsonschema
 import numpy as np
 
 from campaign_helpers import capsule_rig, write_plan
-from rig.recording import read_recording
-from rig.schemas import TOPICS
-from rig.store import RunStore
+from rig.data.recording import read_recording
+from rig.data.schemas import TOPICS
+from rig.data.store import RunStore
 
 FRAME_PRECISION_PX = 0.05
 

@@ -9,7 +9,7 @@ import pytest
 from rig.campaign import open_session
 from rig.cli import main
 from rig.config import load_rig_config
-from rig.plan import parse_plan
+from rig.engine.plan import parse_plan
 
 PLAN = {
     "name": "like-with-like",

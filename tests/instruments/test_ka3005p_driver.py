@@ -6,7 +6,7 @@ import pytest
 
 from rig.instruments.errors import GarbledReply, PortError, ReadbackMismatch, ReplyTimeout, SettingOutOfRange
 from rig.instruments.ka3005p import Ka3005pSupply
-from rig.rig import retried
+from rig.ports.rig import retried
 from sim_bench.devices.ka3005p import SimulatedKa3005p
 
 

@@ -9,7 +9,7 @@ from rig.instruments.errors import (CommandRejected, GarbledReply, PortError, Re
 from rig.instruments.pwm_board import PwmBoard
 from rig.instruments.pwm_source import PwmSource
 from rig.instruments.pwm_sources import open_pwm_source
-from rig.rig import retried
+from rig.ports.rig import retried
 
 
 def test_every_command_round_trips(board):

@@ -12,11 +12,11 @@ from typing import Callable
 
 import numpy as np
 
-from rig.analysis import Prediction, TrackedTrial
+from rig.ports.analysis import Prediction, TrackedTrial
 from rig.assemble import coil_calibration
 from rig.config import RigConfig
 from rig.instruments.pwm_source import PwmSource, PwmStatus
-from rig.rig import Frame, Rig
+from rig.ports.rig import Frame, Rig
 from sim_bench.params import ModelParams
 
 Velocity = Callable[[float, float], float]

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from rig.analysis import Prediction
-from rig.plan import envelope, expand, parse_plan, procedure
+from rig.ports.analysis import Prediction
+from rig.engine.plan import envelope, expand, parse_plan, procedure
 
 DEFAULTS = {"duty": 0.8, "force_mN": 6.8, "duration_s": 1.0, "settle_s": 0.2, "rest_s": 0.5}
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rig.agreement import Calibration, compare_with_model
+from rig.data.agreement import Calibration, compare_with_model
 from sim_bench.model.window import window_velocity
 from sim_bench.params import Excitation, ModelParams
 

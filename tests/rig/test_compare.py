@@ -3,7 +3,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from rig.compare import delivered_excitation, swept_axis, verdict, with_difference
+from rig.data.compare import delivered_excitation, swept_axis, verdict, with_difference
 
 
 def trial(n, setting, period_ms, duty, v, model=4.0, status="ok", delivered=7.1, tau=1.2):
@@ -37,8 +37,8 @@ def test_the_delivered_excitation_falls_back_to_the_requested_force_and_a_rectan
 
 
 def _store(tmp_path, name, rows):
-    from rig.recording import CampaignRecorder
-    from rig.store import RunStore, new_campaign_id
+    from rig.data.recording import CampaignRecorder
+    from rig.data.store import RunStore, new_campaign_id
     from sim_bench.params import ModelParams
 
     store = RunStore(tmp_path)
@@ -54,8 +54,8 @@ def _store(tmp_path, name, rows):
 
 
 def _report(store, campaign_id):
-    from rig.compare import build_report
-    from rig.prediction import ModelPredictor
+    from rig.data.compare import build_report
+    from rig.ports.prediction import ModelPredictor
     from sim_bench.params import ModelParams
 
     page = build_report(store, campaign_id, ModelPredictor(ModelParams()), draws=12)
@@ -64,13 +64,13 @@ def _report(store, campaign_id):
 
 @pytest.fixture
 def short_branch(monkeypatch):
-    monkeypatch.setattr("rig.sweep_model.BUDGET_S", 2.0)
+    monkeypatch.setattr("rig.data.sweep_model.BUDGET_S", 2.0)
 
 
 def test_report_of_a_period_duty_grid_has_the_verdict_the_band_the_residuals_and_the_plane(tmp_path, short_branch):
     import cv2
 
-    from rig.campaign_comparison import compare_campaign
+    from rig.data.campaign_comparison import compare_campaign
 
     rows = [trial(n, n, period, duty, 1.0 + n) for n, (period, duty) in enumerate([(30, 0.3), (30, 0.8), (50, 0.3), (50, 0.8)])]
     store, campaign_id = _store(tmp_path, "grid", rows)

@@ -6,13 +6,13 @@ import time
 
 import pytest
 
-from rig.plan import parse_plan
-from rig.recording import read_recording
-from rig.records import (CampaignStart, CampaignStop, PowerDown, PwmEvent, SupplyReadback, TrackedCapsule, TrialResult,
+from rig.engine.plan import parse_plan
+from rig.data.recording import read_recording
+from rig.data.records import (CampaignStart, CampaignStop, PowerDown, PwmEvent, SupplyReadback, TrackedCapsule, TrialResult,
                          TrialSpecRecord)
-from rig.runner import CampaignEngine
-from rig.safety import PlanRefused
-from rig.store import RunStore
+from rig.engine.runner import CampaignEngine
+from rig.engine.safety import PlanRefused
+from rig.data.store import RunStore
 from tests.rig.engine_fakes import FakeBench, Failure
 
 
@@ -126,17 +126,17 @@ def test_pause_holds_at_the_next_boundary_and_abort_ends_the_campaign_there(tmp_
 
 
 def test_a_proposed_trial_beyond_the_limits_is_refused_before_anything_moves(tmp_path, bench, monkeypatch):
-    import rig.runner
+    import rig.engine.runner
 
     plan = grid("proposer", [30.0])
-    good = rig.plan.expand(plan)[0]
+    good = rig.engine.plan.expand(plan)[0]
 
     def proposer(plan, prior):
         yield good
-        yield rig.plan.TrialSpec(**{**good.__dict__, "index": 1, "setting": 1, "force": 0.4})
+        yield rig.engine.plan.TrialSpec(**{**good.__dict__, "index": 1, "setting": 1, "force": 0.4})
         return {}
 
-    monkeypatch.setattr(rig.runner, "procedure", proposer)
+    monkeypatch.setattr(rig.engine.runner, "procedure", proposer)
     engine = engine_on(bench, tmp_path)
     status = engine.run(plan)
     assert status.state == "failed" and "force_mN" in status.message
@@ -226,7 +226,7 @@ def test_a_readback_hiccup_that_its_retry_clears_is_logged_not_fatal(tmp_path, c
     assert status.state == "completed" and [r["status"] for r in status.results] == ["ok", "ok"]
     assert failure.raised == 1 and "retrying" in caplog.text and bench.coil_safe
     [retry] = [line for line in read_recording(status.mcap_path).on("/log") if "retrying" in line["message"]]
-    assert retry["name"] == "rig.rig" and retry["file"].endswith("rig/rig.py") and retry["line"] > 0 and retry["level"] == 3
+    assert retry["name"] == "rig.ports.rig" and retry["file"].endswith("rig/ports/rig.py") and retry["line"] > 0 and retry["level"] == 3
 
 
 def test_a_readback_fault_that_persists_fails_the_campaign_and_de_energises(tmp_path):
@@ -243,7 +243,7 @@ def test_a_readback_fault_that_persists_fails_the_campaign_and_de_energises(tmp_
 
 
 def test_the_report_of_an_adaptive_campaign_shows_the_search_and_its_optimum(tmp_path, bench):
-    from rig.compare import build_report
+    from rig.data.compare import build_report
 
     plan = parse_plan({"name": "searched", "defaults": {"duty": 0.8, "force_mN": 6.8, "duration_s": 0.1, "settle_s": 0.02},
                        "adaptive": {"objective": "max_velocity", "period_ms": [20.0, 60.0], "budget": 4, "seed": 2}})
@@ -259,9 +259,9 @@ def test_the_report_of_an_adaptive_campaign_shows_the_search_and_its_optimum(tmp
 
 
 def test_each_proposed_trial_is_checked_with_the_trials_that_share_its_heat_window(bench):
-    from rig.plan import expand
-    from rig.runner import sharing_heat_window
-    from rig.safety import check_trials
+    from rig.engine.plan import expand
+    from rig.engine.runner import sharing_heat_window
+    from rig.engine.safety import check_trials
 
     trials = expand(grid("long", [30.0 + i for i in range(40)], duration_s=5.0, rest_s=2.0))
     done, proposed = trials[:-1], trials[-1]

@@ -8,12 +8,12 @@ import pytest
 
 from calibration.file import CalibrationFile
 from rig.cli import main
-from rig.identification import IdentificationError, Problem, check_free, identify_parameters
-from rig.identification_data import TrialHistory
-from rig.identified_model import identify
-from rig.inline_executor import InlineExecutor
-from rig.recording import CampaignRecorder
-from rig.store import RunStore, new_campaign_id
+from rig.identification.fit import IdentificationError, Problem, check_free, identify_parameters
+from rig.identification.data import TrialHistory
+from rig.identification.identified import identify
+from rig.identification.inline_executor import InlineExecutor
+from rig.data.recording import CampaignRecorder
+from rig.data.store import RunStore, new_campaign_id
 from sim_bench.model.window import capsule_positions
 from sim_bench.params import Excitation, ModelParams
 

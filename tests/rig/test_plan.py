@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from rig.plan import PlanError, expand, load_plan, parse_plan
+from rig.engine.plan import PlanError, expand, load_plan, parse_plan
 
 DESIGN_EXAMPLE = """
 name = "fig15a-short"

@@ -4,9 +4,9 @@ import threading
 import jsonschema
 import pytest
 
-from rig.recording import CampaignRecorder, read_recording, repair_recording, stamp
-from rig.schemas import TOPICS
-from rig.store import RunStore, UnknownCampaign, new_campaign_id, validate_campaign_id
+from rig.data.recording import CampaignRecorder, read_recording, repair_recording, stamp
+from rig.data.schemas import TOPICS
+from rig.data.store import RunStore, UnknownCampaign, new_campaign_id, validate_campaign_id
 
 DEAD_PID = 2**22 + 12345
 
@@ -144,7 +144,7 @@ def test_concurrent_readers_recover_a_dead_campaign_once(tmp_path):
 def test_an_index_written_before_the_delivered_force_columns_opens_and_records_them(tmp_path):
     import sqlite3
 
-    from rig.store import RunStore
+    from rig.data.store import RunStore
 
     folder = tmp_path / "old"
     RunStore(folder)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rig.regime import FRAMES_PER_PERIOD, detect_regime, min_frame_rate_hz
+from rig.data.regime import FRAMES_PER_PERIOD, detect_regime, min_frame_rate_hz
 from sim_bench.model import steady_state
 from sim_bench.model.window import capsule_positions
 from sim_bench.params import Excitation, ModelParams
@@ -83,8 +83,8 @@ def test_a_drive_that_is_not_one_is_refused():
 
 @pytest.mark.slow
 def test_on_the_twin_filmed_and_tracked_it_agrees_with_the_twins_contacts():
-    from rig.plan import TrialSpec
-    from rig.regime_check import film_trial
+    from rig.engine.plan import TrialSpec
+    from rig.checks.regime import film_trial
 
     for period, duty in [(0.08, 0.2), (0.04, 0.8)]:
         trial = TrialSpec(index=0, setting=0, repeat=0, period=period, duty=duty, force=FORCE,

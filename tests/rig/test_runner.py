@@ -7,8 +7,8 @@ import pytest
 
 from rig.campaign import open_session
 from rig.config import RigConfig
-from rig.plan import parse_plan
-from rig.safety import PlanRefused
+from rig.engine.plan import parse_plan
+from rig.engine.safety import PlanRefused
 
 
 def plan(name, periods, duration_s=0.6, **extra):

@@ -7,7 +7,7 @@ import pytest
 
 from rig.api.service import RigService
 from rig.cli import main
-from rig.store import RunStore
+from rig.data.store import RunStore
 from tests.api.conftest import serve
 from tests.rig.test_recording_store import killed_campaign
 

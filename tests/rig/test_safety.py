@@ -1,7 +1,7 @@
 import pytest
 
-from rig.plan import expand, parse_plan
-from rig.safety import PlanRefused, SafetyLimits, check_plan, check_trials, trial_drive
+from rig.engine.plan import expand, parse_plan
+from rig.engine.safety import PlanRefused, SafetyLimits, check_plan, check_trials, trial_drive
 
 
 class LinearCoil:

@@ -165,3 +165,9 @@ def test_cli_time_constant_option(capsys):
     assert rl["max_force_mN"] != pytest.approx(rect["max_force_mN"], rel=1e-3)
     assert main(args + ["--time-constant-ms", "-1"]) == 2
     assert "--time-constant-ms" in capsys.readouterr().err
+
+
+def test_a_drive_far_faster_than_the_coil_averages_to_its_duty():
+    """Periods far below L/R: the current settles at the duty's share of V/R, no 0/0."""
+    assert on_phase_current_factor(1.0, 1.0, 1e-20, 3e-20) == pytest.approx(1 / 3)
+    assert on_phase_current_factor(1.0, 1.0, 1e-9, 4e-9) == pytest.approx(1 / 4, rel=1e-6)

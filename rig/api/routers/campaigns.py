@@ -23,9 +23,9 @@ from rig.api.schemas import (
     Sweep,
     TrialEntry,
 )
-from rig.agreement import DRAWS
+from rig.data.agreement import DRAWS
 from rig.api.service import CampaignView, RigService
-from rig.store import CAMPAIGN_ID, CampaignRow
+from rig.data.store import CAMPAIGN_ID, CampaignRow
 
 router = APIRouter(prefix="/campaigns", tags=["campaigns"])
 

@@ -13,7 +13,7 @@ from rig.api.errors import FieldError, InvalidInput
 from rig.api.predictions import predict, sweep
 from rig.api.schemas import ModelPrediction, ModelSweepResult
 from rig.api.service import RigService
-from rig.plan import bounds_text
+from rig.engine.plan import bounds_text
 
 router = APIRouter(prefix="/model", tags=["model"], dependencies=[Depends(allow_read)])
 

@@ -1,0 +1,1 @@
+"""The campaign engine: plans, safety limits, the run loop and its record stream."""

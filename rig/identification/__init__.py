@@ -1,0 +1,1 @@
+"""Model parameters identified from recorded campaigns."""
