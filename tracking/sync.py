@@ -27,17 +27,18 @@ class LedRecorder:
     """Keeps a coarse grid of green samples of each frame (or the mean of a given LED box).
 
     Without a box the LED is found afterwards as the compact patch that steps up the
-    most, away from where the capsule went. Only the first ``_SEARCH_FRAMES`` frames
-    are kept, so the excitation must start within them.
+    most, away from where the capsule went. Only the first ``max_frames`` frames
+    (default ``_SEARCH_FRAMES``) are kept, so the excitation must start within them.
     """
 
-    def __init__(self, roi: tuple[int, int, int, int] | None = None):
+    def __init__(self, roi: tuple[int, int, int, int] | None = None, max_frames: int | None = None):
         self.roi = roi
+        self.max_frames = _SEARCH_FRAMES if max_frames is None else int(max_frames)
         self.samples: list[np.ndarray] = []
 
     def add(self, frame: np.ndarray) -> None:
         """Record one frame: BGR (its green) or grey (its brightness)."""
-        if len(self.samples) >= _SEARCH_FRAMES:
+        if len(self.samples) >= self.max_frames:
             return
         if self.roi is not None:
             x, y, w, h = self.roi
