@@ -10,7 +10,7 @@ import json
 
 PROTOCOL = 1
 MAX_LINE = 256
-COMMANDS = ("hello", "configure", "start", "stop", "status", "ping")
+COMMANDS = ("hello", "configure", "retune", "start", "stop", "status", "ping")
 
 
 class ProtocolError(Exception):

@@ -6,6 +6,15 @@ low loop count, then emits exactly that many periods with both pins switched by
 side-set on the same clock edge: the sync rises with the first rising edge and falls
 at the end of the last period, when the drive returns low for good. Period and duty are
 whole system-clock cycles; nothing in software touches the pins while a train runs.
+
+Retune: at the end of every period but the last the program looks at the TX FIFO; if a
+pair of words (high loop, low loop) waits there, it takes both, reports the periods
+still to come to the RX FIFO and the next period runs with them. The look takes the
+same cycles whether or not a pair waits, and it only takes a complete pair (EXECCTRL
+STATUS: "TX level < 2" read by ``mov(x, status)``), so the switch falls exactly on the
+boundary between two whole periods whenever the CPU writes. The end of the train
+pushes ``END_MARKER`` (a report is never 0) and leaves the program in an idle loop, so
+words written too late can never start a new train.
 """
 # ruff: noqa: F821 - the PIO instruction names are provided by rp2.asm_pio while it assembles
 
@@ -20,6 +29,10 @@ STATE_MACHINE = 0
 SIDE_IDLE = 0
 SIDE_HIGH = 3
 SIDE_LOW = 2
+END_MARKER = 0
+EXECCTRL = 0x502000CC + 0x18 * STATE_MACHINE
+STATUS_FIELDS = 0x1F
+STATUS_TX_BELOW_PAIR = 2
 
 
 @rp2.asm_pio(sideset_init=(rp2.PIO.OUT_LOW, rp2.PIO.OUT_LOW))
@@ -36,8 +49,22 @@ def pulse_train():
     mov(x, osr).side(SIDE_LOW)
     label("low")
     jmp(x_dec, "low").side(SIDE_LOW)
+    jmp(not_y, "last").side(SIDE_LOW)
+    mov(x, status).side(SIDE_LOW)
+    jmp(not_x, "take").side(SIDE_LOW)
+    jmp(y_dec, "period").side(SIDE_LOW)[5]
+    label("take")
+    mov(isr, y).side(SIDE_LOW)
+    push(noblock).side(SIDE_LOW)
+    pull(block).side(SIDE_LOW)
+    mov(isr, osr).side(SIDE_LOW)
+    pull(block).side(SIDE_LOW)
     jmp(y_dec, "period").side(SIDE_LOW)
+    label("last")
+    mov(isr, y).side(SIDE_LOW)[7]
     push(noblock).side(SIDE_IDLE)
+    label("done")
+    jmp("done").side(SIDE_IDLE)
 
 
 def force_low():
@@ -47,12 +74,14 @@ def force_low():
 
 
 class PulseOutput:
-    """Start/stop of the pulse train; the pins are low whenever no train runs."""
+    """Start/stop/retune of the pulse train; the pins are low whenever no train runs."""
 
     def __init__(self):
         self.clock_hz = machine.freq()
         self._sm = None
         self._count = 0
+        self._ended = False
+        self._switches = []
         force_low()
 
     def start(self, plan):
@@ -60,15 +89,44 @@ class PulseOutput:
         self.stop()
         sm = rp2.StateMachine(STATE_MACHINE, pulse_train, freq=self.clock_hz,
                               sideset_base=machine.Pin(DRIVE_PIN))
+        machine.mem32[EXECCTRL] = machine.mem32[EXECCTRL] & ~STATUS_FIELDS | STATUS_TX_BELOW_PAIR
         for word in plan.program_words():
             sm.put(word)
         self._count = plan.cycles if plan.cycles else CYCLES_MAX + 1
+        self._ended = False
+        self._switches = []
         self._sm = sm
         sm.active(1)
 
+    def can_retune(self):
+        """True while a train runs and no earlier retune still waits for its boundary."""
+        return self._sm is not None and self._sm.tx_fifo() == 0
+
+    def retune(self, plan):
+        """Hand the train ``plan``'s period and duty; they start at its next period boundary."""
+        for word in plan.phase_words():
+            self._sm.put(word)
+
+    def switched(self):
+        """Index of the first period of each retune taken since the last call (0 = first period)."""
+        self._collect()
+        switches = self._switches
+        self._switches = []
+        return switches
+
     def finished(self):
         """True once the train has emitted all its periods."""
-        return self._sm is not None and self._sm.rx_fifo() > 0
+        self._collect()
+        return self._ended
+
+    def _collect(self):
+        sm = self._sm
+        while sm is not None and sm.rx_fifo():
+            word = sm.get()
+            if word == END_MARKER:
+                self._ended = True
+            else:
+                self._switches.append(self._count - word)
 
     def stop(self):
         """Halt the train at once with both pins low; returns the pulses begun."""
@@ -79,12 +137,9 @@ class PulseOutput:
         sm.active(0)
         sm.exec("nop().side(0)")
         force_low()
+        self._collect()
         self._sm = None
-        if sm.rx_fifo() > 0:
-            return self._count
         sm.exec("mov(isr, y)")
         sm.exec("push(noblock)")
         remaining = sm.get()
-        while sm.rx_fifo():
-            sm.get()
         return self._count - remaining

@@ -11,9 +11,10 @@ PERIOD_US_MAX = 200000
 DUTY_MIN = 0.05
 DUTY_MAX = 0.95
 CYCLES_MAX = 0xFFFFFFFF
-# The program needs 2 cycles of overhead in the high phase and 3 in the low phase.
+# The program spends 2 cycles of the high phase and 11 of the low phase outside its
+# delay loops (the low phase's include the check for a retune at the period boundary).
 HIGH_OVERHEAD = 2
-LOW_OVERHEAD = 3
+LOW_OVERHEAD = 11
 
 
 class Plan:
@@ -44,9 +45,13 @@ class Plan:
         return self.high_cycles / self.period_cycles
 
     def program_words(self):
-        """The three words the pulse program pulls: pulses-1, high loop, low loop."""
+        """The three words the pulse program pulls at start: pulses-1, high loop, low loop."""
         count = self.cycles if self.cycles else CYCLES_MAX + 1
-        return (count - 1, self.high_cycles - HIGH_OVERHEAD, self.low_cycles - LOW_OVERHEAD)
+        return (count - 1,) + self.phase_words()
+
+    def phase_words(self):
+        """The two words of a retune, high loop and low loop, taken at a period boundary."""
+        return (self.high_cycles - HIGH_OVERHEAD, self.low_cycles - LOW_OVERHEAD)
 
 
 def us_to_cycles(period_us, clock_hz):

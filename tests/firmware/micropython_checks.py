@@ -4,10 +4,16 @@
 import json
 import sys
 
+import micropython_hw
+
+micropython_hw.install()
+
 from firmware import protocol
 from firmware.controller import Controller
+from firmware.pulse_pio import PulseOutput
 from firmware.timing import plan_drive
 from manual_clock import ManualClock
+from retune_scenario import DRIVE_PIN, SYNC_PIN, Xorshift, check_scenario, run_scenario
 
 CLOCK_HZ = 125000000
 checks = []
@@ -40,6 +46,38 @@ class Output:
     def finished(self):
         return self.plan is not None and self.done
 
+    def can_retune(self):
+        return False
+
+    def switched(self):
+        return []
+
+
+class HwBench:
+    """The controller and the real pulse output on ``micropython_hw``'s cycle clock."""
+
+    clock_hz = micropython_hw.CLOCK_HZ
+
+    def __init__(self):
+        micropython_hw.reset()
+        self.controller = Controller(PulseOutput(), micropython_hw.Clock())
+
+    @property
+    def cycle(self):
+        return micropython_hw.chip.cycle
+
+    def handle(self, request):
+        return send(self.controller, request)
+
+    def poll(self):
+        return self.controller.poll()
+
+    def advance_to(self, cycle):
+        micropython_hw.advance_to(cycle)
+
+    def edges(self, pin):
+        return micropython_hw.edges(pin)
+
 
 def send(controller, request):
     return controller.handle(json.dumps(request).encode())
@@ -65,7 +103,7 @@ def period_error():
 def exact_plan():
     plan = plan_drive(35000.0, 0.8, 100, CLOCK_HZ)
     assert (plan.period_cycles, plan.high_cycles) == (4375000, 3500000)
-    assert plan.program_words() == (99, 3499998, 874997)
+    assert plan.program_words() == (99, 3499998, 874989)
 
 
 @check("out-of-range drive refused")
@@ -158,6 +196,36 @@ def host_stop():
     send(controller, {"id": 2, "cmd": "start"})
     messages = send(controller, {"id": 3, "cmd": "stop"})
     assert messages[0]["reason"] == "host" and replies_of(messages)[0]["ok"] and output.plan is None
+
+
+@check("retunes at random moments give whole periods of each setting, sync spanning them")
+def retunes_at_random_moments():
+    retunes = 0
+    for seed in range(24):
+        bench = HwBench()
+        record = run_scenario(bench, Xorshift(seed))
+        check_scenario(record, bench.edges(DRIVE_PIN), bench.edges(SYNC_PIN))
+        retunes += len(record.requests)
+    assert retunes > 100, retunes
+    print("retunes checked", retunes)
+
+
+@check("retune refused when idle, out of range or with a fixed field")
+def retune_refused():
+    bench = HwBench()
+    (reply,) = bench.handle({"id": 1, "cmd": "retune", "period_us": 20000, "duty": 0.5})
+    assert reply["error"] == "not_running" and "configure" in reply["msg"], reply
+    bench.handle({"id": 2, "cmd": "configure", "period_us": 20000, "duty": 0.5, "cycles": 0})
+    bench.handle({"id": 3, "cmd": "start"})
+    for fields, code, word in (({"period_us": 4000, "duty": 0.5}, "bad_value", "period_us=4000"),
+                               ({"period_us": 20000, "duty": 0.99}, "bad_value", "0.05..0.95"),
+                               ({"period_us": 20000, "duty": 0.5, "limit_ms": 100}, "bad_request", "limit_ms")):
+        request = {"id": 4, "cmd": "retune"}
+        request.update(fields)
+        (reply,) = bench.handle(request)
+        assert reply["error"] == code and word in reply["msg"], reply
+    status = bench.handle({"id": 5, "cmd": "status"})[0]
+    assert status["pending"] is None and status["config"]["period_cycles"] == 2500000, status
 
 
 for name, function in checks:

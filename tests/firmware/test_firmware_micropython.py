@@ -34,10 +34,12 @@ def test_protocol_and_timing_checks_pass_under_webassembly_micropython(capsys):
     require(node is not None, "node is not installed")
     require(wasm.is_file(), f"{WASM_PACKAGE} is not installed at {wasm} (npm ci --prefix .ci)")
     result = subprocess.run([node, str(HERE / "micropython_runner.mjs"), str(wasm), str(FIRMWARE),
-                             str(HERE / "micropython_checks.py"), str(HERE / "manual_clock.py")], capture_output=True, text=True, timeout=60)
+                             str(HERE / "micropython_checks.py"), str(HERE / "manual_clock.py"),
+                             str(HERE / "micropython_hw.py"), str(HERE / "retune_scenario.py")],
+                            capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stdout + result.stderr
     lines = result.stdout.splitlines()
-    assert lines[-1] == "ALL OK 10 micropython", result.stdout
+    assert lines[-1] == "ALL OK 12 micropython", result.stdout
     with capsys.disabled():
         print("\n" + next(line for line in lines if line.startswith("worst period error")) + " (MicroPython)")
 

@@ -22,7 +22,7 @@ def test_plan_is_whole_cycles_and_reports_what_it_will_produce():
     plan = plan_drive(35000.0, 0.8, 100, CLOCK_HZ)
     assert (plan.period_cycles, plan.high_cycles) == (4_375_000, 3_500_000)
     assert plan.period_us == 35000.0 and plan.duty == 0.8
-    assert plan.program_words() == (99, 3_500_000 - 2, 875_000 - 3)
+    assert plan.program_words() == (99, 3_500_000 - 2, 875_000 - 11)
 
 
 def test_until_stopped_counts_the_full_32_bit_range():

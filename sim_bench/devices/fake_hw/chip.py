@@ -1,7 +1,8 @@
 """A simulated RP2040: GPIO levels with their history, PIO state machines, watchdog.
 
 Time is the host's ``time.monotonic()`` clock, so what the chip's pins did can be
-lined up with everything else the host records. Every level change of every pin is
+lined up with everything else the host records; a test may pass its own ``now``
+callable [s] to move the chip's time by hand. Every level change of every pin is
 kept as ``(t_s, level)``; the PIO interpreter (``fake_hw.pio``) places its edges on
 exact system-clock cycles.
 """
@@ -38,14 +39,15 @@ class PinState:
 class ChipClock:
     """MicroPython tick functions on the chip's clock (ms/µs since boot, wrapping at 2**30)."""
 
-    def __init__(self, boot_s: float):
+    def __init__(self, boot_s: float, now=time.monotonic):
         self.boot_s = boot_s
+        self.now = now
 
     def ticks_ms(self) -> int:
-        return int((time.monotonic() - self.boot_s) * 1e3) % TICKS_PERIOD
+        return int((self.now() - self.boot_s) * 1e3) % TICKS_PERIOD
 
     def ticks_us(self) -> int:
-        return int((time.monotonic() - self.boot_s) * 1e6) % TICKS_PERIOD
+        return int((self.now() - self.boot_s) * 1e6) % TICKS_PERIOD
 
     @staticmethod
     def ticks_diff(a: int, b: int) -> int:
@@ -54,13 +56,17 @@ class ChipClock:
 
 
 class Chip:
-    """The simulated microcontroller; thread-safe (one re-entrant lock)."""
+    """The simulated microcontroller; thread-safe (one re-entrant lock).
 
-    def __init__(self, clock_hz: int = SYSTEM_CLOCK_HZ):
+    ``now``: the chip's time source [s], ``time.monotonic`` unless a test drives it.
+    """
+
+    def __init__(self, clock_hz: int = SYSTEM_CLOCK_HZ, now=time.monotonic):
         self.clock_hz = clock_hz
+        self.now = now
         self.lock = threading.RLock()
-        self.boot_s = time.monotonic()
-        self.clock = ChipClock(self.boot_s)
+        self.boot_s = now()
+        self.clock = ChipClock(self.boot_s, now)
         self.pins: dict[int, PinState] = {}
         self.state_machines: dict[int, object] = {}
         self.watchdog_timeout_s: float | None = None
@@ -94,7 +100,7 @@ class Chip:
 
     def sync(self, t_s: float | None = None) -> None:
         """Bring every running state machine up to ``t_s`` (default now)."""
-        t_s = time.monotonic() if t_s is None else t_s
+        t_s = self.now() if t_s is None else t_s
         with self.lock:
             for machine in self.state_machines.values():
                 machine.advance_to(t_s)
@@ -113,15 +119,15 @@ class Chip:
     def arm_watchdog(self, timeout_s: float) -> None:
         with self.lock:
             self.watchdog_timeout_s = timeout_s
-            self.watchdog_fed_s = time.monotonic()
+            self.watchdog_fed_s = self.now()
 
     def feed_watchdog(self) -> None:
         with self.lock:
-            self.watchdog_fed_s = time.monotonic()
+            self.watchdog_fed_s = self.now()
 
     def check_watchdog(self, now_s: float | None = None) -> bool:
         """Reset the chip if the watchdog was not fed in time; True if it did."""
-        now_s = time.monotonic() if now_s is None else now_s
+        now_s = self.now() if now_s is None else now_s
         with self.lock:
             if self.watchdog_timeout_s is None or now_s - self.watchdog_fed_s <= self.watchdog_timeout_s:
                 return False

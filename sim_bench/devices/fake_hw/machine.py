@@ -1,8 +1,6 @@
-"""Fake ``machine`` module: ``Pin``, ``WDT`` and ``freq`` on the current ``Chip``."""
+"""Fake ``machine`` module: ``Pin``, ``WDT``, ``freq`` and ``mem32`` on the current ``Chip``."""
 
 from __future__ import annotations
-
-import time
 
 from sim_bench.devices.fake_hw.chip import current_chip
 
@@ -21,7 +19,7 @@ class Pin:
         self.id = pin_id
         self._chip = current_chip()
         if mode in (Pin.IN, Pin.OUT, Pin.OPEN_DRAIN):
-            now = time.monotonic()
+            now = self._chip.now()
             with self._chip.lock:
                 self._chip.sync(now)
                 self._chip.set_function(pin_id, "sio")
@@ -31,7 +29,7 @@ class Pin:
     def value(self, level: int | None = None) -> int | None:
         if level is None:
             return self._chip.level(self.id)
-        self._chip.drive(self.id, int(bool(level)), time.monotonic(), "sio")
+        self._chip.drive(self.id, int(bool(level)), self._chip.now(), "sio")
         return None
 
 
@@ -51,3 +49,36 @@ class WDT:
 def freq() -> int:
     """System clock [Hz]."""
     return current_chip().clock_hz
+
+
+PIO_BASES = (0x50200000, 0x50300000)
+SM0_EXECCTRL = 0x0CC
+SM_STRIDE = 0x18
+
+
+class _Mem32:
+    """``machine.mem32[address]`` for the registers the simulation models: the state
+    machines' EXECCTRL, of which only STATUS_SEL (bit 4) and STATUS_N (bits 3..0) act."""
+
+    def _state_machine(self, address: int):
+        for pio, base in enumerate(PIO_BASES):
+            offset = address - base - SM0_EXECCTRL
+            if 0 <= offset < 4 * SM_STRIDE and offset % SM_STRIDE == 0:
+                sm_id = 4 * pio + offset // SM_STRIDE
+                core = current_chip().state_machines.get(sm_id)
+                if core is None:
+                    raise RuntimeError(f"state machine {sm_id} is not initialised in the simulation")
+                return core
+        raise NotImplementedError(f"register 0x{address:08x} is not simulated (only the PIO EXECCTRL registers)")
+
+    def __getitem__(self, address: int) -> int:
+        core = self._state_machine(address)
+        return core.status_sel << 4 | core.status_n
+
+    def __setitem__(self, address: int, value: int) -> None:
+        core = self._state_machine(address)
+        core.status_sel = (value >> 4) & 1
+        core.status_n = value & 0xF
+
+
+mem32 = _Mem32()

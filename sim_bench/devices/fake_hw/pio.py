@@ -1,14 +1,15 @@
 """Assembler and cycle-exact interpreter for RP2040 PIO programs written with ``rp2.asm_pio``.
 
-The interpreter is lazy: a running state machine is advanced to the host time at which
+The interpreter is lazy: a running state machine is advanced to the chip time at which
 anything observes it (FIFO access, ``active``, ``exec``, reading the pin history).
-A ``jmp(x_dec, label)`` onto itself is executed in one step, so a delay loop of
-millions of cycles costs one operation and edges still fall on exact cycles.
+A ``jmp(x_dec, label)`` onto itself, and an unconditional ``jmp`` onto itself (an idle
+loop), are executed in one step, so a loop of millions of cycles costs one operation
+and edges still fall on exact cycles. ``mov(x, status)`` reads the FIFO-level
+comparison that EXECCTRL's STATUS_SEL/STATUS_N select (``machine.mem32``).
 """
 
 from __future__ import annotations
 
-import time
 from collections import deque
 
 from sim_bench.devices.fake_hw.chip import Chip
@@ -76,7 +77,12 @@ class Program:
 
 
 def asm_pio(sideset_init=(), out_init=None, set_init=None, **_options):
-    """Decorator like ``rp2.asm_pio``: runs the function once to assemble it."""
+    """Decorator like ``rp2.asm_pio``: runs the function once to assemble it.
+
+    Refuses a delay longer than the instruction word leaves room for beside the
+    side-set bits (31 >> side-set bits, one more bit when side-set is optional), as
+    the MicroPython assembler does.
+    """
     def assemble(function):
         program = Program(sideset_init, out_init, set_init)
         names = program.namespace()
@@ -89,8 +95,20 @@ def asm_pio(sideset_init=(), out_init=None, set_init=None, **_options):
             for name in names:
                 scope.pop(name, None)
             scope.update(saved)
+        _check_delays(program)
         return program
     return assemble
+
+
+def _check_delays(program: Program) -> None:
+    bits = program.sideset_count
+    if bits and any(instruction.side_value is None for instruction in program.instructions):
+        bits += 1
+    delay_max = 31 >> bits
+    for index, instruction in enumerate(program.instructions):
+        if instruction.delay > delay_max:
+            raise ValueError(f"instruction {index} ({instruction!r}): delay {instruction.delay} too large, "
+                             f"at most {delay_max} beside {bits} side-set bits")
 
 
 class StateMachineCore:
@@ -105,6 +123,8 @@ class StateMachineCore:
         self.rx: deque[int] = deque()
         self.x = self.y = self.isr = self.osr = 0
         self.pc = 0
+        self.status_sel = 0
+        self.status_n = 0
         self.running = False
         self.origin_s = 0.0
         self.cycle = 0
@@ -138,6 +158,9 @@ class StateMachineCore:
             return 0
         if source == "pins":
             return 0
+        if source == "status":
+            level = len(self.rx) if self.status_sel else len(self.tx)
+            return MASK if level < self.status_n else 0
         return getattr(self, source)
 
     def _condition(self, condition: str | None) -> bool:
@@ -186,6 +209,8 @@ class StateMachineCore:
         elif op == "jmp":
             condition, label = (None, args[0]) if len(args) == 1 else args
             target = self.program.labels[label]
+            if target == self.pc and condition is None and instruction.delay == 0 and budget:
+                return budget, False
             if target == self.pc and condition in ("x_dec", "y_dec") and instruction.delay == 0 and budget:
                 register = condition[0]
                 remaining = getattr(self, register) + 1
@@ -202,10 +227,10 @@ class StateMachineCore:
         return 1 + instruction.delay, False
 
     def advance_to(self, t_s: float) -> None:
-        """Execute every cycle up to host time ``t_s``."""
+        """Execute every cycle up to chip time ``t_s`` (to the nearest cycle)."""
         if not self.running:
             return
-        target = int((t_s - self.origin_s) * self.freq)
+        target = round((t_s - self.origin_s) * self.freq)
         while self.cycle < target:
             instruction = self.program.instructions[self.pc]
             self._side(instruction, self.cycle)
@@ -217,7 +242,7 @@ class StateMachineCore:
 
     def exec_now(self, text: str) -> None:
         """``sm.exec(text)``: assemble and execute one instruction immediately."""
-        now = time.monotonic()
+        now = self.chip.now()
         self.advance_to(now)
         instruction = eval(text, {}, self.program.namespace(collect=False))
         self._side(instruction, self.cycle, now)

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import time
-
 from sim_bench.devices.fake_hw.chip import current_chip
-from sim_bench.devices.fake_hw.pio import StateMachineCore, asm_pio
+from sim_bench.devices.fake_hw.pio import FIFO_DEPTH, StateMachineCore, asm_pio
 
 __all__ = ["PIO", "StateMachine", "asm_pio"]
 
@@ -30,7 +28,7 @@ class StateMachine:
 
     def init(self, program, freq: int = -1, sideset_base=None) -> None:
         chip = self._chip
-        now = time.monotonic()
+        now = chip.now()
         with chip.lock:
             old = chip.state_machines.get(self._id)
             if old is not None:
@@ -52,7 +50,7 @@ class StateMachine:
         with self._chip.lock:
             if value is None:
                 return self._core.running
-            self._core.activate(bool(value), time.monotonic())
+            self._core.activate(bool(value), self._chip.now())
             return bool(value)
 
     def restart(self) -> None:
@@ -64,25 +62,28 @@ class StateMachine:
             self._core.exec_now(instruction)
 
     def put(self, word: int, shift: int = 0) -> None:
+        """Queue ``word``; on the board a full FIFO blocks the caller, here it raises."""
         with self._chip.lock:
             core = self._core
-            core.advance_to(time.monotonic())
+            core.advance_to(self._chip.now())
+            if len(core.tx) >= FIFO_DEPTH:
+                raise RuntimeError(f"state machine {self._id}: TX FIFO full, put would block the firmware")
             core.tx.append((word << shift) & 0xFFFFFFFF)
 
     def get(self, buf=None, shift: int = 0) -> int:
         with self._chip.lock:
             core = self._core
-            core.advance_to(time.monotonic())
+            core.advance_to(self._chip.now())
             return core.rx.popleft() >> shift
 
     def rx_fifo(self) -> int:
         with self._chip.lock:
             core = self._core
-            core.advance_to(time.monotonic())
+            core.advance_to(self._chip.now())
             return len(core.rx)
 
     def tx_fifo(self) -> int:
         with self._chip.lock:
             core = self._core
-            core.advance_to(time.monotonic())
+            core.advance_to(self._chip.now())
             return len(core.tx)
