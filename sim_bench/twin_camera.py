@@ -4,7 +4,8 @@ Between :meth:`TwinCamera.start` and :meth:`TwinCamera.stop` a thread renders fr
 ``k`` at host time ``t_start + k / fps`` once the world (and the instruments' recorded
 output it integrates) has reached that time, so every frame shows what the instruments
 actually did. If rendering falls behind real time the frames keep their exact
-timestamps and :meth:`stop` waits for the last of them.
+timestamps and :meth:`stop` waits for the last of them. Given a ``sink``, each frame goes
+to it as it is rendered instead of being kept.
 """
 
 from __future__ import annotations
@@ -32,21 +33,22 @@ class TwinCamera:
         self._thread: threading.Thread | None = None
         self._stop_at: float | None = None
         self._frames: list[tuple[np.ndarray, float]] = []
+        self._sink: Callable[[tuple[np.ndarray, float]], None] | None = None
         self._error: BaseException | None = None
         self._lock = threading.Lock()
 
-    def start(self) -> None:
-        """Begin filming now."""
+    def start(self, sink: Callable[[tuple[np.ndarray, float]], None] | None = None) -> None:
+        """Begin filming now; frames to ``sink(frame)`` as they are rendered, if given."""
         if self._thread is not None:
             raise RuntimeError("the twin camera is already filming")
-        self._frames = []
+        self._frames, self._sink = [], sink
         self._error = None
         self._stop_at = None
         self._thread = threading.Thread(target=self._film, args=(time.monotonic(),), name="twin-camera", daemon=True)
         self._thread.start()
 
     def stop(self) -> list[tuple[np.ndarray, float]]:
-        """Stop filming now; every frame up to now, in time order."""
+        """Stop filming now; every frame up to now, in time order (none with a sink)."""
         if self._thread is None:
             return []
         with self._lock:
@@ -75,7 +77,10 @@ class TwinCamera:
                     time.sleep(min(wait, 0.05))
                     continue
                 image, _ = self.renderer.render(t, self._trajectory, index=k)
-                self._frames.append((image, t))
+                if self._sink is not None:
+                    self._sink((image, t))
+                else:
+                    self._frames.append((image, t))
                 k += 1
         except BaseException as error:
             self._error = error

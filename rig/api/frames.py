@@ -1,4 +1,4 @@
-"""The latest camera frame, kept for the operator console as the camera hands frames over."""
+"""The latest camera frame, kept for the operator console as the camera delivers it."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ MARK_COLOUR = (40, 220, 255)
 class FrameTap:
     """Wraps a rig camera: passes every call through and keeps the last frame it delivered.
 
-    The camera hands its frames over when filming stops, so the kept frame is the last one
-    of the latest trial; the tracked position of that frame, once known, is given with
-    :meth:`mark` and drawn on it.
+    Filming into a sink (live), the kept frame is the latest one taken; otherwise the
+    camera hands its frames over when filming stops and the kept frame is the last of the
+    latest trial. The latest tracked position is given with :meth:`mark` and drawn on it.
     """
 
     def __init__(self, camera) -> None:
@@ -27,6 +27,18 @@ class FrameTap:
 
     def __getattr__(self, name: str):
         return getattr(self.inner, name)
+
+    def start(self, sink=None):
+        """Start the inner camera; with a ``sink``, keep each frame as it passes to it."""
+        if sink is None:
+            return self.inner.start()
+
+        def keep(frame):
+            with self._lock:
+                self._image = frame[0]
+            sink(frame)
+
+        return self.inner.start(keep)
 
     def stop(self):
         """Stop the inner camera, keep the last of the frames it hands over, and return them all."""

@@ -36,7 +36,8 @@ from typing import Callable
 
 import cv2
 
-from rig.ports.analysis import Prediction, Predictor, TrackedTrial, Tracker
+from rig.engine.film import LiveFilm, SlidingVelocity
+from rig.ports.analysis import LivePosition, Prediction, Predictor, TrackedTrial, Tracker, TrackingSession
 from rig.ports.delivered import delivered_force
 from rig.engine.events import EventBus
 from rig.engine.plan import Plan, TrialSpec, envelope, procedure
@@ -44,7 +45,7 @@ from rig.data.recording import CampaignRecorder, RecordingLogHandler
 from rig.data.regime import detect_regime
 from rig.data.records import (CampaignStart, CampaignStop, PowerDown, PwmEvent, Record, SupplyReadback, TrackedCapsule, TrialResult,
                          TrialSpecRecord, TwinTrial, TwinTruth)
-from rig.ports.rig import Frame, Rig, retried, steps_done
+from rig.ports.rig import Rig, retried, steps_done
 from rig.engine.safety import HEAT_WINDOW_S, check_plan, trial_drive
 from rig.data.store import RunStore, new_campaign_id
 from rig.engine.stream import RecordStream, indexing, publishing, recording
@@ -56,6 +57,8 @@ STOP_GRACE_S = 2.0
 CAMERA_TAIL_S = 0.15
 READBACK_TOLERANCE_V = 0.1
 IDLE_READBACK_S = 1.0
+LIVE_PUBLISH_HZ = 30.0
+LIVE_VELOCITY_S = 1.0
 LOGGED = ("rig", "sim_bench", "calibration", "tracking")
 """Loggers whose warnings and errors a campaign records on ``/log``."""
 
@@ -525,9 +528,9 @@ class CampaignEngine:
                                        f"± {result.velocity_uncertainty_mm_s:.3f} mm/s, model {result.model_velocity_mm_s:.3f} mm/s")
         recorder.flush()
 
-    def _excite_and_film(self, trial: TrialSpec, drive, result: TrialResult) -> tuple[list[Frame], float]:
-        """Set the supply, configure and run the PWM while filming; the frames and the
-        host time of the first pulse."""
+    def _excite_and_film(self, trial: TrialSpec, drive, result: TrialResult) -> tuple[TrackingSession, float]:
+        """Set the supply, configure and run the PWM while filming live; the trial's
+        tracking session and the host time of the first pulse."""
         rig = self.rig
         self._check_emergency()
         retried(rig.supply.output_off)
@@ -544,7 +547,10 @@ class CampaignEngine:
         self._readback(trial, drive.voltage, check_voltage=True)
         with self._lock:
             self._pwm_events = []
-        rig.camera.start()
+        t_start = time.monotonic()
+        film = LiveFilm(self.tracker.session(), rig.camera.fps, self._record_frame,
+                        [self._live_publisher(trial, lambda: t_start)])
+        rig.camera.start(film.offer)
         filming = True
         try:
             t_start = time.monotonic()
@@ -554,6 +560,7 @@ class CampaignEngine:
             next_readback = 0.0
             while True:
                 self._check_emergency()
+                film.check()
                 now = time.monotonic()
                 if now >= next_readback:
                     self._readback(trial, drive.voltage)
@@ -582,17 +589,49 @@ class CampaignEngine:
             if cycles_done is not None and cycles_done != trial.cycles:
                 raise TrialFailed(f"the PWM source stopped after {cycles_done} of {trial.cycles} cycles (reason {reason})")
             time.sleep(CAMERA_TAIL_S)
-            frames = rig.camera.stop()
+            rig.camera.stop()
             filming = False
+            session = film.close()
         finally:
             if filming:
                 try:
                     rig.camera.stop()
                 except Exception as error:
                     log.warning("stopping the camera: %s", error)
+                try:
+                    film.close()
+                except Exception as error:
+                    log.warning("closing the live film: %s", error)
         with self._lock:
             started = [e.t_s for e in self._pwm_events if e.kind == "started"]
-        return frames, (started[0] if started else t_start)
+        return session, (started[0] if started else t_start)
+
+    def _record_frame(self, image, t_host: float) -> None:
+        """One camera frame to the recording's ``/camera/image`` (JPEG)."""
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+        if not ok:
+            raise RuntimeError("a camera frame could not be encoded as JPEG")
+        self._recorder.write_image(jpeg.tobytes(), self._wall_ns(t_host))
+
+    def _live_publisher(self, trial: TrialSpec, t_zero: Callable[[], float]) -> Callable[[LivePosition], None]:
+        """Publishes the live tracked position (``tracked_position``) at most
+        ``LIVE_PUBLISH_HZ`` times a second, with the velocity over the last
+        ``LIVE_VELOCITY_S``; ``t_s`` from ``t_zero()`` [s, host], the start of the excitation."""
+        last = [-math.inf]
+        velocity = SlidingVelocity(LIVE_VELOCITY_S)
+
+        def publish(position: LivePosition) -> None:
+            if not position.lost:
+                velocity.add(position.t_host, position.x)
+            if position.t_host - last[0] < 1.0 / LIVE_PUBLISH_HZ:
+                return
+            last[0] = position.t_host
+            self._publish("tracked_position", trial=trial.index, t_s=position.t_host - t_zero(),
+                          x_mm=_finite(position.x * 1e3), x_px=_finite(position.x_px), y_px=_finite(position.y_px),
+                          confidence=_finite(position.confidence), lost=position.lost,
+                          velocity_mm_s=_finite(velocity.value() * 1e3), live=True)
+
+        return publish
 
     def _readback(self, trial: TrialSpec, set_voltage: float, check_voltage: bool = False) -> None:
         """Record the supply's measured output; a trial fails when the output is off (a driver
@@ -613,15 +652,12 @@ class CampaignEngine:
         return PwmEvent(trial=trial.index, event=event, t_s=self._now(), period_ms=period_ms, duty=duty, cycles=cycles,
                         reason=reason, source=type(self.rig.pwm).__name__)
 
-    def _analyse(self, trial: TrialSpec, filmed: tuple[list[Frame], float], result: TrialResult) -> None:
-        """Record the frames, track, predict, and fill ``result``."""
-        frames, pulse_start = filmed
-        if not frames:
+    def _analyse(self, trial: TrialSpec, filmed: tuple[TrackingSession, float], result: TrialResult) -> None:
+        """Finish the track, predict, and fill ``result``."""
+        session, pulse_start = filmed
+        if session.frames == 0:
             raise TrialFailed("the camera delivered no frames")
-        for image, t in frames:
-            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
-            self._recorder.write_image(jpeg.tobytes(), self._wall_ns(t))
-        tracked: TrackedTrial = self.tracker.track(frames, pulse_start, (trial.settle, trial.duration))
+        tracked: TrackedTrial = session.result(pulse_start, (trial.settle, trial.duration))
         for k in range(tracked.frames):
             self._emit(TrackedCapsule(
                 trial=trial.index, t_s=float(tracked.t[k]), x_mm=_finite(tracked.x[k] * 1e3), y_mm=_finite(tracked.y[k] * 1e3),

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
-from rig.ports.rig import Frame
 
 
 @dataclass(frozen=True)
@@ -44,10 +43,41 @@ class TrackedTrial:
         return int(np.count_nonzero(self.lost))
 
 
+@dataclass(frozen=True)
+class LivePosition:
+    """One frame's capsule position as soon as it is tracked.
+
+    ``frame`` counts from 0 in the trial; ``t_host`` [s, host monotonic] is the frame's
+    timestamp; ``x``, ``y`` [m] from the first frame's position and ``uncertainty`` [m]
+    (NaN when ``lost``); ``x_px``, ``y_px`` the image position; ``confidence`` the match's
+    normalised correlation (0..1).
+    """
+
+    frame: int
+    t_host: float
+    x: float
+    y: float
+    uncertainty: float
+    x_px: float
+    y_px: float
+    confidence: float
+    lost: bool
+
+
+class TrackingSession(Protocol):
+    """One trial's tracking, fed frame by frame as the camera delivers them."""
+
+    def add(self, image: np.ndarray, t_host: float) -> LivePosition:
+        """Track one frame taken at host time ``t_host`` [s]."""
+
+    def result(self, pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
+        """The whole track so far; ``window`` [s] relative to the first pulse, whose host time
+        ``pulse_start_host`` [s] is the fallback when no sync LED is seen."""
+
+
 class Tracker(Protocol):
-    def track(self, frames: Sequence[Frame], pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
-        """Track the capsule in ``frames``; ``window`` [s] relative to the first pulse, whose
-        host time ``pulse_start_host`` [s] is the fallback when no sync LED is seen."""
+    def session(self) -> TrackingSession:
+        """A new trial's tracking."""
 
 
 @dataclass(frozen=True)

@@ -84,11 +84,16 @@ class Frame(NamedTuple):
 
 
 class Camera(Protocol):
-    """A camera that films a trial: frames between :meth:`start` and :meth:`stop`."""
+    """A camera that films a trial: frames between :meth:`start` and :meth:`stop`.
+
+    With a ``sink`` each frame goes to ``sink(frame)`` as it is taken (on the camera's
+    thread) and is not kept: :meth:`stop` then returns no frames. Without one, :meth:`stop`
+    returns them all.
+    """
 
     fps: float
 
-    def start(self) -> None: ...
+    def start(self, sink: Callable[[Frame], None] | None = None) -> None: ...
     def stop(self) -> list[Frame]: ...
     def close(self) -> None: ...
 

@@ -1,19 +1,24 @@
-"""The engine's tracker: ``tracking.track_video`` on a trial's frames, aligned to the first pulse."""
+"""The engine's tracker: :class:`tracking.live.LiveTracker` on a trial's frames as they
+arrive, its final track aligned to the first pulse."""
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Iterable
 
 import numpy as np
 
-from rig.ports.analysis import TrackedTrial
+from rig.ports.analysis import LivePosition, TrackedTrial
 from rig.ports.rig import Frame
-from tracking import track_video
 from tracking.kinematics import average_velocity
+from tracking.live import LiveTracker
+
+SYNC_SEARCH_FRAMES = 1200
+"""Frames from the start of filming within which the sync LED must first light (the
+engine starts the excitation a fraction of a second after the camera)."""
 
 
 class VideoTracker:
-    """Tracks the capsule in the frames of one trial.
+    """Tracks the capsule in the frames of one trial (:meth:`session`, fed live).
 
     Time zero is the first excitation pulse: the sync LED's first lighting when the
     tracker sees it, else the host time the PWM source reported the start. v_avg is
@@ -25,8 +30,35 @@ class VideoTracker:
     def __init__(self, marker_mm: float = 10.0):
         self.marker_mm = marker_mm
 
-    def track(self, frames: Sequence[Frame], pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
-        result = track_video([(image, t) for image, t in frames], marker_mm=self.marker_mm)
+    def session(self) -> "VideoTrackingSession":
+        return VideoTrackingSession(LiveTracker(marker_mm=self.marker_mm, sync_frames=SYNC_SEARCH_FRAMES))
+
+    def track(self, frames: Iterable[Frame], pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
+        """A whole trial's frames at once: what a live session fed with them gives."""
+        session = self.session()
+        for image, t in frames:
+            session.add(image, t)
+        return session.result(pulse_start_host, window)
+
+
+class VideoTrackingSession:
+    """One trial's :class:`LiveTracker`, speaking SI."""
+
+    def __init__(self, live: LiveTracker):
+        self._live = live
+
+    @property
+    def frames(self) -> int:
+        return self._live.frames
+
+    def add(self, image: np.ndarray, t_host: float) -> LivePosition:
+        fix = self._live.add(image, t_host)
+        return LivePosition(frame=fix.frame, t_host=fix.t_s, x=fix.x_mm * 1e-3, y=fix.y_mm * 1e-3,
+                            uncertainty=fix.sigma_x_mm * 1e-3, x_px=fix.x_px, y_px=fix.y_px,
+                            confidence=fix.confidence, lost=fix.lost)
+
+    def result(self, pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
+        result = self._live.result()
         frame_times = np.asarray(result.frame_time_s, dtype=float)
         t0_host = float(result.sync_time_s) if result.sync_time_s is not None else pulse_start_host
         t = frame_times - t0_host

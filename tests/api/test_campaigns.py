@@ -96,6 +96,13 @@ def test_whole_campaign_submit_events_pause_resume_recording_report(twin_server)
     assert "paused" in states and states[-1] == "completed"
     assert any(e["campaign_id"] == campaign_id for e in events.named("position"))
     assert events.named("supply")
+    mine = [(name, data) for name, data in events.events if data.get("campaign_id") == campaign_id]
+    for trial, result in enumerate(final["trials"]):
+        ended = next(k for k, (name, data) in enumerate(mine) if name == "trial_finished" and data["trial"] == trial)
+        live = [data for name, data in mine[:ended] if name == "position" and data["trial"] == trial and data.get("live")]
+        seconds = result["spec"]["cycles"] * result["spec"]["period_ms"] * 1e-3
+        assert len(live) >= 10 * seconds, (trial, len(live), seconds)
+        assert all(data["velocity_mm_s"] is not None for data in live[len(live) // 2:])
 
 
 def test_second_campaign_is_409_and_emergency_stop_mid_trial_deenergises(twin_server):

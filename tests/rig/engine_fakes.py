@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from rig.ports.analysis import Prediction, TrackedTrial
+from rig.ports.analysis import LivePosition, Prediction, TrackedTrial
 from rig.assemble import coil_calibration
 from rig.config import RigConfig
 from rig.instruments.pwm_source import PwmSource, PwmStatus
@@ -130,25 +130,47 @@ class FakeSupply:
 
 
 class FakeCamera:
-    """Frames at ``fps`` between start and stop (blank images with their times)."""
+    """Frames at ``fps`` between start and stop (blank images with their times), into the
+    sink as they are taken or all at stop."""
 
     fps = 50.0
 
     def __init__(self, failure: Failure | None = None):
         self.failure = failure or Failure()
         self._started: float | None = None
+        self._sink = None
+        self._filming = threading.Event()
+        self._thread: threading.Thread | None = None
 
-    def start(self) -> None:
+    def start(self, sink=None) -> None:
         self.failure.step("camera_start")
-        self._started = time.monotonic()
+        self._started, self._sink = time.monotonic(), sink
+        if sink is not None:
+            self._filming.set()
+            self._thread = threading.Thread(target=self._film, daemon=True)
+            self._thread.start()
+
+    def _film(self) -> None:
+        k = 0
+        while self._filming.is_set():
+            t = self._started + k / self.fps
+            time.sleep(max(0.0, t - time.monotonic()))
+            self._sink(Frame(np.zeros((8, 8, 3), np.uint8), t))
+            k += 1
 
     def stop(self) -> list[Frame]:
         started, self._started = self._started, None
+        if self._thread is not None:
+            self._filming.clear()
+            self._thread.join()
+            self._thread = None
+            return []
         times = np.arange(started, time.monotonic(), 1.0 / self.fps)
         return [Frame(np.zeros((8, 8, 3), np.uint8), float(t)) for t in times]
 
     def close(self) -> None:
-        self._started = None
+        if self._started is not None:
+            self.stop()
 
 
 class FakeTracker:
@@ -157,10 +179,32 @@ class FakeTracker:
     def __init__(self, pwm: FakePwm, velocity: Velocity):
         self.pwm, self.velocity = pwm, velocity
 
-    def track(self, frames, pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
-        period, duty, _ = self.pwm.configured
-        v = self.velocity(period, duty)
-        t = np.array([f.t for f in frames]) - pulse_start_host
+    def session(self) -> "FakeTrackingSession":
+        return FakeTrackingSession(self)
+
+
+class FakeTrackingSession:
+    """Frame times as they come; the capsule at ``velocity`` from the first frame."""
+
+    def __init__(self, tracker: FakeTracker):
+        self.tracker, self.times = tracker, []
+
+    @property
+    def frames(self) -> int:
+        return len(self.times)
+
+    def _velocity(self) -> float:
+        period, duty, _ = self.tracker.pwm.configured
+        return self.tracker.velocity(period, duty)
+
+    def add(self, image, t_host: float) -> LivePosition:
+        self.times.append(t_host)
+        x = self._velocity() * (t_host - self.times[0])
+        return LivePosition(len(self.times) - 1, t_host, x, 0.0, 1e-5, 4.0 + x * 1e4, 4.0, 1.0, False)
+
+    def result(self, pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
+        v = self._velocity()
+        t = np.array(self.times) - pulse_start_host
         n = t.size
         return TrackedTrial(t=t, x=v * t, y=np.zeros(n), confidence=np.ones(n), uncertainty=np.full(n, 1e-5),
                             lost=np.zeros(n, bool), velocity=v, velocity_uncertainty=2e-5, window=window,

@@ -5,6 +5,7 @@
 const $ = (id) => document.getElementById(id);
 const FINAL = ["completed", "aborted", "failed", "stopped"];
 const state = { rig: null, campaignId: null, campaign: null, modelKey: null, model: [], frameBusy: false,
+  trace: { trial: null, points: [] },
   comparison: null, comparisonFor: null };
 
 function token() { return localStorage.getItem("capsule-rig-token") || ""; }
@@ -251,6 +252,19 @@ function drawPlot() {
   drawComparison(settings, param, sx, sy);
 }
 
+function addTracePoint(data) {
+  const trace = state.trace;
+  if (trace.trial !== data.trial) { trace.trial = data.trial; trace.points = []; }
+  if (data.x_mm == null || data.t_s == null) return;
+  trace.points.push([data.t_s, data.x_mm]);
+  if (trace.points.length > 3000) trace.points.splice(0, trace.points.length - 3000);
+  const ts = trace.points.map(p => p[0]), xs = trace.points.map(p => p[1]);
+  const t0 = Math.min(...ts), t1 = Math.max(t0 + 1, ...ts);
+  const x0 = Math.min(0, ...xs), x1 = Math.max(x0 + 0.1, ...xs);
+  $("trace-line").setAttribute("points", trace.points.map(p =>
+    (4 + 392 * (p[0] - t0) / (t1 - t0)).toFixed(1) + "," + (116 - 112 * (p[1] - x0) / (x1 - x0)).toFixed(1)).join(" "));
+}
+
 async function refreshFrame() {
   if (state.frameBusy) return;
   state.frameBusy = true;
@@ -273,7 +287,12 @@ async function refreshFrame() {
 function onEvent(kind, data) {
   switch (kind) {
     case "position":
-      $("position").textContent = "trial " + data.trial + ": x = " + fmt(data.x_mm, 3) + " mm at t = " + fmt(data.t_s, 2) + " s after the first pulse";
+      $("position").textContent = "trial " + data.trial + ": x = " + fmt(data.x_mm, 3) + " mm at t = " + fmt(data.t_s, 2) + " s after the first pulse"
+        + (data.velocity_mm_s == null ? "" : ", v = " + fmt(data.velocity_mm_s, 2) + " mm/s");
+      if (data.live) {
+        addTracePoint(data);
+        refreshFrame();
+      }
       return;
     case "supply":
       if (state.rig) showRig(Object.assign({}, state.rig, { supply: data }));
