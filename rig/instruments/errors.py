@@ -35,6 +35,11 @@ class ReadbackMismatch(InstrumentError):
     """A setting read back differs from the value written."""
 
 
+class Unsupported(InstrumentError, NotImplementedError):
+    """The instrument (or its mode, or its firmware) cannot do what was asked; the message
+    names the limitation. Raised before anything is sent, so the output is as it was."""
+
+
 class SettingOutOfRange(InstrumentError, ValueError):
     """A requested setting lies outside what the instrument accepts."""
 

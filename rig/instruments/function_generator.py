@@ -7,6 +7,19 @@ until stopped. Between bursts and while stopped the output is switched off (the
 amplifier input's pull-down holds it low) and the idle level is the low level. Each
 dialect class declares the commands of one family; every setting is read back and
 verified, and ``configure`` returns the period and duty the instrument reports.
+
+``retune`` is the nearest these instruments come to the PWM board's: during a
+continuous run (``cycles=0``) it writes the frequency, then the duty, with the output
+left on, as turning the front-panel knob does. The instruments take both while the
+output runs, but their manuals do not say where in a period a new value takes effect,
+and they are two commands, so the period in which each lands may be neither the old
+nor the new one, and one or more periods between them have the new frequency with the
+old duty (the board's retune is the glitch-free one). A triggered burst (``cycles`` >
+0) is refused with ``Unsupported``: a burst emits N cycles of the waveform configured
+before its trigger (Keysight 33500 Series Operating and Service Guide, BURSt
+subsystem; the N-cycle bursts of the Rigol DG1000Z and Siglent SDG programming
+guides), and none of the manuals says what a frequency change in the middle of a burst
+does to its count.
 """
 
 from __future__ import annotations
@@ -16,9 +29,9 @@ import threading
 import time
 
 from rig.instruments.errors import (CommandRejected, GarbledReply, InstrumentError, ReplyTimeout,
-                                    SettingOutOfRange, VersionMismatch)
+                                    SettingOutOfRange, Unsupported, VersionMismatch)
 from rig.instruments.properties import Instrument, control
-from rig.instruments.pwm_source import PwmSource, PwmStatus, check_drive
+from rig.instruments.pwm_source import PwmSource, PwmStatus, check_drive, check_setting
 from rig.instruments.safety import switch_off_on_error
 from rig.instruments.transport import SerialTransport
 
@@ -81,7 +94,8 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
         self.low_V = low_V
         self._lock = threading.RLock()
         self._closed = False
-        self._run: tuple[float, float, int] | None = None  # (monotonic start [s], period [s], cycles) while on
+        # (monotonic start [s] of the current setting, its period [s], cycles, periods before it) while on
+        self._run: tuple[float, float, int, int] | None = None
         self._done_timer: threading.Timer | None = None
         self._config: tuple[float, float, int] | None = None  # (period [s], duty, cycles) as read back
         self._last_cycles = 0  # periods emitted by the last finished run
@@ -190,7 +204,7 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
             self.output_enabled = True
             if cycles:
                 self.write(self.TRIGGER)
-            self._run = (time.monotonic(), period_s, cycles)
+            self._run = (time.monotonic(), period_s, cycles, 0)
         self._emit("started")
         if cycles:
             self._done_timer = threading.Timer(cycles * period_s, self._burst_done)
@@ -211,9 +225,37 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
     def _cycles_done(self) -> int | None:
         if self._run is None:
             return None
-        t_start, period_s, cycles = self._run
-        begun = int((time.monotonic() - t_start) / period_s) + 1
+        t_start, period_s, cycles, before = self._run
+        begun = before + int((time.monotonic() - t_start) / period_s) + 1
         return min(begun, cycles) if cycles else begun
+
+    def retune(self, period_s: float, duty: float) -> tuple[float, float]:
+        """Set period [s] and duty of a continuous run with the output left on; returns the
+        actual (period_s, duty) read back. Not aligned with a period boundary (see the
+        module docstring); the periods count on. ``Unsupported`` during a burst,
+        ``CommandRejected`` (``not_running``) when the output is off."""
+        check_setting(period_s, duty)
+        run = self._run
+        if run is None:
+            raise CommandRejected(f"{self.name}: retune changes a running drive and the output is off; "
+                                  f"use configure", "not_running")
+        if run[2]:
+            raise Unsupported(f"{self.name}: cannot retune a burst of {run[2]} cycles: the instrument emits a "
+                              f"burst at the frequency and duty set before its trigger and does not define a "
+                              f"change during it; stop and configure, or run continuously (cycles=0) to retune")
+        return self._safely(self._retune, period_s, duty)
+
+    def _retune(self, period_s: float, duty: float) -> tuple[float, float]:
+        with self._lock:
+            begun = self._cycles_done()
+            self.frequency = 1.0 / period_s
+            self.duty_percent = duty * 100.0
+            self._check_errors("retune")
+            actual = (1.0 / self.frequency, self.duty_percent / 100.0)
+            self._run = (time.monotonic(), actual[0], 0, begun - 1)
+        self._config = (*actual, 0)
+        self._emit("retuned", period_s=actual[0], duty=actual[1])
+        return actual
 
     def _finish(self, reason: str) -> None:
         with self._lock:

@@ -1,7 +1,9 @@
 """Driver of our RP2040 PWM board (JSON-lines protocol, ``firmware/``).
 
 Connecting performs the ``hello`` handshake (refusing another firmware or protocol
-version with ``VersionMismatch``) and stops any output. While a run is on, a heartbeat
+version with ``VersionMismatch``) and stops any output. ``retune`` changes period and
+duty of a running drive at its next period boundary, in whole periods, the count going
+on (firmware ≥ 1.1.0; ``firmware/README.md``). While a run is on, a heartbeat
 ``ping`` keeps the board's watchdog fed; if this process dies, the board stops by
 itself after its watchdog interval. Every reply has a timeout; a garbled reply raises
 ``GarbledReply``, a dead port ``PortError``; each error inside the driver first tries
@@ -15,13 +17,14 @@ import json
 import threading
 
 from rig.instruments.errors import (CommandRejected, GarbledReply, InstrumentError, PortError, ReplyTimeout,
-                                    SettingOutOfRange, VersionMismatch)
-from rig.instruments.pwm_source import PwmSource, PwmStatus, check_drive
+                                    SettingOutOfRange, Unsupported, VersionMismatch)
+from rig.instruments.pwm_source import PwmSource, PwmStatus, check_drive, check_setting
 from rig.instruments.safety import switch_off_on_error, switch_off_unless_lost_reply
 from rig.instruments.transport import SerialTransport
 
 FIRMWARE = "capsule-pwm"
 PROTOCOL = 1
+RETUNE_VERSION = (1, 1, 0)
 BAUDRATE = 115200
 MAX_LINE = 256
 
@@ -183,9 +186,21 @@ class PwmBoard(PwmSource):
             self.running = True
             self._heartbeat_wake.set()
             self._emit("started")
+        elif message["evt"] == "retuned":
+            self._on_retuned(message)
         elif message["evt"] == "stopped":
             self.running = False
             self._emit("stopped", message.get("cycles"), message.get("reason"))
+
+    def _on_retuned(self, message: dict) -> None:
+        try:
+            period, high = int(message["period_cycles"]), int(message["high_cycles"])
+            first, start = int(message["cycle"]), int(message["start_cycles"])
+        except (KeyError, TypeError, ValueError):
+            self._emit("retuned")
+            return
+        self._emit("retuned", first, period_s=period / self.clock_hz, duty=high / period,
+                   since_start_s=start / self.clock_hz)
 
     def _heartbeat_loop(self) -> None:
         while not self._closing.is_set():
@@ -221,8 +236,34 @@ class PwmBoard(PwmSource):
         try:
             period_cycles, high_cycles = int(reply["period_cycles"]), int(reply["high_cycles"])
         except (KeyError, TypeError, ValueError) as error:
-            raise GarbledReply(f"{self.name}: configure reply lacks the cycle counts: {reply!r}") from error
+            raise GarbledReply(f"{self.name}: reply lacks the cycle counts: {reply!r}") from error
         return period_cycles / self.clock_hz, high_cycles / period_cycles
+
+    def retune(self, period_s: float, duty: float) -> tuple[float, float]:
+        """Change period [s] and duty of the running drive; returns the actual (period_s, duty).
+
+        The new setting starts with the first period boundary the board reaches after
+        the request (the period under way ends as it was): whole periods of the old
+        setting, then whole periods of the new one, the sync output high throughout and
+        the run's cycle count going on (a finite run still ends after its ``cycles``).
+        With a retune still waiting for its boundary, a newer one replaces any older one
+        waiting behind it. A ``retuned`` event (``cycles`` = its first period) follows.
+        Refused by the board (``CommandRejected``, code ``not_running``) unless running;
+        ``Unsupported`` if the firmware predates retune.
+        """
+        check_setting(period_s, duty)
+        version = self._version()
+        if version is not None and version < RETUNE_VERSION:
+            raise Unsupported(f"{self.name}: firmware {self.identity.get('version')} at {self.url!r} has no retune "
+                              f"(needs {'.'.join(map(str, RETUNE_VERSION))} or later; flash firmware/)")
+        reply = self._safely(self._request, "retune", {"period_us": round(period_s * 1e6, 3), "duty": duty})
+        return self._safely(self._actual, reply)
+
+    def _version(self) -> tuple[int, ...] | None:
+        try:
+            return tuple(int(part) for part in str(self.identity.get("version")).split("."))
+        except ValueError:
+            return None
 
     def start(self) -> None:
         self._safely(self._request, "start")

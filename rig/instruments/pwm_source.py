@@ -9,8 +9,9 @@ them are in :mod:`rig.instruments.pwm_sources`)::
         source.start()
 
 ``configure`` returns the *actual* period [s] and duty the source will produce.
-``close()``, leaving the ``with`` block (also by an exception) and any error inside a
-driver stop the output first.
+``retune`` changes period and duty while the drive runs (where the source can; the
+others raise ``Unsupported`` naming why). ``close()``, leaving the ``with`` block (also
+by an exception) and any error inside a driver stop the output first.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Callable
 
-from rig.instruments.errors import SettingOutOfRange
+from rig.instruments.errors import SettingOutOfRange, Unsupported
 
 PERIOD_RANGE_S = (5e-3, 0.2)
 DUTY_RANGE = (0.05, 0.95)
@@ -30,17 +31,23 @@ CYCLES_MAX = 0xFFFFFFFF
 
 @dataclass(frozen=True)
 class PwmEvent:
-    """A change of the output: ``kind`` is ``started`` or ``stopped``.
+    """A change of the output: ``kind`` is ``started``, ``retuned`` or ``stopped``.
 
-    ``t_s`` is the host ``time.monotonic()`` when the driver learnt of it; ``cycles``
-    the pulses emitted and ``reason`` (``done``, ``host``, ``watchdog``, ``limit``,
-    ``fault``, ``closed``) are set for ``stopped``.
+    ``t_s`` is the host ``time.monotonic()`` when the driver learnt of it. For
+    ``stopped``: ``cycles`` the pulses emitted and ``reason`` (``done``, ``host``,
+    ``watchdog``, ``limit``, ``fault``, ``closed``). For ``retuned``: the actual
+    ``period_s`` and ``duty`` now in effect; ``cycles`` the index of their first period
+    (0 = the run's first) and ``since_start_s`` the time from the run's first rising
+    edge to that period's rising edge [s], both None where the source cannot tell.
     """
 
     kind: str
     t_s: float
     cycles: int | None = None
     reason: str | None = None
+    period_s: float | None = None
+    duty: float | None = None
+    since_start_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -54,12 +61,17 @@ class PwmStatus:
     duty: float | None
 
 
-def check_drive(period_s: float, duty: float, cycles: int) -> None:
-    """Raise ``SettingOutOfRange`` unless the drive is one every PWM source accepts."""
+def check_setting(period_s: float, duty: float) -> None:
+    """Raise ``SettingOutOfRange`` unless period [s] and duty are ones every PWM source accepts."""
     if not PERIOD_RANGE_S[0] <= period_s <= PERIOD_RANGE_S[1]:
         raise SettingOutOfRange("period_s", period_s, *PERIOD_RANGE_S, unit="s")
     if not DUTY_RANGE[0] <= duty <= DUTY_RANGE[1]:
         raise SettingOutOfRange("duty", duty, *DUTY_RANGE)
+
+
+def check_drive(period_s: float, duty: float, cycles: int) -> None:
+    """Raise ``SettingOutOfRange`` unless the drive is one every PWM source accepts."""
+    check_setting(period_s, duty)
     if isinstance(cycles, bool) or not isinstance(cycles, int) or not 0 <= cycles <= CYCLES_MAX:
         raise SettingOutOfRange("cycles", cycles, 0, CYCLES_MAX)
 
@@ -77,8 +89,8 @@ class PwmSource(ABC):
         with self._listener_lock:
             self._listeners.append(callback)
 
-    def _emit(self, kind: str, cycles: int | None = None, reason: str | None = None) -> PwmEvent:
-        event = PwmEvent(kind, time.monotonic(), cycles, reason)
+    def _emit(self, kind: str, cycles: int | None = None, reason: str | None = None, **fields) -> PwmEvent:
+        event = PwmEvent(kind, time.monotonic(), cycles, reason, **fields)
         with self._listener_lock:
             self.events.append(event)
             listeners = list(self._listeners)
@@ -93,6 +105,17 @@ class PwmSource(ABC):
     @abstractmethod
     def start(self) -> None:
         """Start the configured drive."""
+
+    def retune(self, period_s: float, duty: float) -> tuple[float, float]:
+        """Change period [s] and duty of the running drive without stopping it; returns
+        the actual (period_s, duty). When the change takes effect, how the periods
+        around it look and whether the count goes on are the source's (see its class);
+        a ``retuned`` event follows once it is in effect. Refused when not running.
+
+        This source cannot: raises ``Unsupported`` before anything is sent.
+        """
+        raise Unsupported(f"{getattr(self, 'name', type(self).__name__)}: cannot change period and duty "
+                          f"while running; stop, configure and start again")
 
     @abstractmethod
     def stop(self) -> None:

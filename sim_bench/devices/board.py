@@ -9,10 +9,12 @@ What the output actually did is read back on the host's ``time.monotonic()`` clo
 
 - ``output_runs()`` → list of ``OutputRun``: one per excitation run (sync high), with
   ``t_start_s`` (first rising edge), ``t_stop_s`` (sync low; None while running),
-  ``period_s`` and ``duty`` (exact, from whole clock cycles), ``cycles_done``
-  (rising edges emitted), ``pulses`` ((t_rise_s, t_fall_s) of every pulse; the last
-  fall is None while a pulse is high) and ``reason`` (``done``, ``host``,
-  ``watchdog``, ``limit``, ``fault``, ``reset`` or None while running).
+  ``period_s`` and ``duty`` of its first period (exact, from whole clock cycles),
+  ``settings`` (``(first pulse index, period_s, duty)`` of every setting the run went
+  through, a new one wherever a retune changed the measured period or high time),
+  ``cycles_done`` (rising edges emitted), ``pulses`` ((t_rise_s, t_fall_s) of every
+  pulse; the last fall is None while a pulse is high) and ``reason`` (``done``,
+  ``host``, ``watchdog``, ``limit``, ``fault``, ``reset`` or None while running).
 - ``drive_trace()`` / ``sync_trace()`` → every level change as ``(t_s, level)``.
 - ``drive_level(t_s)`` → the drive level at host time ``t_s``.
 - ``messages()`` / ``requests()`` → what the board sent / received, as
@@ -50,6 +52,7 @@ class OutputRun:
     cycles_done: int
     pulses: tuple[tuple[float, float | None], ...]
     reason: str | None
+    settings: tuple[tuple[int, float, float], ...] = ()
 
 
 @dataclass
@@ -226,25 +229,32 @@ class SimulatedBoard(ServedDevice):
         runs = []
         for t_start, t_stop in _high_intervals(sync):
             pulses = [p for p in _high_intervals(drive) if t_start <= p[0] and (t_stop is None or p[0] < t_stop)]
-            period_s, duty = self._timing(pulses, configs, t_start)
+            reason = self._reason(t_start, t_stop, stopped)
+            settings = self._settings(pulses, t_stop if reason == "done" else None, configs, t_start)
+            period_s, duty = settings[0][1:] if settings else (None, None)
             runs.append(OutputRun(
                 t_start_s=t_start, t_stop_s=t_stop, period_s=period_s, duty=duty,
-                cycles_done=len(pulses), pulses=tuple(pulses),
-                reason=self._reason(t_start, t_stop, stopped)))
+                cycles_done=len(pulses), pulses=tuple(pulses), reason=reason, settings=tuple(settings)))
         return runs
 
-    def _timing(self, pulses, configs, t_start):
+    def _settings(self, pulses, t_end, configs, t_start):
+        """(first pulse, period_s, duty) of each setting measured from whole periods: a
+        pulse and the next rising edge (or ``t_end``, the end of a finished train)."""
         clock = self.chip.clock_hz
-        if len(pulses) >= 2 and pulses[0][1] is not None:
-            rises = [p[0] for p in pulses]
-            period_cycles = round((rises[-1] - rises[0]) * clock / (len(rises) - 1))
-            high_cycles = round((pulses[0][1] - pulses[0][0]) * clock)
-            return period_cycles / clock, high_cycles / period_cycles
-        earlier = [m for t, m in configs if t <= t_start]
-        if not earlier:
-            return None, None
-        config = earlier[-1]
-        return config["period_cycles"] / clock, config["high_cycles"] / config["period_cycles"]
+        ends = [p[0] for p in pulses[1:]] + [t_end]
+        measured = []
+        for index, ((rise, fall), end) in enumerate(zip(pulses, ends)):
+            if fall is None or end is None:
+                break
+            cycles = (round((end - rise) * clock), round((fall - rise) * clock))
+            if not measured or measured[-1][1] != cycles:
+                measured.append((index, cycles))
+        if not measured:
+            earlier = [m for t, m in configs if t <= t_start]
+            if not earlier:
+                return []
+            measured = [(0, (earlier[-1]["period_cycles"], earlier[-1]["high_cycles"]))]
+        return [(index, period / clock, high / period) for index, (period, high) in measured]
 
     def _reason(self, t_start, t_stop, stopped):
         if t_stop is None:

@@ -7,10 +7,14 @@ stored. Unknown commands go to the SCPI error queue.
 
 What channel 1 actually emitted is read back on the host's ``time.monotonic()`` clock:
 ``runs()`` → list of ``GeneratorRun(t_start_s, t_stop_s, period_s, duty, high_V,
-low_V, burst_cycles, cycles_done)``: a triggered burst (``burst_cycles`` = N, stops
-after N periods or when the output is switched off) or a continuous run
+low_V, burst_cycles, cycles_done, changes)``: a triggered burst (``burst_cycles`` = N,
+stops after N periods or when the output is switched off) or a continuous run
 (``burst_cycles`` None, from output on to output off). ``t_stop_s`` is None while it
-runs. Between runs the output is at the low level (or off).
+runs. Between runs the output is at the low level (or off). A frequency or duty set
+while a run is on takes effect when the command is handled, phase-continuously as a
+DDS does (the period it lands in is part old, part new): ``changes`` lists
+``(t_s, period_s, duty)`` of each, ``period_s``/``duty`` stay the run's first setting
+and ``cycles_done`` counts periods begun across the changes.
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ class GeneratorRun:
     low_V: float
     burst_cycles: int | None
     cycles_done: int
+    changes: tuple[tuple[float, float, float], ...] = ()
 
 
 @dataclass
@@ -67,6 +72,33 @@ class _Channel:
     trigger_source: str = "IMM"
     output_on: bool = False
     settings: dict = field(default_factory=dict)
+
+
+def _segments(run: dict) -> list[tuple[float, float]]:
+    """(t_s, period_s) from the run's start and from each change."""
+    return [(run["t_start_s"], run["period_s"])] + [(t_s, period_s) for t_s, period_s, _ in run["changes"]]
+
+
+def _phase(run: dict, t_s: float) -> float:
+    """Periods emitted by ``t_s`` since the run's start (phase-continuous across changes)."""
+    phase = 0.0
+    segments = _segments(run)
+    for (start, period), (end, _) in zip(segments, segments[1:] + [(math.inf, 0.0)]):
+        if t_s <= start:
+            break
+        phase += (min(t_s, end) - start) / period
+    return phase
+
+
+def _phase_time(run: dict, periods: float) -> float:
+    """The time at which the run has emitted ``periods`` periods."""
+    phase = 0.0
+    segments = _segments(run)
+    for (start, period), (end, _) in zip(segments, segments[1:] + [(math.inf, 0.0)]):
+        if phase + (end - start) / period >= periods:
+            return start + (periods - phase) * period
+        phase += (end - start) / period
+    return math.inf
 
 
 def _number(text: str) -> float:
@@ -109,13 +141,14 @@ class SimulatedFunctionGenerator(ServedDevice):
             for run in self._runs:
                 t_stop = run["t_stop_s"]
                 if run["burst_cycles"] is not None:
-                    end = run["t_start_s"] + run["burst_cycles"] * run["period_s"]
+                    end = _phase_time(run, run["burst_cycles"])
                     t_stop = end if (t_stop is None or t_stop > end) and end <= now else t_stop
                 t_end = now if t_stop is None else t_stop
-                done = math.ceil((t_end - run["t_start_s"]) / run["period_s"] - 1e-9)
+                done = math.ceil(_phase(run, t_end) - 1e-9)
                 if run["burst_cycles"] is not None:
                     done = min(done, run["burst_cycles"])
-                result.append(GeneratorRun(**{**run, "t_stop_s": t_stop}, cycles_done=max(done, 0)))
+                result.append(GeneratorRun(**{**run, "t_stop_s": t_stop, "changes": tuple(run["changes"])},
+                                           cycles_done=max(done, 0)))
             return result
 
     def output_on(self) -> bool:
@@ -186,24 +219,34 @@ class SimulatedFunctionGenerator(ServedDevice):
     def _set(self, **fields) -> None:
         channel = self._channel
         was_on = channel.output_on
+        was_setting = (channel.frequency_Hz, channel.duty_percent)
         for key, value in fields.items():
             setattr(channel, key, value)
         if was_on and not channel.output_on:
             self._end_run(time.monotonic())
         elif channel.output_on and not was_on and not channel.burst_on:
             self._begin_run(None)
+        elif (channel.frequency_Hz, channel.duty_percent) != was_setting and self._running(time.monotonic()):
+            self._runs[-1]["changes"].append(
+                (time.monotonic(), 1.0 / channel.frequency_Hz, channel.duty_percent / 100))
+
+    def _running(self, t_s: float) -> bool:
+        if not self._runs or self._runs[-1]["t_stop_s"] is not None:
+            return False
+        run = self._runs[-1]
+        return run["burst_cycles"] is None or _phase(run, t_s) < run["burst_cycles"]
 
     def _begin_run(self, burst_cycles: int | None) -> None:
         channel = self._channel
         self._end_run(time.monotonic())
         self._runs.append({"t_start_s": time.monotonic(), "t_stop_s": None, "period_s": 1.0 / channel.frequency_Hz,
                            "duty": channel.duty_percent / 100, "high_V": channel.high_V, "low_V": channel.low_V,
-                           "burst_cycles": burst_cycles})
+                           "burst_cycles": burst_cycles, "changes": []})
 
     def _end_run(self, t_s: float) -> None:
         if self._runs and self._runs[-1]["t_stop_s"] is None:
             run = self._runs[-1]
-            end = run["t_start_s"] + (run["burst_cycles"] or math.inf) * run["period_s"]
+            end = _phase_time(run, run["burst_cycles"]) if run["burst_cycles"] else math.inf
             run["t_stop_s"] = min(t_s, end)
 
     def _trigger(self) -> None:
