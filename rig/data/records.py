@@ -225,9 +225,61 @@ class TwinTrial(Record):
     delivered_force_mN: float = Field(description="force of the settled coil current the world applied")
 
 
+class ControlTarget(Record):
+    """A controlled run's target, at its start and at each live change."""
+
+    TOPIC: ClassVar[str] = "/control/target"
+    trial: Count
+    t_s: float = Field(description="seconds since the first excitation pulse")
+    mode: Literal["velocity", "position"]
+    target_mm_s: float | None = Field(None, description="velocity mode: the speed to hold")
+    target_mm: float | None = Field(None, description="position mode: the distance to move from the start")
+
+
+class ControlState(Record):
+    """The controller at one tracked frame: what it measured and what it wants."""
+
+    TOPIC: ClassVar[str] = "/control/state"
+    trial: Count
+    t_s: float = Field(description="the frame's time, seconds since the first excitation pulse")
+    position_mm: float | None = Field(description="tracked capsule displacement from the start")
+    velocity_mm_s: float | None = Field(description="the controller's filtered measured velocity")
+    confidence: float | None = Field(description="the tracker's match confidence (0..1)")
+    error: float | None = Field(description="target minus measured, in the target's unit (mm/s or mm)")
+    feedforward: float | None = Field(description="the model's value of the actuated parameter for the target (ms or -)")
+    command: float | None = Field(description="the actuated parameter the controller wants (period ms or duty)")
+    saturated: bool = Field(description="the command sits at an end of the plan's box")
+    detail: dict[str, float | None] = Field(default_factory=dict, description="the controller's own state variables")
+
+
+class ControlCommand(Record):
+    """One retune of the running PWM source, with the frame that caused it."""
+
+    TOPIC: ClassVar[str] = "/control/command"
+    trial: Count
+    t_s: float = Field(description="when the source acknowledged, seconds since the first excitation pulse")
+    frame_t_s: float = Field(description="the tracked frame the command answers, seconds since the first pulse")
+    latency_ms: float = Field(ge=0, description="from that frame's timestamp to the acknowledgement")
+    period_ms: float
+    duty: float
+    actual_period_ms: float
+    actual_duty: float
+
+
+class ControlStop(Record):
+    """How a controlled run ended."""
+
+    TOPIC: ClassVar[str] = "/control/stop"
+    trial: Count
+    t_s: float = Field(description="when the stop was decided, seconds since the first excitation pulse")
+    reason: Literal["duration", "arrived", "timeout", "lost", "deviation", "limit", "operator", "failed"]
+    message: str
+    position_mm: float | None = Field(description="the last tracked displacement from the start")
+
+
 RECORDS: tuple[type[Record], ...] = (
     CampaignStart, TrialSpecRecord, PwmEvent, SupplyReadback, PowerDown, TrackedCapsule, TrialResult, CampaignStop,
-    TwinTruth, TwinTrial,
+    TwinTruth, TwinTrial, ControlTarget, ControlState, ControlCommand, ControlStop,
 )
 
 

@@ -64,4 +64,4 @@ TOPICS: dict[str, dict] = {
     "/log": FOXGLOVE_LOG,
 }
 
-REQUIRED_TOPICS = tuple(t for t in TOPICS if not t.startswith("/twin/"))
+REQUIRED_TOPICS = tuple(t for t in TOPICS if not t.startswith(("/twin/", "/control/")))

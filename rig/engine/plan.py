@@ -10,6 +10,7 @@ first trial. Nothing here touches hardware.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -235,6 +236,87 @@ class Adaptive(BaseModel):
         return {name: (float(pair[0]), float(pair[1])) for name in _REQUIRED if (pair := getattr(self, name)) is not None}
 
 
+ACTUATED = {"duty": "duty", "period": "period_ms"}
+
+
+class Control(BaseModel):
+    """A run under closed-loop control from live video: one excitation that the controller
+    retunes at period boundaries to hold a speed (``mode = "velocity"``, ``target_mm_s``,
+    for ``duration_s``) or to move a distance and stop (``mode = "position"``,
+    ``target_mm``, within ``timeout_s``).
+
+    ``actuate`` names the parameter the controller moves; it is given as its box
+    ``[min, max]`` (``duty = [0.3, 0.9]``), the others as one value here or in
+    ``[defaults]`` (edge units, each within the bounds of the same field of a trial). A
+    position run cruises at ``speed_mm_s``. The run stops, coil de-energised, when the
+    tracker's confidence drops below ``min_confidence`` or the measured speed stays off its
+    target by more than ``max_error_mm_s`` for ``max_error_s``.
+    """
+
+    model_config = STRICT
+
+    mode: Literal["velocity", "position"]
+    target_mm_s: float | None = Field(None, gt=-100, lt=100, description="velocity mode: speed to hold [mm/s]")
+    target_mm: float | None = Field(None, gt=-1000, lt=1000, description="position mode: distance to move [mm]")
+    duration_s: float | None = Field(None, gt=0, le=DAY_S, description="velocity mode: length of the run [s]")
+    timeout_s: float | None = Field(None, gt=0, le=DAY_S, description="position mode: give up after [s]")
+    speed_mm_s: float = Field(2.5, gt=0, lt=100, description="position mode: cruising speed [mm/s]")
+    tolerance_mm: float = Field(0.5, gt=0, le=100, description="position mode: arrived within [mm]")
+    actuate: Literal["duty", "period"]
+    period_ms: Bounds | float | None = Field(None, description="excitation period T [ms], or its [min, max] when actuated")
+    duty: Bounds | float | None = Field(None, description="duty cycle D [-], or its [min, max] when actuated")
+    force_mN: float | None = Field(None, description="excitation amplitude P_d [mN]")
+    max_force_mN: float | None = Field(None, gt=0, le=10_000, description="highest model-predicted A_f a command may have [mN]")
+    min_confidence: float = Field(0.5, gt=0, lt=1, description="stop when the tracker's confidence drops below this")
+    max_error_mm_s: float | None = Field(None, gt=0, lt=100,
+                                         description="stop when the measured speed stays this far off its target [mm/s]")
+    max_error_s: float = Field(1.0, gt=0, le=DAY_S, description="... for this long [s]")
+
+    @field_validator("period_ms", "duty", "force_mN")
+    @classmethod
+    def _in_bounds(cls, value: Bounds | float | None, info: ValidationInfo) -> Bounds | float | None:
+        if value is None:
+            return None
+        bounds = _bounds(info.field_name)
+        values = value if isinstance(value, list) else [value]
+        if isinstance(value, list) and (len(value) != 2 or value[0] >= value[1]):
+            raise PydanticCustomError("empty_box", "{value} is not a [min, max] pair; allowed: min < max", {"value": value})
+        for v in values:
+            if not _within(v, bounds):
+                raise PydanticCustomError("out_of_range", "{value} is outside the allowed range {allowed}",
+                                          {"value": v, "allowed": bounds_text(bounds)})
+        return value
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Control":
+        target, length = ("target_mm_s", "duration_s") if self.mode == "velocity" else ("target_mm", "timeout_s")
+        other_target, other_length = ("target_mm", "timeout_s") if self.mode == "velocity" else ("target_mm_s", "duration_s")
+        for name in (target, length):
+            if getattr(self, name) is None:
+                raise ValueError(f"mode = {self.mode!r} needs {name}")
+        for name in (other_target, other_length):
+            if getattr(self, name) is not None:
+                raise ValueError(f"{name}: not a field of mode = {self.mode!r} (it takes {target} and {length})")
+        actuated = ACTUATED[self.actuate]
+        if not isinstance(getattr(self, actuated), list):
+            raise ValueError(f"actuate = {self.actuate!r} needs {actuated} as its box [min, max]")
+        for name in ("period_ms", "duty"):
+            if name != actuated and isinstance(getattr(self, name), list):
+                raise ValueError(f"{name}: only the actuated parameter ({actuated}) takes a [min, max] box")
+        return self
+
+    @property
+    def box(self) -> tuple[float, float]:
+        """The actuated parameter's [min, max] in edge units (ms or -)."""
+        low, high = getattr(self, ACTUATED[self.actuate])
+        return float(low), float(high)
+
+    @property
+    def length_s(self) -> float:
+        """The longest the run may excite [s]: ``duration_s`` or ``timeout_s``."""
+        return float(self.duration_s if self.mode == "velocity" else self.timeout_s)
+
+
 class Plan(BaseModel):
     """A campaign plan as written in a TOML or JSON file; it expands to at most
     :data:`MAX_TRIALS` trials."""
@@ -246,12 +328,15 @@ class Plan(BaseModel):
     defaults: Defaults = Field(default_factory=Defaults)
     grid: Grid | None = None
     adaptive: Adaptive | None = None
+    control: Control | None = None
     trials: list[TrialSettings] = Field(default_factory=list)
     order: Literal["as-written", "shuffled"] | None = None
     seed: int | None = None
 
     @model_validator(mode="after")
     def _has_trials(self) -> "Plan":
+        if self.control is not None:
+            return self._control_fits()
         if self.adaptive is not None:
             return self._adaptive_fits()
         if self.grid is None and not self.trials:
@@ -262,6 +347,15 @@ class Plan(BaseModel):
         if count > MAX_TRIALS:
             raise PydanticCustomError("too_many_trials", "the plan expands to {count} trials; allowed: {allowed}",
                                       {"count": count, "allowed": f"at most {MAX_TRIALS} trials"})
+        return self
+
+    def _control_fits(self) -> "Plan":
+        if self.grid is not None or self.trials or self.adaptive is not None:
+            raise ValueError("[control] is one controlled run; it cannot be combined with [grid], [adaptive] or [[trials]]")
+        if self.defaults.repeats is not None or self.defaults.cycles is not None or self.defaults.duration_s is not None:
+            raise ValueError("a controlled run's length is control.duration_s or control.timeout_s; "
+                             "remove defaults.repeats, defaults.cycles and defaults.duration_s")
+        control_trial(self)
         return self
 
     def _adaptive_fits(self) -> "Plan":
@@ -282,8 +376,11 @@ class Plan(BaseModel):
     def trial_count(self) -> int:
         """Trials the plan expands to (settings times repeats), counted without expanding it;
         an adaptive plan's budget."""
+        if self.control is not None:
+            return 1
         if self.adaptive is not None:
             return self.adaptive.budget
+
         def repeats(trial: TrialSettings | None) -> int:
             own = None if trial is None else trial.repeats
             return own or self.defaults.repeats or 1
@@ -426,9 +523,28 @@ def trial_spec(merged: dict, index: int, setting: int, repeat: int, where: str) 
                      rest=float(merged["rest_s"]), label=merged["label"] or "")
 
 
+def control_trial(plan: Plan, command: float | None = None) -> TrialSpec:
+    """A controlled run as one trial: the fixed parameters, the actuated one at ``command``
+    (edge units; default the top of its box, the worst case for the limits) and as many
+    cycles as the run's length needs at the box's shortest period."""
+    control = plan.control
+    fixed = {name: value for name in _REQUIRED if (value := getattr(control, name)) is not None}
+    low, high = control.box
+    actuated = ACTUATED[control.actuate]
+    fixed[actuated] = high if command is None else command
+    merged = merged_settings(plan.defaults, {**fixed, "duration_s": control.length_s}, "control")
+    shortest = low if actuated == "period_ms" else merged["period_ms"]
+    merged["cycles"] = max(1, math.ceil(control.length_s / (shortest * 1e-3) - 1e-9))
+    merged["settle_s"] = min(merged["settle_s"], 0.5 * control.length_s)
+    return trial_spec(merged, 0, 0, 0, "control")
+
+
 def expand(plan: Plan) -> list[TrialSpec]:
     """The concrete trial list of a grid plan in run order: settings x repeats, shuffled
-    with the seed if asked. An adaptive plan has none (see :func:`procedure`)."""
+    with the seed if asked. An adaptive plan has none (see :func:`procedure`); a
+    controlled run is its one :func:`control_trial`."""
+    if plan.control is not None:
+        return [control_trial(plan)]
     if plan.adaptive is not None:
         raise PlanError(f"plan {plan.name!r} is adaptive: its trials are chosen as it runs (see procedure)")
     rows: list[tuple[int, int, dict, str]] = []
@@ -469,7 +585,11 @@ def envelope(plan: Plan) -> list[TrialSpec]:
     """The trials to safety-check before the first one runs: a grid plan's own; for an
     adaptive plan, each corner of its box once, then ``budget`` trials at its worst corner
     (highest force and duty, the longest trial), so that whatever it proposes inside the
-    box is within the per-trial limits and the heat per minute."""
+    box is within the per-trial limits and the heat per minute. A controlled run: its one
+    trial at the top of a duty box; for a period box at both ends, as if run back to back."""
+    if plan.control is not None and plan.control.actuate == "period":
+        low, high = plan.control.box
+        return [control_trial(plan, low), dataclasses.replace(control_trial(plan, high), index=1)]
     if plan.adaptive is None:
         return expand(plan)
     from rig.adaptive.search_box import SearchBox

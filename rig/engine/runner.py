@@ -40,10 +40,10 @@ from rig.engine.film import LiveFilm, SlidingVelocity
 from rig.ports.analysis import LivePosition, Prediction, Predictor, TrackedTrial, Tracker, TrackingSession
 from rig.ports.delivered import delivered_force
 from rig.engine.events import EventBus
-from rig.engine.plan import Plan, TrialSpec, envelope, procedure
+from rig.engine.plan import Plan, TrialSpec, control_trial, envelope, procedure
 from rig.data.recording import CampaignRecorder, RecordingLogHandler
 from rig.data.regime import detect_regime
-from rig.data.records import (CampaignStart, CampaignStop, PowerDown, PwmEvent, Record, SupplyReadback, TrackedCapsule, TrialResult,
+from rig.data.records import (CampaignStart, CampaignStop, ControlStop, PowerDown, PwmEvent, Record, SupplyReadback, TrackedCapsule, TrialResult,
                          TrialSpecRecord, TwinTrial, TwinTruth)
 from rig.ports.rig import Rig, retried, steps_done
 from rig.engine.safety import HEAT_WINDOW_S, check_plan, trial_drive
@@ -59,6 +59,7 @@ READBACK_TOLERANCE_V = 0.1
 IDLE_READBACK_S = 1.0
 LIVE_PUBLISH_HZ = 30.0
 LIVE_VELOCITY_S = 1.0
+CONTROL_POLL_S = 0.05
 LOGGED = ("rig", "sim_bench", "calibration", "tracking")
 """Loggers whose warnings and errors a campaign records on ``/log``."""
 
@@ -143,6 +144,9 @@ class CampaignEngine:
         self._on_volts: list[float] = []
         self._warm_lock = threading.Lock()
         self._warm = False
+        self._plan: Plan | None = None
+        self._control = None
+        self._control_halt: tuple[str, str, float] | None = None
         rig.pwm.add_listener(self._on_pwm)
 
     # -- control, from any thread ------------------------------------------------------
@@ -210,9 +214,23 @@ class CampaignEngine:
                 self._publish("campaign_resumed")
 
     def abort(self) -> None:
-        """End the campaign after the running trial; no further trial starts."""
+        """End the campaign after the running trial; no further trial starts. A controlled
+        run, one long trial, stops at once (``/control/stop`` reason ``operator``)."""
         self._abort.set()
         self._resume.set()
+
+    def set_control_target(self, target: float) -> None:
+        """Change a running controlled run's target, SI: m/s (velocity) or m from the start
+        (position); ``RuntimeError`` when no controlled run is under way."""
+        loop = self._control
+        if loop is None:
+            raise RuntimeError("no controlled run is under way")
+        loop.set_target(target)
+
+    def control_mode(self) -> str | None:
+        """``velocity`` or ``position`` while a controlled run is under way, else None."""
+        loop = self._control
+        return None if loop is None else loop.mode
 
     def emergency_stop(self, reason: str = "emergency stop") -> list[str]:
         """De-energise the coil now, from any thread, and end the campaign.
@@ -377,6 +395,7 @@ class CampaignEngine:
         """Run the trials the plan's procedure proposes, each checked against the limits
         together with the trials already run that share a heat window with it, until it
         ends or the campaign must stop."""
+        self._plan = plan
         steps = procedure(plan, self._prior)
         done: list[TrialSpec] = []
         failed = 0
@@ -395,6 +414,8 @@ class CampaignEngine:
                     return "failed", f"trial {trial.index} failed: {result.message}"
                 if result.status == "aborted":
                     break
+                if result.status == "stopped":
+                    return "aborted", f"stopped: {result.message}"
                 failed += result.status == "failed"
                 trial = steps.send(result.model_dump())
         except StopIteration as end:
@@ -479,6 +500,9 @@ class CampaignEngine:
         tracking or model prediction fails is recorded as failed and the campaign goes on."""
         with self._lock:
             self._status.current_trial = trial.index
+        control = self._plan.control if self._plan is not None else None
+        if control is not None:
+            trial = self._start_control(trial)
         drive = trial_drive(trial, self.rig.coil, self.rig.limits)
         spec = TrialSpecRecord(**trial.to_edge(), voltage_V=drive.voltage, current_limit_A=drive.current_limit, heat_J=drive.heat)
         self._emit(spec)
@@ -510,8 +534,55 @@ class CampaignEngine:
             if failures:
                 result.status, result.message = "failed", f"{result.message}; {'; '.join(failures)}".lstrip("; ")
                 fatal = True
+            if control is not None:
+                self._end_control(trial, result)
         self._record_result(result)
         return result, fatal
+
+    # -- a controlled run ----------------------------------------------------------------
+
+    def _start_control(self, trial: TrialSpec) -> TrialSpec:
+        """Build the controller of the plan's ``[control]``; the trial at its first command."""
+        from rig.engine.control_loop import ControlLoop
+        from rig.engine.control_run import controller_for
+
+        plan = self._plan
+        controller = controller_for(plan.control, trial, self.rig, self.predictor)
+        first = controller.command
+        command = first.duty if plan.control.actuate == "duty" else first.period_s * 1e3
+        trial = dataclasses.replace(control_trial(plan, command), index=trial.index)
+        self._control_halt = None
+        self._control = ControlLoop(controller, self.rig.pwm, trial.index, lambda: self._pulse_start, self._emit,
+                                    self._halt_control)
+        return trial
+
+    def _halt_control(self, kind: str, message: str) -> None:
+        """End the controlled run now, from any thread: the PWM stops; unless it ran its length
+        or arrived, the supply is switched off too."""
+        with self._lock:
+            if self._control_halt is not None:
+                return
+            self._control_halt = (kind, message, time.monotonic())
+            loop = self._control
+        if loop is not None:
+            loop.stop()
+        log.info("controlled run: %s: %s", kind, message)
+        if kind in ("duration", "arrived"):
+            retried(self.rig.pwm.stop)
+        else:
+            with self._energising:
+                self._power_down(f"controlled run stopped ({kind}): {message}")
+
+    def _end_control(self, trial: TrialSpec, result: TrialResult) -> None:
+        """Record how the controlled run ended; a guard's stop marks the trial stopped."""
+        loop, self._control = self._control, None
+        kind, message, at = self._control_halt or ("failed", result.message or "the run ended before its controller",
+                                                   time.monotonic())
+        if result.status == "ok" and kind not in ("duration", "arrived"):
+            result.status, result.message = "stopped", message
+        position = loop.position_m if loop is not None else math.nan
+        self._emit(ControlStop(trial=trial.index, t_s=at - self._pulse_start, reason=kind, message=message,
+                               position_mm=_finite(position * 1e3)))
 
     def _record_result(self, result: TrialResult) -> None:
         result.finished_s = self._now()
@@ -532,11 +603,12 @@ class CampaignEngine:
         """Set the supply, configure and run the PWM while filming live; the trial's
         tracking session and the host time of the first pulse."""
         rig = self.rig
+        control = self._control
         self._check_emergency()
         retried(rig.supply.output_off)
         retried(rig.supply.set_current_limit, drive.current_limit)
         retried(rig.supply.set_voltage, drive.voltage)
-        period, duty = retried(rig.pwm.configure, trial.period, trial.duty, trial.cycles)
+        period, duty = retried(rig.pwm.configure, trial.period, trial.duty, 0 if control else trial.cycles)
         result.actual_period_ms, result.actual_duty = period * 1e3, duty
         self._emit(self._pwm_event(trial, "configured", period_ms=period * 1e3, duty=duty, cycles=trial.cycles))
         self._check_emergency()
@@ -547,36 +619,49 @@ class CampaignEngine:
         self._readback(trial, drive.voltage, check_voltage=True)
         with self._lock:
             self._pwm_events = []
-        t_start = time.monotonic()
-        film = LiveFilm(self.tracker.session(), rig.camera.fps, self._record_frame,
-                        [self._live_publisher(trial, lambda: t_start)])
+        self._pulse_start = time.monotonic()
+        listeners = [self._live_publisher(trial, lambda: self._pulse_start)] + ([control] if control else [])
+        film = LiveFilm(self.tracker.session(), rig.camera.fps, self._record_frame, listeners)
         rig.camera.start(film.offer)
         filming = True
         try:
-            t_start = time.monotonic()
+            t_start = self._pulse_start = time.monotonic()
             self._energise(rig.pwm.start)
             self._emit(self._pwm_event(trial, "started", cycles=0))
-            deadline = t_start + trial.duration + STOP_GRACE_S
-            next_readback = 0.0
+            if control is not None:
+                self._emit(control.target_record(0.0))
+                control.start()
+            length = self._plan.control.length_s if control else trial.duration
+            deadline = t_start + length + STOP_GRACE_S
+            next_readback, status = 0.0, None
             while True:
-                self._check_emergency()
-                film.check()
-                now = time.monotonic()
-                if now >= next_readback:
-                    self._readback(trial, drive.voltage)
-                    next_readback = now + MONITOR_INTERVAL_S
-                status = retried(rig.pwm.status)
-                elapsed = now - t_start
-                self._publish("trial_progress", trial=trial.index, elapsed_s=elapsed, duration_s=trial.duration,
-                              cycles=status.cycles)
-                if status.state == "fault":
-                    raise TrialFailed("the PWM source reports a fault")
-                if status.state == "idle" and elapsed > 0.05:
-                    break
-                if now > deadline:
-                    raise TrialFailed(f"the PWM source did not finish {trial.cycles} cycles within {trial.duration + STOP_GRACE_S:.1f} s")
-                time.sleep(min(MONITOR_INTERVAL_S, max(0.02, deadline - now)))
-            cycles_done = status.cycles
+                try:
+                    self._check_emergency()
+                    film.check()
+                    if control is not None and self._control_halt is not None:
+                        break
+                    now = time.monotonic()
+                    if now >= next_readback:
+                        self._readback(trial, drive.voltage)
+                        next_readback = now + MONITOR_INTERVAL_S
+                    status = retried(rig.pwm.status)
+                    elapsed = now - t_start
+                    self._publish("trial_progress", trial=trial.index, elapsed_s=elapsed, duration_s=length,
+                                  cycles=status.cycles)
+                    if status.state == "fault":
+                        raise TrialFailed("the PWM source reports a fault")
+                    if control is not None and self._control_running(elapsed, status.state):
+                        continue
+                    if status.state == "idle" and elapsed > 0.05:
+                        break
+                    if now > deadline:
+                        raise TrialFailed(f"the PWM source did not finish {trial.cycles} cycles within {trial.duration + STOP_GRACE_S:.1f} s")
+                    time.sleep(min(MONITOR_INTERVAL_S, max(0.02, deadline - now)))
+                except TrialFailed:
+                    if control is not None and self._control_halt is not None:
+                        break
+                    raise
+            cycles_done = None if status is None else status.cycles
             failures = self._power_down(f"trial {trial.index}: excitation done")
             if failures:
                 raise TrialFailed("; ".join(failures))
@@ -586,7 +671,7 @@ class CampaignEngine:
             stopped = [e for e in events if e.kind == "stopped"]
             reason = stopped[-1].reason if stopped else "done"
             self._emit(self._pwm_event(trial, "stopped", cycles=cycles_done, reason=reason))
-            if cycles_done is not None and cycles_done != trial.cycles:
+            if control is None and cycles_done is not None and cycles_done != trial.cycles:
                 raise TrialFailed(f"the PWM source stopped after {cycles_done} of {trial.cycles} cycles (reason {reason})")
             time.sleep(CAMERA_TAIL_S)
             rig.camera.stop()
@@ -605,6 +690,26 @@ class CampaignEngine:
         with self._lock:
             started = [e.t_s for e in self._pwm_events if e.kind == "started"]
         return session, (started[0] if started else t_start)
+
+    def _control_running(self, elapsed: float, pwm_state: str) -> bool:
+        """One look at a controlled run from the engine's loop: end it at its length or on
+        the operator's abort; True while it goes on."""
+        if self._control_halt is not None:
+            return False
+        control = self._plan.control
+        if self._abort.is_set():
+            self._halt_control("operator", "stopped by the operator")
+        elif elapsed >= control.length_s:
+            if control.mode == "velocity":
+                self._halt_control("duration", f"ran its {control.length_s:g} s")
+            else:
+                self._halt_control("timeout", f"did not arrive within {control.length_s:g} s")
+        elif pwm_state == "idle" and elapsed > 0.05:
+            raise TrialFailed("the PWM source stopped during the controlled run")
+        else:
+            time.sleep(CONTROL_POLL_S)
+            return True
+        return False
 
     def _record_frame(self, image, t_host: float) -> None:
         """One camera frame to the recording's ``/camera/image`` (JPEG)."""

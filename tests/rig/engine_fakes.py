@@ -41,7 +41,8 @@ class Failure:
 
 
 class FakePwm(PwmSource):
-    """Runs ``cycles`` periods in real time; ``high`` is the output level."""
+    """Runs ``cycles`` periods in real time (0: until stopped); ``high`` is the output level;
+    ``retunes`` lists each retune as (host time [s], period [s], duty)."""
 
     def __init__(self, failure: Failure | None = None):
         super().__init__()
@@ -50,6 +51,15 @@ class FakePwm(PwmSource):
         self.high = False
         self._started: float | None = None
         self._cycles = 0
+        self.retunes: list[tuple[float, float, float]] = []
+
+    def retune(self, period_s: float, duty: float) -> tuple[float, float]:
+        self.failure.step("retune")
+        if self._started is None:
+            raise RuntimeError("retune while idle")
+        self.configured = (period_s, duty, self.configured[2])
+        self.retunes.append((time.monotonic(), period_s, duty))
+        return period_s, duty
 
     def configure(self, period_s: float, duty: float, cycles: int) -> tuple[float, float]:
         self.failure.step("configure")
@@ -69,12 +79,13 @@ class FakePwm(PwmSource):
         self.failure.step("stop")
         if self._started is not None:
             period, _, cycles = self.configured
-            self._end(min(cycles, int((time.monotonic() - self._started) / period)), "host")
+            emitted = int((time.monotonic() - self._started) / period)
+            self._end(min(cycles, emitted) if cycles else emitted, "host")
         self.high = False
 
     def status(self) -> PwmStatus:
         period, duty, cycles = self.configured or (None, None, 0)
-        if self._started is not None and time.monotonic() - self._started >= period * cycles:
+        if self._started is not None and cycles and time.monotonic() - self._started >= period * cycles:
             self._end(cycles, "done")
         state = "running" if self._started is not None else "idle"
         return PwmStatus(state, self._cycles if state == "idle" else None, period, duty)
@@ -174,20 +185,22 @@ class FakeCamera:
 
 
 class FakeTracker:
-    """A capsule that moves at ``velocity(T, D)`` of the drive the PWM was given."""
+    """A capsule that moves at ``velocity(T, D)`` of the drive the PWM runs, while it runs;
+    lost (confidence 0) from ``lost_after_s`` [s] after a session's first frame."""
 
-    def __init__(self, pwm: FakePwm, velocity: Velocity):
-        self.pwm, self.velocity = pwm, velocity
+    def __init__(self, pwm: FakePwm, velocity: Velocity, lost_after_s: float | None = None):
+        self.pwm, self.velocity, self.lost_after_s = pwm, velocity, lost_after_s
 
     def session(self) -> "FakeTrackingSession":
-        return FakeTrackingSession(self)
+        self.last_session = FakeTrackingSession(self)
+        return self.last_session
 
 
 class FakeTrackingSession:
     """Frame times as they come; the capsule at ``velocity`` from the first frame."""
 
     def __init__(self, tracker: FakeTracker):
-        self.tracker, self.times = tracker, []
+        self.tracker, self.times, self.x = tracker, [], 0.0
 
     @property
     def frames(self) -> int:
@@ -198,9 +211,13 @@ class FakeTrackingSession:
         return self.tracker.velocity(period, duty)
 
     def add(self, image, t_host: float) -> LivePosition:
+        if self.times and self.tracker.pwm.high:
+            self.x += self._velocity() * (t_host - self.times[-1])
         self.times.append(t_host)
-        x = self._velocity() * (t_host - self.times[0])
-        return LivePosition(len(self.times) - 1, t_host, x, 0.0, 1e-5, 4.0 + x * 1e4, 4.0, 1.0, False)
+        lost_after = self.tracker.lost_after_s
+        if lost_after is not None and t_host - self.times[0] >= lost_after:
+            return LivePosition(len(self.times) - 1, t_host, np.nan, np.nan, np.nan, np.nan, np.nan, 0.0, True)
+        return LivePosition(len(self.times) - 1, t_host, self.x, 0.0, 1e-5, 4.0 + self.x * 1e4, 4.0, 1.0, False)
 
     def result(self, pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
         v = self._velocity()

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 RIG = Path(__file__).resolve().parents[2] / "rig"
-ORDER = ["instruments", "ports", "data", "adaptive", "engine", "identification", "acquire"]
+ORDER = ["instruments", "ports", "data", "adaptive", "control", "engine", "identification", "acquire"]
 SHARED = {"rig.engine.plan", "rig.engine.safety"}
 
 
