@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -23,13 +23,19 @@ LATENCY_S = 0.01
 
 
 class TwinCamera:
-    """A camera over a :class:`World`; frames are ``(BGR image, host time [s])``."""
+    """A camera over a :class:`World`; frames are ``(BGR image, host time [s])``.
 
-    def __init__(self, camera: SyntheticCamera, world: World, sync: Callable[[np.ndarray], np.ndarray]):
+    ``occlusions`` lists intervals ``(start, end)`` [s after filming starts] during which
+    something covers the capsule, in every film.
+    """
+
+    def __init__(self, camera: SyntheticCamera, world: World, sync: Callable[[np.ndarray], np.ndarray],
+                 occlusions: Sequence[tuple[float, float]] = ()):
         self.renderer = camera
         self.world = world
         self.fps = camera.config.fps
         self._trajectory = Trajectory.from_functions(world.capsule_position, sync)
+        self.occlusions = [(float(a), float(b)) for a, b in occlusions]
         self._thread: threading.Thread | None = None
         self._stop_at: float | None = None
         self._frames: list[tuple[np.ndarray, float]] = []
@@ -76,7 +82,8 @@ class TwinCamera:
                 if wait > 0:
                     time.sleep(min(wait, 0.05))
                     continue
-                image, _ = self.renderer.render(t, self._trajectory, index=k)
+                hidden = any(a <= t - t_start <= b for a, b in self.occlusions)
+                image, _ = self.renderer.render(t, self._trajectory, occluded=hidden, index=k)
                 if self._sink is not None:
                     self._sink((image, t))
                 else:

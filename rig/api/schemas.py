@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from rig.data.records import TrialResult
 
@@ -122,6 +122,31 @@ class ControlAccepted(BaseModel):
     action: Literal["pause", "resume", "abort"]
     state: CampaignState
     message: str
+
+
+class ControlTargetRequest(BaseModel):
+    """A controlled run's new target: ``target_mm_s`` for a velocity run, ``target_mm`` (from
+    the run's start) for a position run."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"target_mm_s": 3.0}, {"target_mm": 12.0}]})
+
+    target_mm_s: float | None = Field(None, gt=-100, lt=100, description="velocity run: the speed to hold [mm/s]")
+    target_mm: float | None = Field(None, gt=-1000, lt=1000, description="position run: the distance from the start [mm]")
+
+    @model_validator(mode="after")
+    def _one(self) -> "ControlTargetRequest":
+        if (self.target_mm_s is None) == (self.target_mm is None):
+            raise ValueError("give exactly one of target_mm_s (velocity run) and target_mm (position run)")
+        return self
+
+
+class ControlTargetAccepted(BaseModel):
+    """The new target is in force from the controller's next decision (within one drive period)."""
+
+    id: str
+    mode: Literal["velocity", "position"]
+    target_mm_s: float | None = None
+    target_mm: float | None = None
 
 
 class CampaignSummary(BaseModel):

@@ -377,6 +377,24 @@ class RigService:
     def abort(self, campaign_id: str) -> None:
         self._engine_for(campaign_id).abort()
 
+    def set_control_target(self, campaign_id: str, target_mm_s: float | None, target_mm: float | None) -> str:
+        """The running controlled run's new target (edge units); its mode. 409 when the
+        campaign is not a controlled run under way, 422 when the target is not its mode's."""
+        engine = self._engine_for(campaign_id)
+        mode = engine.control_mode()
+        if mode is None:
+            raise Conflict("not_controlled", f"campaign {campaign_id} has no controlled run under way")
+        wanted, given = ("target_mm_s", target_mm_s) if mode == "velocity" else ("target_mm", target_mm)
+        if given is None:
+            raise ApiError(422, "invalid_target", f"a {mode} run takes {wanted}", field=wanted)
+        try:
+            engine.set_control_target(given * 1e-3)
+        except RuntimeError as error:
+            raise Conflict("not_controlled", f"campaign {campaign_id}: {error}") from error
+        except ValueError as error:
+            raise ApiError(422, "invalid_target", f"{wanted}={given}: {error}", field=wanted) from error
+        return mode
+
     def campaigns(self, limit: int) -> list[CampaignRow]:
         return self.store.campaigns(limit)
 

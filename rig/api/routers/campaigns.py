@@ -18,6 +18,8 @@ from rig.api.schemas import (
     CampaignDetail,
     CampaignSummary,
     ControlAccepted,
+    ControlTargetAccepted,
+    ControlTargetRequest,
     PlanChecked,
     Progress,
     Sweep,
@@ -220,6 +222,20 @@ for _action in ("pause", "resume", "abort"):
         dependencies=[Depends(require_token)],
         responses={**NOT_FOUND, 409: {"model": ErrorBody, "description": "the campaign is not running"}},
     )
+
+
+@router.post(
+    "/{campaign_id}/control/target",
+    response_model=ControlTargetAccepted,
+    summary="Change a running controlled run's target (speed or distance)",
+    dependencies=[Depends(require_token)],
+    responses={**NOT_FOUND, 409: {"model": ErrorBody, "description": "no controlled run under way"},
+               422: {"model": ErrorBody, "description": "a target of the other mode, or out of range"}},
+)
+async def set_control_target(body: ControlTargetRequest, campaign_id: str = CampaignId,
+                             service: RigService = Depends(get_service)) -> ControlTargetAccepted:
+    mode = await run_in_threadpool(service.set_control_target, campaign_id, body.target_mm_s, body.target_mm)
+    return ControlTargetAccepted(id=campaign_id, mode=mode, target_mm_s=body.target_mm_s, target_mm=body.target_mm)
 
 
 @router.get(

@@ -380,6 +380,14 @@ for (const verb of ["pause", "resume", "abort"]) {
     refreshCampaign();
   });
 }
+$("control-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  if (!state.campaignId) { log("no campaign to control", "fault"); return; }
+  const value = Number($("control-target").value);
+  const body = { [$("control-unit").value]: value };
+  await act("target " + value, "POST", "/campaigns/" + encodeURIComponent(state.campaignId) + "/control/target",
+    JSON.stringify(body), { "Content-Type": "application/json" });
+});
 $("plan-form").addEventListener("submit", async (e) => {
   e.preventDefault();
   const file = $("plan-file").files[0];
