@@ -141,7 +141,8 @@ def build_twin(config: RigConfig) -> Rig:
 
         world = World(world_config, coil.drive, RecordedDrive(board.drive_trace, supply_trace), time.monotonic())
         camera_config = twin_camera_config(config)
-        camera = TwinCamera(SyntheticCamera(camera_config), world, lambda t: level_at(board.sync_trace(), t))
+        camera = TwinCamera(SyntheticCamera(camera_config), world, lambda t: level_at(board.sync_trace(), t),
+                            config.twin.occlusions_s)
     except BaseException:
         for instrument in reversed(opened):
             instrument.close()

@@ -95,6 +95,8 @@ class TwinSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
     world: dict = Field(default_factory=dict, description="fields of sim_bench.world.WorldConfig")
     camera: dict = Field(default_factory=dict, description="fields of sim_bench.camera.CameraConfig")
+    occlusions_s: list[tuple[float, float]] = Field(
+        default_factory=list, description="intervals [start, end] [s after filming starts] in which the capsule is hidden")
 
 
 class RigConfig(BaseModel):
