@@ -45,6 +45,8 @@ PLANE_POINTS = 41
 HISTORY_TRIALS = 3
 HISTORY_SAMPLE_RATE = 1000.0
 """[Hz] samples of the model displacement drawn beside a measured history"""
+HISTORY_TOPICS = ("/tracking/capsule", "/twin/truth")
+"""What the history figure reads of the recording (the picked trials only)"""
 SETTING_COLUMNS = ("setting", "period_ms", "duty", "force_mN", "delivered_force_mN", "n", "measured_mean_mm_s",
                    "measured_sd_mm_s", "measured_sem_mm_s", "measured_ci95_mm_s", "measured_uncertainty_from",
                    "model_mm_s", "model_band68_mm_s", "model_band95_mm_s", "model_steady_state_mm_s", "z")
@@ -432,7 +434,8 @@ def _figures(folder: Path, row, agreement: Agreement, trials: list[dict], predic
         figures.insert(0, "search.png")
     picks = _history_picks(trials)
     if picks and Path(row.mcap_path).exists():
-        _history_figure(folder / "histories.png", read_recording(row.mcap_path), picks, predictor)
+        recording = read_recording(row.mcap_path, HISTORY_TOPICS, trials=[t["trial"] for t in picks])
+        _history_figure(folder / "histories.png", recording, picks, predictor)
         figures.append("histories.png")
     return figures, facts
 

@@ -3,7 +3,9 @@
 The writer keeps chunks small and :meth:`CampaignRecorder.flush` (called at every trial
 boundary) closes the chunk in progress and pushes it to disk, so a crash or ``kill -9``
 loses at most the trial in progress. :func:`read_recording` opens a finished file through
-its index and a truncated one by streaming its records up to the first damaged one.
+its index, reading only the chunks that hold the topics asked for, and a truncated one by
+streaming its records up to the first damaged one. The plan and the calibration travel
+with the file as MCAP attachments (:data:`PLAN_ATTACHMENT`, :data:`CALIBRATION_ATTACHMENT`).
 """
 
 from __future__ import annotations
@@ -11,29 +13,69 @@ from __future__ import annotations
 import base64
 import json
 import logging
+import math
 import os
 import struct
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator
 
 import zstandard
 from mcap.exceptions import McapError
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.opcode import Opcode
+from mcap.data_stream import ReadDataStream
+from mcap.reader import SeekingReader
+from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import MCAP0_MAGIC as MAGIC
 from mcap.writer import CompressionType, Writer
 
 from rig.data.schemas import TOPICS
 
+if TYPE_CHECKING:
+    from rig.data.records import CampaignStart
+    from rig.ports.analysis import TrackedTrial
+
 LOG_LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
 CHUNK_SIZE = 256 * 1024
+ANNOTATIONS_TOPIC = "/camera/annotations"
+PLAN_ATTACHMENT = "plan.json"
+"""The campaign's plan as it ran (JSON)."""
+CALIBRATION_ATTACHMENT = "calibration.json"
+"""The calibration in force: the coil as used and the calibration file's values (JSON)."""
+CALIBRATION_FILE_PREFIX = "calibration-file/"
+"""Prefix of the calibration file itself, attached verbatim under its own name when the rig names one."""
+REPORT_SUMMARY_ATTACHMENT = "report/summary.json"
+"""The report's summary.json, attached once the report is made (:func:`rig.data.amend.attach_to_finished`)."""
+MARKER_COLOR = {"r": 0.1, "g": 0.9, "b": 0.2, "a": 1.0}
+LOST_COLOR = {"r": 1.0, "g": 0.2, "b": 0.2, "a": 1.0}
+_CLEAR = {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.0}
+FOOTER_BYTES = 1 + 8 + 8 + 8 + 4
+"""A footer record: opcode, length, summary start, summary offset start, summary CRC."""
 
 
 def stamp(t_ns: int) -> dict:
     """A Foxglove ``time`` from nanoseconds since the epoch."""
     return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+
+
+def marker_annotation(t_ns: int, x_px: float | None, y_px: float | None, diameter_px: float) -> dict:
+    """The tracked capsule on the frame taken at ``t_ns`` [ns] as ``foxglove.ImageAnnotations``:
+    a circle of ``diameter_px`` [px] around the marker's centre (``x_px``, ``y_px`` [px]), or,
+    when the frame has no position, the word "lost" in its top-left corner."""
+    when = stamp(t_ns)
+    if x_px is None or y_px is None:
+        return {"circles": [], "points": [], "texts": [
+            {"timestamp": when, "position": {"x": 8.0, "y": 24.0}, "text": "lost", "font_size": 18.0,
+             "text_color": LOST_COLOR, "background_color": _CLEAR}]}
+    centre = {"x": float(x_px), "y": float(y_px)}
+    return {"circles": [
+        {"timestamp": when, "position": centre, "diameter": float(diameter_px), "thickness": 2.0, "fill_color": _CLEAR,
+         "outline_color": MARKER_COLOR},
+        {"timestamp": when, "position": centre, "diameter": 4.0, "thickness": 1.0, "fill_color": MARKER_COLOR,
+         "outline_color": MARKER_COLOR}], "points": [], "texts": []}
 
 
 class CampaignRecorder:
@@ -74,6 +116,38 @@ class CampaignRecorder:
             t_ns,
         )
 
+    def write_markers(self, tracked: "TrackedTrial", wall_ns: Callable[[float], int], marker_mm: float) -> None:
+        """The trial's tracked positions on ``/camera/annotations``, one message per frame at
+        that frame's log time (``wall_ns`` of its host time [s]), the circle as wide as the
+        marker (``marker_mm`` [mm]); nothing when the tracker gave no image positions."""
+        if tracked.x_px is None or tracked.y_px is None:
+            return
+        diameter = marker_mm / tracked.mm_per_px if tracked.mm_per_px > 0 else 0.0
+        for k in range(tracked.frames):
+            t_ns = wall_ns(tracked.t0_host + float(tracked.t[k]))
+            x, y = float(tracked.x_px[k]), float(tracked.y_px[k])
+            seen = not bool(tracked.lost[k]) and math.isfinite(x) and math.isfinite(y)
+            self.write(ANNOTATIONS_TOPIC, marker_annotation(t_ns, x if seen else None, y if seen else None, diameter), t_ns)
+
+    def attach(self, name: str, data: bytes, media_type: str = "application/json", t_ns: int | None = None) -> None:
+        """An MCAP attachment (``name`` as a path, e.g. ``plan.json``), written at once."""
+        t_ns = time.time_ns() if t_ns is None else int(t_ns)
+        with self._lock:
+            if self._closed:
+                raise RuntimeError(f"recording {self.path} is closed")
+            self._writer.add_attachment(create_time=t_ns, log_time=t_ns, name=name, media_type=media_type, data=data)
+
+    def attach_campaign(self, start: "CampaignStart") -> None:
+        """The plan and the calibration of the campaign as attachments: :data:`PLAN_ATTACHMENT`,
+        :data:`CALIBRATION_ATTACHMENT` and, when the calibration names a readable file, that
+        file verbatim under :data:`CALIBRATION_FILE_PREFIX`."""
+        self.attach(PLAN_ATTACHMENT, json.dumps(start.plan, indent=2).encode())
+        self.attach(CALIBRATION_ATTACHMENT, json.dumps(start.calibration, indent=2).encode())
+        source = start.calibration.get("file")
+        if source and Path(source).is_file():
+            media = "application/json" if Path(source).suffix == ".json" else "application/octet-stream"
+            self.attach(CALIBRATION_FILE_PREFIX + Path(source).name, Path(source).read_bytes(), media)
+
     def log(self, level: int, message: str, name: str = "capsule-rig", t_ns: int | None = None, file: str = "",
             line: int = 0) -> None:
         """Record a ``foxglove.Log`` line (``level`` as in :mod:`logging`; ``file`` and ``line``
@@ -85,7 +159,6 @@ class CampaignRecorder:
              "line": line},
             t_ns,
         )
-
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         """An MCAP metadata record (software, firmware, calibration)."""
@@ -140,8 +213,20 @@ class RecordedMessage:
 
 
 @dataclass
+class RecordedAttachment:
+    """One attachment read back: its name, media type, bytes and log time [ns]."""
+
+    name: str
+    media_type: str
+    data: bytes
+    log_time: int
+
+
+@dataclass
 class Recording:
-    """A campaign's MCAP file read back; ``complete`` is False for a recovered truncated file."""
+    """A campaign's MCAP file read back; ``complete`` is False for a recovered truncated file.
+    ``messages`` holds the topics that were asked for (every topic unless told), ``topics``
+    every topic the file has a channel for."""
 
     path: Path
     messages: list[RecordedMessage]
@@ -149,10 +234,16 @@ class Recording:
     schemas: dict[str, dict]
     complete: bool
     topics: set[str] = field(default_factory=set)
+    attachments: list[RecordedAttachment] = field(default_factory=list)
 
     def on(self, topic: str) -> list[dict]:
         """The decoded messages of one topic in log-time order."""
         return [m.data for m in self.messages if m.topic == topic]
+
+    def attachment(self, name: str) -> bytes | None:
+        """The data of the last attachment called ``name``; None when there is none."""
+        found = [a.data for a in self.attachments if a.name == name]
+        return found[-1] if found else None
 
 
 def _records(path: Path) -> Iterator[object]:
@@ -180,13 +271,113 @@ def first_message(path: str | Path, topic: str) -> dict | None:
     return None
 
 
-def read_recording(path: str | Path) -> Recording:
-    """Read every whole message of a campaign file, finished or truncated by a crash."""
+SPEC_TOPIC = "/trial/spec"
+Span = tuple[int, int | None]
+"""Log times [ns] from (inclusive) and to (exclusive; None: the end of the file)."""
+
+
+def read_recording(path: str | Path, topics: Iterable[str] | None = None, trials: Iterable[int] | None = None) -> Recording:
+    """Read the whole messages of a campaign file, finished or truncated by a crash.
+
+    ``topics``: decode only these (None: every topic). ``trials``: only the messages logged
+    while these trials ran, from each one's ``/trial/spec`` to the next trial's (None: the
+    whole file). A finished file is read through its summary and chunk index, so chunks
+    holding none of the messages asked for (the camera's, mostly) are neither read nor
+    decompressed; a truncated one is streamed, decoding only what was asked for.
+    """
     path = Path(path)
+    wanted = None if topics is None else set(topics)
+    chosen = None if trials is None else set(trials)
+    indexed = _read_indexed(path, wanted, chosen)
+    return indexed if indexed is not None else _read_streamed(path, wanted, chosen)
+
+
+def trial_spans(specs: Iterable[tuple[int, int]], trials: set[int]) -> list[Span]:
+    """The log-time spans of ``trials`` from the ``(log time [ns], trial)`` of each
+    ``/trial/spec``: from a trial's spec to the next spec."""
+    ordered = sorted(specs)
+    return [(t, ordered[k + 1][0] if k + 1 < len(ordered) else None)
+            for k, (t, trial) in enumerate(ordered) if trial in trials]
+
+
+def _within(t_ns: int, spans: list[Span] | None) -> bool:
+    return spans is None or any(a <= t_ns and (b is None or t_ns < b) for a, b in spans)
+
+
+def _chunk_messages(stream, summary, channels: set[int], spans: list[Span] | None) -> Iterator[Message]:
+    """The messages of ``channels`` within ``spans``, in file order, from the chunks whose
+    index says they may hold some; the others are skipped unread."""
+    for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if index.message_index_offsets and not channels.intersection(index.message_index_offsets):
+            continue
+        if spans is not None and not any(index.message_end_time >= a and (b is None or index.message_start_time < b)
+                                         for a, b in spans):
+            continue
+        stream.seek(index.chunk_start_offset + 1 + 8)
+        for record in breakup_chunk(Chunk.read(ReadDataStream(stream)), validate_crc=True):
+            if isinstance(record, Message) and record.channel_id in channels and _within(record.log_time, spans):
+                yield record
+
+
+def _read_indexed(path: Path, wanted: set[str] | None, trials: set[int] | None) -> Recording | None:
+    """The file read through its summary; None when it has none (a truncated file) or a
+    chunk it needs is damaged."""
+    with open(path, "rb") as stream:
+        if not _ends_finished(stream):
+            return None
+        try:
+            reader = SeekingReader(stream)
+            summary = reader.get_summary()
+            if summary is None or not summary.chunk_indexes:
+                return None
+            channels = summary.channels
+            spans = None
+            if trials is not None:
+                specs = {i for i, c in channels.items() if c.topic == SPEC_TOPIC}
+                spans = trial_spans(((m.log_time, int(json.loads(m.data)["trial"]))
+                                     for m in _chunk_messages(stream, summary, specs, None)), trials)
+            ids = {i for i, c in channels.items() if wanted is None or c.topic in wanted}
+            schemas = {s.id: (s.name, json.loads(s.data)) for s in summary.schemas.values()}
+            messages = [
+                RecordedMessage(channels[m.channel_id].topic, *(schemas.get(channels[m.channel_id].schema_id) or ("", {})),
+                                json.loads(m.data), m.log_time)
+                for m in (_chunk_messages(stream, summary, ids, spans) if ids and spans != [] else ())
+            ]
+            messages.sort(key=lambda m: m.log_time)
+            return Recording(
+                path=path,
+                messages=messages,
+                metadata={m.name: dict(m.metadata) for m in reader.iter_metadata()},
+                schemas=dict(schemas.values()),
+                complete=True,
+                topics={c.topic for c in channels.values()},
+                attachments=[RecordedAttachment(a.name, a.media_type, a.data, a.log_time)
+                             for a in reader.iter_attachments()],
+            )
+        except (McapError, EOFError, ValueError, KeyError, struct.error, zstandard.ZstdError):
+            return None
+
+
+def _ends_finished(stream) -> bool:
+    """True when the file ends with a footer record and the closing magic, as a finished one
+    does; leaves the stream at its start."""
+    stream.seek(0, os.SEEK_END)
+    size = stream.tell()
+    stream.seek(max(0, size - FOOTER_BYTES - len(MAGIC)))
+    tail = stream.read(FOOTER_BYTES + len(MAGIC))
+    stream.seek(0)
+    return size >= 2 * len(MAGIC) + FOOTER_BYTES and tail[0] == Opcode.FOOTER and tail[-len(MAGIC):] == MAGIC
+
+
+def _read_streamed(path: Path, wanted: set[str] | None, trials: set[int] | None) -> Recording:
+    """Every whole record of the file in order, up to the first damaged one."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
+    decoded: dict[int, tuple[str, dict]] = {}
     messages: list[RecordedMessage] = []
+    specs: list[tuple[int, int]] = []
     metadata: dict[str, dict[str, str]] = {}
+    attachments: list[RecordedAttachment] = []
     complete = False
     for record in _records(path):
         if isinstance(record, Schema):
@@ -195,20 +386,24 @@ def read_recording(path: str | Path) -> Recording:
             channels[record.id] = record
         elif isinstance(record, Message) and record.channel_id in channels:
             channel = channels[record.channel_id]
-            schema = schemas.get(channel.schema_id)
-            messages.append(
-                RecordedMessage(
-                    channel.topic,
-                    schema.name if schema else "",
-                    json.loads(schema.data) if schema else {},
-                    json.loads(record.data),
-                    record.log_time,
-                )
-            )
+            if trials is not None and channel.topic == SPEC_TOPIC:
+                specs.append((record.log_time, int(json.loads(record.data)["trial"])))
+            if wanted is not None and channel.topic not in wanted:
+                continue
+            if channel.schema_id not in decoded:
+                schema = schemas.get(channel.schema_id)
+                decoded[channel.schema_id] = (schema.name, json.loads(schema.data)) if schema else ("", {})
+            messages.append(RecordedMessage(channel.topic, *decoded[channel.schema_id], json.loads(record.data),
+                                            record.log_time))
         elif isinstance(record, Metadata):
             metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Attachment):
+            attachments.append(RecordedAttachment(record.name, record.media_type, record.data, record.log_time))
         elif isinstance(record, Footer):
             complete = True
+    if trials is not None:
+        spans = trial_spans(specs, trials)
+        messages = [m for m in messages if _within(m.log_time, spans)]
     messages.sort(key=lambda m: m.log_time)
     return Recording(
         path=path,
@@ -217,6 +412,7 @@ def read_recording(path: str | Path) -> Recording:
         schemas={s.name: json.loads(s.data) for s in schemas.values()},
         complete=complete,
         topics={c.topic for c in channels.values()},
+        attachments=attachments,
     )
 
 
@@ -234,6 +430,8 @@ def repair_recording(path: str | Path) -> Recording:
     recorder = CampaignRecorder(repaired)
     for name, values in recording.metadata.items():
         recorder.metadata(name, values)
+    for attachment in recording.attachments:
+        recorder.attach(attachment.name, attachment.data, attachment.media_type, attachment.log_time)
     for message in recording.messages:
         recorder.write(message.topic, message.data, message.log_time)
     recorder.close()

@@ -378,11 +378,13 @@ class CampaignEngine:
         recorder.metadata("firmware", {k: json.dumps(v) if not isinstance(v, str) else v for k, v in identities.items()})
         calibration = self.rig.description.get("calibration", {})
         recorder.metadata("calibration", {"json": json.dumps(calibration)})
-        self._emit(CampaignStart(
+        start = CampaignStart(
             campaign=campaign_id, plan_name=plan.name, rig=self.rig.kind, instruments=identities,
             limits=self.rig.limits.model_dump(), calibration=calibration, model_params=self.rig.model_params.model_dump(),
             plan=plan.model_dump(mode="json"), trials=self._status.trials_total,
-        ))
+        )
+        self._emit(start)
+        recorder.attach_campaign(start)
         recorder.log(logging.INFO, f"campaign {campaign_id}: {self._status.trials_total} trial(s) of plan {plan.name!r} "
                                    f"on the {self.rig.kind} rig")
         recorder.flush()
@@ -769,6 +771,7 @@ class CampaignEngine:
                 confidence=_finite(tracked.confidence[k]), uncertainty_mm=_finite(tracked.uncertainty[k] * 1e3),
                 lost=bool(tracked.lost[k]),
             ), self._wall_ns(tracked.t0_host + tracked.t[k]))
+        self._recorder.write_markers(tracked, self._wall_ns, float(self.rig.description.get("marker_mm", 10.0)))
         if tracked.frames:
             last = tracked.frames - 1
             pixels = {} if tracked.x_px is None or tracked.y_px is None else {

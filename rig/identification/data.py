@@ -76,7 +76,7 @@ def campaign_histories(store: RunStore, campaign_id: str) -> list[TrialHistory]:
     frames: dict[int, list[dict]] = defaultdict(list)
     durations: dict[int, float] = {}
     if Path(row.mcap_path).is_file():
-        recording = read_recording(row.mcap_path)
+        recording = read_recording(row.mcap_path, ("/tracking/capsule", "/trial/spec"))
         for frame in recording.on("/tracking/capsule"):
             frames[int(frame["trial"])].append(frame)
         durations = {int(spec["trial"]): float(spec["duration_s"]) for spec in recording.on("/trial/spec")}
