@@ -260,6 +260,8 @@ class ControlCommand(Record):
     t_s: float = Field(description="when the source acknowledged, seconds since the first excitation pulse")
     frame_t_s: float = Field(description="the tracked frame the command answers, seconds since the first pulse")
     latency_ms: float = Field(ge=0, description="from that frame's timestamp to the acknowledgement")
+    rig_latency_ms: float | None = Field(None, ge=0, description="from the frame reaching the rig to the acknowledgement: "
+                                                                 "tracking, the controller and the source's reply")
     period_ms: float
     duty: float
     actual_period_ms: float

@@ -1,17 +1,19 @@
 """Filming a trial live: each frame tracked, recorded and handed on as the camera delivers it.
 
 The camera's thread only queues frames; one thread of the film tracks each (a
-:class:`~rig.ports.analysis.TrackingSession`), writes it to the recording and passes its
-position to the listeners (the live display, a controller), then lets the frame go, so
-memory stays flat however long the trial. If tracking and recording fall behind, the
-queue holds up to ``QUEUE_S`` of frames before the camera waits.
+:class:`~rig.ports.analysis.TrackingSession`) and passes its position to the listeners
+(the live display, a controller), another writes it to the recording, then the frame is
+let go, so memory stays flat however long the trial. If tracking or recording falls
+behind, each queue holds up to ``QUEUE_S`` of frames before the camera waits.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import threading
+import time
 from collections import deque
 from typing import Callable
 
@@ -30,8 +32,10 @@ class FilmFailed(RuntimeError):
 class LiveFilm:
     """The sink a camera films into (:meth:`offer`), and the session that tracked it.
 
-    ``record_image(image, t_host)`` writes one frame to the recording; each listener gets
-    every frame's :class:`LivePosition` on the film's thread, in frame order.
+    Each frame is tracked and its :class:`LivePosition` (with ``arrived_host``, when the
+    frame reached :meth:`offer`) handed to every listener, in frame order, on the tracking
+    thread; then ``record_image(image, t_host)`` writes it to the recording on a thread of
+    its own, so encoding a frame never delays the answer to the next.
     """
 
     def __init__(self, session: TrackingSession, fps: float, record_image: Callable[[object, float], None],
@@ -39,23 +43,23 @@ class LiveFilm:
         self.session = session
         self._record_image = record_image
         self._listeners = list(listeners or [])
-        self._queue: queue.Queue = queue.Queue(maxsize=max(8, int(QUEUE_S * fps)))
+        size = max(8, int(QUEUE_S * fps))
+        self._queue: queue.Queue = queue.Queue(maxsize=size)
+        self._to_record: queue.Queue = queue.Queue(maxsize=size)
         self._error: BaseException | None = None
         self._closed = False
         self.frames = 0
-        self._thread = threading.Thread(target=self._run, name="live-film", daemon=True)
-        self._thread.start()
-
-    def add_listener(self, listener: Callable[[LivePosition], None]) -> None:
-        """Also hand each later frame's position to ``listener``."""
-        self._listeners.append(listener)
+        self._threads = [threading.Thread(target=self._track, name="live-film", daemon=True),
+                         threading.Thread(target=self._record, name="live-film-recorder", daemon=True)]
+        for thread in self._threads:
+            thread.start()
 
     def offer(self, frame: Frame) -> None:
         """Take one frame from the camera (its thread); waits while the queue is full."""
         if self._error is not None or self._closed:
             return
         try:
-            self._queue.put(frame, timeout=QUEUE_S)
+            self._queue.put((frame, time.monotonic()), timeout=QUEUE_S)
         except queue.Full:
             self._error = FilmFailed(f"tracking fell {QUEUE_S:.0f} s of film behind the camera")
 
@@ -65,31 +69,49 @@ class LiveFilm:
             raise FilmFailed(f"{type(self._error).__name__}: {self._error}") from self._error
 
     def close(self, timeout_s: float = 30.0) -> TrackingSession:
-        """Track what is queued, stop the thread, and give the session; raises
+        """Track and record what is queued, stop the threads, and give the session; raises
         :class:`FilmFailed` when a frame could not be tracked or recorded."""
         if not self._closed:
             self._closed = True
             self._queue.put(_END)
-            self._thread.join(timeout_s)
-            if self._thread.is_alive():
-                raise FilmFailed(f"tracking did not finish the queued frames within {timeout_s:.0f} s")
+            deadline = time.monotonic() + timeout_s
+            for thread in self._threads:
+                thread.join(max(0.0, deadline - time.monotonic()))
+                if thread.is_alive():
+                    raise FilmFailed(f"the film did not finish its queued frames within {timeout_s:.0f} s")
         self.check()
         return self.session
 
-    def _run(self) -> None:
+    def _track(self) -> None:
+        try:
+            while True:
+                item = self._queue.get()
+                if item is _END:
+                    return
+                if self._error is not None:
+                    continue
+                (image, t), arrived = item
+                try:
+                    position = dataclasses.replace(self.session.add(image, t), arrived_host=arrived)
+                    self.frames += 1
+                    for listener in self._listeners:
+                        listener(position)
+                except BaseException as error:
+                    self._error = error
+                    continue
+                self._to_record.put((image, t))
+        finally:
+            self._to_record.put(_END)
+
+    def _record(self) -> None:
         while True:
-            frame = self._queue.get()
-            if frame is _END:
+            item = self._to_record.get()
+            if item is _END:
                 return
             if self._error is not None:
                 continue
             try:
-                image, t = frame
-                position = self.session.add(image, t)
-                self._record_image(image, t)
-                self.frames += 1
-                for listener in self._listeners:
-                    listener(position)
+                self._record_image(*item)
             except BaseException as error:
                 self._error = error
 

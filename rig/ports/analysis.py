@@ -50,7 +50,8 @@ class LivePosition:
     ``frame`` counts from 0 in the trial; ``t_host`` [s, host monotonic] is the frame's
     timestamp; ``x``, ``y`` [m] from the first frame's position and ``uncertainty`` [m]
     (NaN when ``lost``); ``x_px``, ``y_px`` the image position; ``confidence`` the match's
-    normalised correlation (0..1).
+    normalised correlation (0..1); ``arrived_host`` [s, host monotonic] when the frame
+    reached the rig, if known.
     """
 
     frame: int
@@ -62,6 +63,7 @@ class LivePosition:
     y_px: float
     confidence: float
     lost: bool
+    arrived_host: float | None = None
 
 
 class TrackingSession(Protocol):

@@ -60,7 +60,7 @@ def test_memory_stays_flat_over_a_long_film_of_large_frames():
     finally:
         tracemalloc.stop()
     frame_bytes = 720 * 1280 * 3
-    assert film.frames == 600 and peak < (film._queue.maxsize + 4) * frame_bytes
+    assert film.frames == 600 and peak < (2 * film._queue.maxsize + 4) * frame_bytes
 
 
 def test_the_sliding_velocity_is_the_slope_over_its_span():
