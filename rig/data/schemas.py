@@ -1,8 +1,8 @@
 """JSON schemas of every MCAP topic a campaign records (jsonschema draft 2020-12).
 
 Camera frames, the tracked capsule drawn on them and logs use Foxglove's well-known schemas
-so Foxglove opens the file with no set-up; every other topic is a :mod:`rig.data.records` class and has its schema, named
-``capsule_rig.<Name>``.
+so Foxglove opens the file with no set-up; every other topic is a :mod:`rig.data.records`
+class and has its schema, named ``capsule_rig.<Name>``.
 """
 
 from __future__ import annotations
