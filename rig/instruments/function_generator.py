@@ -33,7 +33,7 @@ from rig.instruments.errors import (CommandRejected, GarbledReply, InstrumentErr
 from rig.instruments.properties import Instrument, control
 from rig.instruments.pwm_source import PwmSource, PwmStatus, check_drive, check_setting
 from rig.instruments.safety import switch_off_on_error
-from rig.instruments.transport import SerialTransport
+from rig.instruments.transport import open_transport
 
 LEVEL_RANGE_V = (-10.0, 10.0)
 
@@ -99,7 +99,7 @@ class ScpiFunctionGenerator(Instrument, PwmSource):
         self._done_timer: threading.Timer | None = None
         self._config: tuple[float, float, int] | None = None  # (period [s], duty, cycles) as read back
         self._last_cycles = 0  # periods emitted by the last finished run
-        self.transport = SerialTransport(url, baudrate, timeout_s, name=self.name)
+        self.transport = open_transport(url, baudrate, timeout_s, name=self.name)
         try:
             self.identity = self.ask("*IDN?")
             if not re.search(self.IDENTITY_PATTERN, self.identity):

@@ -1,16 +1,21 @@
-"""Byte transport for instruments over pyserial's ``serial_for_url``.
+"""Byte transports for instruments: pyserial's ``serial_for_url`` or a VISA resource.
 
-Works for device paths (``/dev/ttyACM0``), pty paths of the simulators and URLs
-(``socket://127.0.0.1:5025``). Enforces an optional minimum gap between commands and
-turns every pyserial or OS failure into ``PortError`` and every late reply into
-``ReplyTimeout``. :meth:`SerialTransport.query` keeps the replies of a protocol without
+:class:`SerialTransport` works for device paths (``/dev/ttyACM0``), pty paths of the
+simulators and URLs (``socket://127.0.0.1:5025``). :func:`open_transport` opens a
+VISA resource name (``TCPIP0::192.168.1.20::inst0::INSTR``, ``USB0::...::INSTR``,
+``TCPIP0::host::5025::SOCKET``) as a :class:`rig.instruments.visa_transport.VisaTransport`
+instead, importing PyVISA only then. Both enforce an optional minimum gap between
+commands and turn every port failure into ``PortError`` and every late reply into
+``ReplyTimeout``. :meth:`Transport.query` keeps the replies of a protocol without
 request ids aligned with their queries: a reply that comes after its timeout is
 dropped, never read as the reply to a later query.
 """
 
 from __future__ import annotations
 
+import abc
 import logging
+import re
 import socket
 import threading
 import time
@@ -32,8 +37,99 @@ PORT_FAILURES = (serial.SerialException, OSError, TerminalError)
 adapter fails in ``tcdrain`` with ``termios.error``, which is no ``OSError``."""
 
 
-class SerialTransport:
-    """An open port: ``write``, ``read_exact``, ``read_line``, ``read_available``, ``close``.
+VISA_ADDRESS = re.compile(r"^(USB|TCPIP|GPIB|ASRL|VXI)\d*::.*")
+"""A VISA resource name, e.g. ``USB0::0x0957::0x2807::MY52300000::INSTR``."""
+
+
+def is_visa_address(address: str) -> bool:
+    """Whether ``address`` is a VISA resource name rather than a port path or URL."""
+    return VISA_ADDRESS.match(address) is not None
+
+
+class Transport(abc.ABC):
+    """An open port: ``write``, ``read_exact``, ``read_line``, ``read_some``,
+    ``read_available``, ``discard_input``, ``drain``, ``query``, ``close``.
+
+    Subclasses set ``url``, ``name``, ``timeout_s`` (default reply limit [s]) and
+    ``is_open`` and implement the reads and writes; :meth:`query` is shared.
+    """
+
+    url: str
+    name: str
+    timeout_s: float
+    is_open: bool
+
+    @abc.abstractmethod
+    def write(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    @abc.abstractmethod
+    def read_exact(self, size: int, timeout_s: float | None = None, what: str = "reply") -> bytes:
+        raise NotImplementedError
+
+    @abc.abstractmethod
+    def read_line(self, timeout_s: float | None = None, max_bytes: int = 4096,
+                  terminator: bytes = b"\n") -> bytes | None:
+        raise NotImplementedError
+
+    @abc.abstractmethod
+    def read_some(self, timeout_s: float) -> bytes:
+        raise NotImplementedError
+
+    @abc.abstractmethod
+    def read_available(self, quiet_s: float) -> bytes:
+        raise NotImplementedError
+
+    @abc.abstractmethod
+    def discard_input(self) -> None:
+        raise NotImplementedError
+
+    @abc.abstractmethod
+    def drain(self, quiet_s: float, max_s: float) -> bytes:
+        raise NotImplementedError
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def query(self, data: bytes, read: Callable[[], Reply], quiet_s: float | None = None) -> Reply:
+        """Send ``data`` and return ``read()``, its reply, kept aligned with the query.
+
+        Input left from earlier exchanges is dropped before ``data`` is sent. When
+        ``read`` raises ``ReplyTimeout`` or ``GarbledReply`` the rest of a late or
+        broken reply is waited out — until the line has been quiet for ``quiet_s`` [s]
+        (default: the reply timeout), at most ten times that — and dropped before the
+        error propagates, so that a retry reads its own reply.
+        """
+        quiet_s = self.timeout_s if quiet_s is None else quiet_s
+        self.discard_input()
+        self.write(data)
+        try:
+            return read()
+        except (ReplyTimeout, GarbledReply):
+            dropped = self.drain(quiet_s, 10 * quiet_s)
+            if dropped:
+                log.warning("%s: dropped %r that came after a failed reply to %r", self.name, dropped, data)
+            raise
+
+
+def open_transport(address: str, baudrate: int = 115200, timeout_s: float = 1.0, min_gap_s: float = 0.0,
+                   name: str | None = None) -> Transport:
+    """The transport for ``address``: a VISA resource name opens a ``VisaTransport``
+    (needs the ``visa`` extra), anything else a :class:`SerialTransport`.
+
+    ``baudrate`` [bit/s] applies to serial ports (``ASRL...::INSTR`` too),
+    ``timeout_s`` is the default reply limit [s] and ``min_gap_s`` the least time
+    between one exchange and the next write [s].
+    """
+    if is_visa_address(address):
+        from rig.instruments.visa_transport import VisaTransport
+        return VisaTransport(address, baudrate, timeout_s, min_gap_s, name=name)
+    return SerialTransport(address, baudrate, timeout_s, min_gap_s, name=name)
+
+
+class SerialTransport(Transport):
+    """An open pyserial port (see :class:`Transport`).
 
     ``min_gap_s`` is the least time between the end of one exchange (last byte written
     or read) and the next write [s].
@@ -168,26 +264,6 @@ class SerialTransport:
             dropped += chunk
         self.discard_input()
         return bytes(dropped)
-
-    def query(self, data: bytes, read: Callable[[], Reply], quiet_s: float | None = None) -> Reply:
-        """Send ``data`` and return ``read()``, its reply, kept aligned with the query.
-
-        Input left from earlier exchanges is dropped before ``data`` is sent. When
-        ``read`` raises ``ReplyTimeout`` or ``GarbledReply`` the rest of a late or
-        broken reply is waited out — until the line has been quiet for ``quiet_s`` [s]
-        (default: the reply timeout), at most ten times that — and dropped before the
-        error propagates, so that a retry reads its own reply.
-        """
-        quiet_s = self.timeout_s if quiet_s is None else quiet_s
-        self.discard_input()
-        self.write(data)
-        try:
-            return read()
-        except (ReplyTimeout, GarbledReply):
-            dropped = self.drain(quiet_s, 10 * quiet_s)
-            if dropped:
-                log.warning("%s: dropped %r that came after a failed reply to %r", self.name, dropped, data)
-            raise
 
     def close(self) -> None:
         if self.is_open:
