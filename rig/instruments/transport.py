@@ -37,8 +37,9 @@ PORT_FAILURES = (serial.SerialException, OSError, TerminalError)
 adapter fails in ``tcdrain`` with ``termios.error``, which is no ``OSError``."""
 
 
-VISA_ADDRESS = re.compile(r"^(USB|TCPIP|GPIB|ASRL|VXI)\d*::.*")
-"""A VISA resource name, e.g. ``USB0::0x0957::0x2807::MY52300000::INSTR``."""
+VISA_ADDRESS = re.compile(r"^((USB|TCPIP|GPIB|VXI)\d*|ASRL[^:]*)::.*")
+"""A VISA resource name, e.g. ``USB0::0x0957::0x2807::MY52300000::INSTR`` or
+``ASRL/dev/ttyUSB0::INSTR``."""
 
 
 def is_visa_address(address: str) -> bool:

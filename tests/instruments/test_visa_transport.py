@@ -89,7 +89,7 @@ def closed_port():
 def test_visa_addresses_are_told_from_ports_and_urls():
     assert all(map(is_visa_address, ["USB0::0x0957::0x2807::MY52300000::INSTR", "TCPIP0::192.168.1.20::inst0::INSTR",
                                      "TCPIP0::host::5025::SOCKET", "TCPIP::host::hislip0::INSTR", "GPIB0::10::INSTR",
-                                     "ASRL3::INSTR", "VXI0::1::INSTR"]))
+                                     "ASRL3::INSTR", "ASRL/dev/ttyUSB0::INSTR", "VXI0::1::INSTR"]))
     assert not any(map(is_visa_address, ["/dev/ttyACM0", "socket://127.0.0.1:5025", "COM3", "loop://",
                                          "usbtmc.txt", "TCPIP"]))
 
