@@ -1,4 +1,4 @@
-"""``capsule-rig run``, ``capsule-rig demo`` and ``capsule-rig runs list|show|export``."""
+"""``capsule-rig run``, ``capsule-rig demo`` and ``capsule-rig runs list|show|export|compare|layout``."""
 
 from __future__ import annotations
 
@@ -243,15 +243,45 @@ def _runs_show(args: argparse.Namespace, store: RunStore) -> int:
 @_reading
 def _runs_export(args: argparse.Namespace, store: RunStore) -> int:
     try:
-        store.campaign(args.id)
-        text = store.export_csv(args.id)
+        row = store.campaign(args.id)
+        text = store.export_csv(args.id) if args.csv is not None or args.video is None else None
     except (ValueError, UnknownCampaign) as error:
         return _error(str(error))
-    if args.csv in (None, "-"):
+    if text is not None and args.csv in (None, "-"):
         sys.stdout.write(text)
-    else:
+    elif text is not None:
         Path(args.csv).write_text(text, encoding="utf-8")
         print(f"wrote {args.csv}")
+    if args.video is None:
+        return 0
+    return _export_videos(row, args, sys.stderr if text is not None and args.csv in (None, "-") else sys.stdout)
+
+
+def _export_videos(row, args: argparse.Namespace, report) -> int:
+    """``runs export --video DIR``: each trial's film as a video file, one line per file to ``report``."""
+    from rig.data.video import export_videos
+
+    if not Path(row.mcap_path).is_file():
+        return _error(f"campaign {row.id} has no recording to take the films from")
+    done = export_videos(row.mcap_path, args.video, row.id, args.codec, args.marker)
+    for note in done.notes:
+        print(f"capsule-rig: note: {note}", file=sys.stderr)
+    if not done.videos:
+        return _error(f"the recording of campaign {row.id} has no camera frames")
+    for video in done.videos:
+        print(f"wrote {video.path} (trial {video.trial}: {video.frames} frames at {video.fps:.2f} fps, "
+              f"{video.codec.upper()}{', marker drawn' if video.marker else ''})", file=report)
+    return 0
+
+
+def _runs_layout(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from rig.data.foxglove import layout_text
+
+    if args.file == "-":
+        sys.stdout.write(layout_text())
+        return 0
+    Path(args.file).write_text(layout_text(), encoding="utf-8")
+    print(f"wrote {args.file}: in Foxglove, Layouts → Import from file…, then open a campaign's .mcap")
     return 0
 
 
@@ -310,7 +340,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     demo.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
     demo.set_defaults(handler=_demo)
 
-    runs = commands.add_parser("runs", help="recorded campaigns: list, show, export, compare",
+    runs = commands.add_parser("runs", help="recorded campaigns: list, show, export, compare, layout",
                                description="Browse the run index of a data folder.")
     runs_commands = runs.add_subparsers(dest="runs_command", required=True, metavar="COMMAND")
     listing = runs_commands.add_parser("list", help="campaigns, newest first")
@@ -319,9 +349,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     show.add_argument("id")
     for sub in (listing, show):
         sub.add_argument("--json", action="store_true", help="print JSON: the index rows (show: with the trial results)")
-    export = runs_commands.add_parser("export", help="a campaign's trials as CSV")
+    export = runs_commands.add_parser("export", help="a campaign's trials as CSV, its films as video files")
     export.add_argument("id")
-    export.add_argument("--csv", nargs="?", const="-", default="-", metavar="FILE", help="write to FILE (default stdout)")
+    export.add_argument("--csv", nargs="?", const="-", default=None, metavar="FILE",
+                        help="write the CSV to FILE (default stdout; with --video only when given)")
+    export.add_argument("--video", metavar="DIR", help="write each trial's film to DIR as a video file at the recorded frame rate")
+    export.add_argument("--codec", choices=("mjpg", "ffv1"), default="mjpg",
+                        help="MJPG in .avi (default) or lossless FFV1 in .mkv (MJPG when OpenCV cannot write FFV1)")
+    export.add_argument("--marker", action="store_true", help="draw the tracked capsule on each frame")
     compare = runs_commands.add_parser(
         "compare", help="a campaign against the model, with uncertainties and a verdict",
         description="Each setting's measured V_avg (mean, standard error, 95 %% interval) against the model predicted "
@@ -333,3 +368,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     for sub, handler in ((listing, _runs_list), (show, _runs_show), (export, _runs_export), (compare, _runs_compare)):
         sub.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
         sub.set_defaults(handler=handler)
+    layout = runs_commands.add_parser(
+        "layout", help="the Foxglove layout for campaign recordings",
+        description="Write the Foxglove layout (camera with the tracked capsule, x and supply plots, log); in Foxglove: "
+                    "Layouts → Import from file…, then open a campaign's .mcap.")
+    layout.add_argument("file", nargs="?", default="-", metavar="FILE", help="write to FILE (default stdout)")
+    layout.set_defaults(handler=_runs_layout)

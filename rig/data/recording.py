@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 
 LOG_LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
 CHUNK_SIZE = 256 * 1024
+IMAGE_TOPIC = "/camera/image"
 ANNOTATIONS_TOPIC = "/camera/annotations"
 PLAN_ATTACHMENT = "plan.json"
 """The campaign's plan as it ran (JSON)."""
@@ -111,7 +112,7 @@ class CampaignRecorder:
     def write_image(self, jpeg: bytes, t_ns: int, frame_id: str = "camera") -> None:
         """Record one JPEG camera frame as ``foxglove.CompressedImage``."""
         self.write(
-            "/camera/image",
+            IMAGE_TOPIC,
             {"timestamp": stamp(t_ns), "frame_id": frame_id, "format": "jpeg", "data": base64.b64encode(jpeg).decode()},
             t_ns,
         )
@@ -292,12 +293,66 @@ def read_recording(path: str | Path, topics: Iterable[str] | None = None, trials
     return indexed if indexed is not None else _read_streamed(path, wanted, chosen)
 
 
-def trial_spans(specs: Iterable[tuple[int, int]], trials: set[int]) -> list[Span]:
-    """The log-time spans of ``trials`` from the ``(log time [ns], trial)`` of each
-    ``/trial/spec``: from a trial's spec to the next spec."""
+def spans_by_trial(specs: Iterable[tuple[int, int]]) -> dict[int, list[Span]]:
+    """Each trial's log-time span from the ``(log time [ns], trial)`` of every ``/trial/spec``:
+    from its spec to the next spec (the last: to the end of the file)."""
     ordered = sorted(specs)
-    return [(t, ordered[k + 1][0] if k + 1 < len(ordered) else None)
-            for k, (t, trial) in enumerate(ordered) if trial in trials]
+    spans: dict[int, list[Span]] = {}
+    for k, (t, trial) in enumerate(ordered):
+        spans.setdefault(trial, []).append((t, ordered[k + 1][0] if k + 1 < len(ordered) else None))
+    return spans
+
+
+def trial_spans(specs: Iterable[tuple[int, int]], trials: set[int]) -> list[Span]:
+    """The log-time spans of ``trials`` (:func:`spans_by_trial`)."""
+    return [span for trial, spans in spans_by_trial(specs).items() if trial in trials for span in spans]
+
+
+def iter_messages(path: str | Path, topics: Iterable[str], spans: list[Span] | None = None) -> Iterator[RecordedMessage]:
+    """The messages of ``topics`` logged within ``spans`` (None: all), decoded one at a time
+    in file order, holding no others: through the index for a finished file (raising
+    :class:`McapError` at a damaged chunk), streamed for a truncated one."""
+    for channel, schema, message in _raw_messages(Path(path), set(topics), spans):
+        yield RecordedMessage(channel.topic, *schema, json.loads(message.data), message.log_time)
+
+
+def log_times(path: str | Path, topics: Iterable[str], spans: list[Span] | None = None) -> list[int]:
+    """The log times [ns] of the messages :func:`iter_messages` gives, in file order, none decoded."""
+    return [message.log_time for _, _, message in _raw_messages(Path(path), set(topics), spans)]
+
+
+def _raw_messages(path: Path, wanted: set[str], spans: list[Span] | None) -> Iterator[tuple[Channel, tuple[str, dict], Message]]:
+    """(channel, (schema name, schema), message) of each message of ``wanted`` within ``spans``, in file order."""
+    with open(path, "rb") as stream:
+        summary = _summary(stream)
+        if summary is not None:
+            schemas = {s.id: (s.name, json.loads(s.data)) for s in summary.schemas.values()}
+            ids = {i for i, c in summary.channels.items() if c.topic in wanted}
+            for m in _chunk_messages(stream, summary, ids, spans) if ids else ():
+                channel = summary.channels[m.channel_id]
+                yield channel, schemas.get(channel.schema_id) or ("", {}), m
+            return
+    schemas, channels = {}, {}
+    for record in _records(path):
+        if isinstance(record, Schema):
+            schemas[record.id] = (record.name, json.loads(record.data))
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif (isinstance(record, Message) and record.channel_id in channels
+              and channels[record.channel_id].topic in wanted and _within(record.log_time, spans)):
+            channel = channels[record.channel_id]
+            yield channel, schemas.get(channel.schema_id) or ("", {}), record
+
+
+def _summary(stream):
+    """The file's summary when it is finished and indexed, else None; leaves the stream at its start."""
+    if not _ends_finished(stream):
+        return None
+    try:
+        summary = SeekingReader(stream).get_summary()
+    except (McapError, EOFError, ValueError, struct.error):
+        return None
+    return summary if summary is not None and summary.chunk_indexes else None
 
 
 def _within(t_ns: int, spans: list[Span] | None) -> bool:
@@ -323,13 +378,11 @@ def _read_indexed(path: Path, wanted: set[str] | None, trials: set[int] | None) 
     """The file read through its summary; None when it has none (a truncated file) or a
     chunk it needs is damaged."""
     with open(path, "rb") as stream:
-        if not _ends_finished(stream):
+        summary = _summary(stream)
+        if summary is None:
             return None
+        reader = SeekingReader(stream)
         try:
-            reader = SeekingReader(stream)
-            summary = reader.get_summary()
-            if summary is None or not summary.chunk_indexes:
-                return None
             channels = summary.channels
             spans = None
             if trials is not None:
