@@ -26,6 +26,13 @@ The world deliberately differs from the model (each difference configurable in
 - a small random scatter of the physical parameters around their nominal values, and of
   the friction from one trial to the next, so that repeats differ.
 
+Two disturbances, off by default, test closed-loop control: a friction step (every
+friction force, break-away and sliding, multiplied by ``friction_step_factor`` from
+``friction_step_time_s`` after the capsule was put on its start mark) and a friction patch
+(multiplied by ``friction_patch_factor`` while the capsule's displacement from its start
+mark lies in [``friction_patch_start_m``, ``friction_patch_end_m``)); inside a patch after
+the step both factors apply.
+
 Integration is a fixed-step semi-implicit Euler scheme compiled with numba (5 µs steps,
 over 200 per contact oscillation of the stiffer end stop), with the stick–slip switch
 resolved per step; it runs far faster than real time. The compiled integrator releases
@@ -43,7 +50,7 @@ from typing import Protocol
 
 import numba
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from sim_bench.model.fixed_step import capsule_step
 from sim_bench.params import ModelParams
@@ -90,6 +97,31 @@ class WorldConfig(BaseModel):
     seed: int = 0
     dt: float = Field(5e-6, gt=0, le=1e-4, description="integration step [s]")
     record_dt: float = Field(2.5e-4, gt=0, description="interval of the recorded trajectory [s]")
+    friction_step_time_s: float = Field(0.0, ge=0, allow_inf_nan=False,
+                                        description="time after the capsule was put on its start mark from which "
+                                                    "friction_step_factor applies [s]")
+    friction_step_factor: float = Field(1.0, gt=0, allow_inf_nan=False,
+                                        description="factor on the break-away and sliding friction from "
+                                                    "friction_step_time_s on (1: no step)")
+    friction_patch_start_m: float = Field(0.0, allow_inf_nan=False,
+                                          description="capsule displacement from its start mark where the patch begins [m]")
+    friction_patch_end_m: float = Field(0.0, allow_inf_nan=False,
+                                        description="capsule displacement from its start mark where the patch ends [m]")
+    friction_patch_factor: float = Field(1.0, gt=0, allow_inf_nan=False,
+                                         description="factor on the break-away and sliding friction inside the patch "
+                                                     "(1: no patch)")
+
+    @model_validator(mode="after")
+    def _patch_has_length(self) -> "WorldConfig":
+        if self.friction_patch_factor != 1.0 and not self.friction_patch_end_m > self.friction_patch_start_m:
+            raise ValueError(f"friction_patch_end_m ({self.friction_patch_end_m}) must exceed friction_patch_start_m "
+                             f"({self.friction_patch_start_m}) when friction_patch_factor is not 1")
+        return self
+
+    def disturbance(self) -> np.ndarray:
+        """[step time after reset [s], step factor, patch start [m], patch end [m], patch factor] for the kernel."""
+        return np.array([self.friction_step_time_s, self.friction_step_factor, self.friction_patch_start_m,
+                         self.friction_patch_end_m, self.friction_patch_factor])
 
 
 @dataclass(frozen=True)
@@ -129,10 +161,22 @@ def scattered(params: ModelParams, scatter: float, seed: int) -> Physical:
 
 
 @numba.njit(cache=True, nogil=True)
+def _disturbance_factor(t_since_reset, xc, disturbance):
+    """The factor on every friction force at ``t_since_reset`` [s] and capsule displacement ``xc`` [m]
+    (``disturbance`` as :meth:`WorldConfig.disturbance`)."""
+    factor = disturbance[1] if t_since_reset >= disturbance[0] else 1.0
+    if disturbance[2] <= xc < disturbance[3]:
+        factor *= disturbance[4]
+    return factor
+
+
+@numba.njit(cache=True, nogil=True)
 def _integrate(state, t0, t1, dt, volts, resistance, inductance, phys, friction, table_z, table_f,
-               dynamics, record_dt, next_record, out):
-    """Advance ``state`` = [xc, vc, xm, vm, current] from t0 to t1 at constant amplifier
+               dynamics, record_dt, next_record, out, t_reset, disturbance):
+    """Advance ``state`` = [xc, vc, xm, vm, current] from t0 to t1 [s] at constant amplifier
     output ``volts``; write (t, xc, xr, force) rows into ``out`` at every record time.
+    The friction of ``phys`` and ``friction`` is multiplied by the disturbance factor at the
+    time since ``t_reset`` [s] and the capsule's displacement (``_disturbance_factor``).
     Returns (number of rows written, next record time)."""
     xc, vc, xm, vm, cur = state[0], state[1], state[2], state[3], state[4]
     steps = int(math.ceil((t1 - t0) / dt - 1e-9))
@@ -141,12 +185,21 @@ def _integrate(state, t0, t1, dt, volts, resistance, inductance, phys, friction,
     h = (t1 - t0) / steps
     final = volts / resistance
     decay = math.exp(-h * resistance / inductance) if dynamics else 0.0
+    scaled_phys = phys.copy()
+    scaled_friction = friction.copy()
+    factor = 1.0
     rows = 0
     t = t0
     for _ in range(steps):
+        now = _disturbance_factor(t - t_reset, xc, disturbance)
+        if now != factor:
+            factor = now
+            scaled_phys[8] = phys[8] * factor
+            scaled_friction[1] = friction[1] * factor
+            scaled_friction[3] = friction[3] * factor
         per_amp = np.interp(xm, table_z, table_f)
         force = cur * per_amp
-        xc, vc, xm, vm = capsule_step(xc, vc, xm, vm, force, h, phys, friction)
+        xc, vc, xm, vm = capsule_step(xc, vc, xm, vm, force, h, scaled_phys, scaled_friction)
         cur = final + (cur - final) * decay
         t += h
         while next_record <= t + 1e-12 and rows < out.shape[0]:
@@ -248,6 +301,7 @@ class World:
         self._table_z = np.linspace(-0.03, 0.12, 3001)
         self._table_f = self._pull_table(self._table_z)
         self._inductance = coil.coil_inductance if config.coil_dynamics else 1e-12
+        self._disturbance = config.disturbance()
         self._reset_locked(t_start)
 
     def _friction_law(self) -> np.ndarray:
@@ -275,6 +329,7 @@ class World:
         current = getattr(self, "_state", np.zeros(5))[4]
         self._state = np.array([0.0, 0.0, 0.0, 0.0, current])
         self._time = t
+        self._t_reset = t
         self._next_record = t
         self._rows: list[np.ndarray] = []
 
@@ -339,7 +394,7 @@ class World:
         return _integrate(
             state, float(t0), float(t1), float(cfg.dt), float(volts), float(self.coil.coil_resistance), float(self._inductance),
             self._phys, self._friction, self._table_z, self._table_f, bool(cfg.coil_dynamics), float(cfg.record_dt),
-            float(next_record), out,
+            float(next_record), out, float(self._t_reset), self._disturbance,
         )
 
     def warm_up(self) -> None:
