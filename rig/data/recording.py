@@ -18,17 +18,18 @@ import os
 import struct
 import threading
 import time
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterable, Iterator
 
 import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.data_stream import ReadDataStream
 from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
 from mcap.writer import MCAP0_MAGIC as MAGIC
 from mcap.writer import CompressionType, Writer
 
@@ -360,18 +361,60 @@ def _within(t_ns: int, spans: list[Span] | None) -> bool:
 
 
 def _chunk_messages(stream, summary, channels: set[int], spans: list[Span] | None) -> Iterator[Message]:
-    """The messages of ``channels`` within ``spans``, in file order, from the chunks whose
-    index says they may hold some; the others are skipped unread."""
+    """The messages of ``channels`` within ``spans``, in file order. Only the chunks whose
+    index lists one of ``channels`` over ``spans`` are read, and of those only the messages
+    their message indexes place there are parsed."""
     for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        if index.message_index_offsets and not channels.intersection(index.message_index_offsets):
-            continue
         if spans is not None and not any(index.message_end_time >= a and (b is None or index.message_start_time < b)
                                          for a, b in spans):
             continue
+        if not index.message_index_offsets:
+            stream.seek(index.chunk_start_offset + 1 + 8)
+            for record in breakup_chunk(Chunk.read(ReadDataStream(stream)), validate_crc=True):
+                if isinstance(record, Message) and record.channel_id in channels and _within(record.log_time, spans):
+                    yield record
+            continue
+        offsets = sorted(offset for channel in channels.intersection(index.message_index_offsets)
+                         for t, offset in _message_index(stream, index.message_index_offsets[channel]) if _within(t, spans))
+        if not offsets:
+            continue
         stream.seek(index.chunk_start_offset + 1 + 8)
-        for record in breakup_chunk(Chunk.read(ReadDataStream(stream)), validate_crc=True):
-            if isinstance(record, Message) and record.channel_id in channels and _within(record.log_time, spans):
-                yield record
+        data = _chunk_data(Chunk.read(ReadDataStream(stream)))
+        for offset in offsets:
+            opcode, length, channel, sequence, log_time, publish_time = MESSAGE_HEAD.unpack_from(data, offset)
+            if opcode != Opcode.MESSAGE:
+                raise McapError(f"no message at offset {offset} of the chunk at {index.chunk_start_offset}")
+            yield Message(channel_id=channel, sequence=sequence, log_time=log_time, publish_time=publish_time,
+                          data=data[offset + MESSAGE_HEAD.size:offset + 9 + length])
+
+
+MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+"""A message record up to its data: opcode, length, channel id, sequence, log time, publish time."""
+
+
+def _message_index(stream, at: int) -> list[tuple[int, int]]:
+    """The (log time [ns], offset in the uncompressed chunk) pairs of the message index record at ``at``."""
+    stream.seek(at)
+    opcode, length = struct.unpack("<BQ", stream.read(9))
+    body = stream.read(length)
+    if opcode != Opcode.MESSAGE_INDEX or len(body) != length:
+        raise McapError(f"no message index at offset {at}")
+    (size,) = struct.unpack_from("<I", body, 2)
+    return list(struct.iter_unpack("<QQ", body[6:6 + size]))
+
+
+def _chunk_data(chunk: Chunk) -> bytes:
+    """The chunk's records, uncompressed and checked against its CRC."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        stream, size = get_chunk_data_stream(chunk)
+        data = stream.read(size)
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise McapError(f"chunk CRC mismatch ({len(data)} bytes)")
+    return data
 
 
 def _read_indexed(path: Path, wanted: set[str] | None, trials: set[int] | None) -> Recording | None:
