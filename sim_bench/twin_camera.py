@@ -5,7 +5,10 @@ Between :meth:`TwinCamera.start` and :meth:`TwinCamera.stop` a thread renders fr
 output it integrates) has reached that time, so every frame shows what the instruments
 actually did. If rendering falls behind real time the frames keep their exact
 timestamps and :meth:`stop` waits for the last of them. Given a ``sink``, each frame goes
-to it as it is rendered instead of being kept.
+to it as it is rendered instead of being kept, and the camera films live as a bench
+camera does: when rendering falls more than ``LIVE_BUFFER_FRAMES`` behind real time (a
+busy computer), the frames it cannot deliver in time are dropped (:attr:`TwinCamera.dropped`)
+so that what it delivers stays current.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from sim_bench.camera import SyntheticCamera, Trajectory
 from sim_bench.world import World
 
 LATENCY_S = 0.01
+LIVE_BUFFER_FRAMES = 4
 
 
 class TwinCamera:
@@ -40,17 +44,21 @@ class TwinCamera:
         self._stop_at: float | None = None
         self._frames: list[tuple[np.ndarray, float]] = []
         self._sink: Callable[[tuple[np.ndarray, float]], None] | None = None
+        self.dropped = 0
         self._error: BaseException | None = None
         self._lock = threading.Lock()
+        self._film_start: float | None = None
 
     def start(self, sink: Callable[[tuple[np.ndarray, float]], None] | None = None) -> None:
         """Begin filming now; frames to ``sink(frame)`` as they are rendered, if given."""
         if self._thread is not None:
             raise RuntimeError("the twin camera is already filming")
-        self._frames, self._sink = [], sink
+        self._frames, self._sink, self.dropped = [], sink, 0
         self._error = None
         self._stop_at = None
-        self._thread = threading.Thread(target=self._film, args=(time.monotonic(),), name="twin-camera", daemon=True)
+        with self._lock:
+            self._film_start = time.monotonic()
+        self._thread = threading.Thread(target=self._film, args=(self._film_start,), name="twin-camera", daemon=True)
         self._thread.start()
 
     def stop(self) -> list[tuple[np.ndarray, float]]:
@@ -68,6 +76,19 @@ class TwinCamera:
     def close(self) -> None:
         self.stop()
 
+    def camera_time(self, t_host: float) -> tuple[float, str] | None:
+        """The film's own clock at the frame stamped ``t_host`` [s, host]: frame index over
+        frame rate [s] since filming started, clock ``stream`` (None for a time no frame of
+        the current film has)."""
+        with self._lock:
+            start = self._film_start
+        if start is None:
+            return None
+        index = round((t_host - start) * self.fps)
+        if index < 0 or start + index / self.fps != t_host:
+            return None
+        return index / self.fps, "stream"
+
     def _film(self, t_start: float) -> None:
         half_exposure = self.renderer.config.exposure / 2
         k = 0
@@ -78,9 +99,15 @@ class TwinCamera:
                     stop_at = self._stop_at
                 if stop_at is not None and t > stop_at:
                     return
-                wait = t + half_exposure + LATENCY_S - time.monotonic()
+                now = time.monotonic()
+                wait = t + half_exposure + LATENCY_S - now
                 if wait > 0:
                     time.sleep(min(wait, 0.05))
+                    continue
+                if self._sink is not None and -wait > LIVE_BUFFER_FRAMES / self.fps:
+                    due = int((now - half_exposure - LATENCY_S - t_start) * self.fps)
+                    self.dropped += due - k
+                    k = due
                     continue
                 hidden = any(a <= t - t_start <= b for a, b in self.occlusions)
                 image, _ = self.renderer.render(t, self._trajectory, occluded=hidden, index=k)

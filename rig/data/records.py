@@ -117,6 +117,17 @@ class TrackedCapsule(Record):
     lost: bool
 
 
+class CameraTimestamp(Record):
+    """When the camera says it took a frame, beside the host's timestamp of that frame."""
+
+    TOPIC: ClassVar[str] = "/camera/timestamps"
+    t_host_s: float = Field(description="the frame's timestamp on the host's monotonic clock, as tracked [s]")
+    t_camera_s: float = Field(description="the camera's own timestamp of the frame, on ``clock`` [s]")
+    clock: Literal["v4l2_buffer", "stream"] = Field(
+        description="v4l2_buffer: the V4L2 driver's buffer timestamp (Linux's monotonic clock, the host's); "
+                    "stream: the frame's position in the video stream since it began")
+
+
 class TrialResult(TrialSetting):
     """One trial measured, analysed and predicted; ``status`` ok, failed or aborted."""
 
@@ -266,6 +277,7 @@ class ControlCommand(Record):
     duty: float
     actual_period_ms: float
     actual_duty: float
+    force_mN: float = Field(description="the amplitude P_d commanded (the supply follows within a quarter second)")
 
 
 class ControlStop(Record):
@@ -276,12 +288,14 @@ class ControlStop(Record):
     t_s: float = Field(description="when the stop was decided, seconds since the first excitation pulse")
     reason: Literal["duration", "arrived", "timeout", "lost", "deviation", "limit", "operator", "failed"]
     message: str
+    drive_stopped_t_s: float | None = Field(None, description="when the PWM source reported its output stopped, "
+                                                              "seconds since the first excitation pulse")
     position_mm: float | None = Field(description="the last tracked displacement from the start")
 
 
 RECORDS: tuple[type[Record], ...] = (
-    CampaignStart, TrialSpecRecord, PwmEvent, SupplyReadback, PowerDown, TrackedCapsule, TrialResult, CampaignStop,
-    TwinTruth, TwinTrial, ControlTarget, ControlState, ControlCommand, ControlStop,
+    CampaignStart, TrialSpecRecord, PwmEvent, SupplyReadback, PowerDown, TrackedCapsule, CameraTimestamp, TrialResult,
+    CampaignStop, TwinTruth, TwinTrial, ControlTarget, ControlState, ControlCommand, ControlStop,
 )
 
 

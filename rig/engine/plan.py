@@ -248,7 +248,10 @@ class Control(BaseModel):
     ``actuate`` names the parameter the controller moves; it is given as its box
     ``[min, max]`` (``duty = [0.3, 0.9]``), the others as one value here or in
     ``[defaults]`` (edge units, each within the bounds of the same field of a trial). A
-    position run cruises at ``speed_mm_s``. The run stops, coil de-energised, when the
+    position run cruises at ``speed_mm_s``. The controller may trim the amplitude slowly
+    within ``force_trim_mN`` (default 0.8 to 1.25 times ``force_mN``; ``[P, P]`` for none),
+    taking up what drifts beyond the actuated parameter's reach (the coil's pull falling as
+    the capsule moves away, a lasting change of friction). The run stops, coil de-energised, when the
     tracker's confidence drops below ``min_confidence`` or the measured speed stays off its
     target by more than ``max_error_mm_s`` for ``max_error_s``.
     """
@@ -266,6 +269,8 @@ class Control(BaseModel):
     period_ms: Bounds | float | None = Field(None, description="excitation period T [ms], or its [min, max] when actuated")
     duty: Bounds | float | None = Field(None, description="duty cycle D [-], or its [min, max] when actuated")
     force_mN: float | None = Field(None, description="excitation amplitude P_d [mN]")
+    force_trim_mN: Bounds | None = Field(None, min_length=2, max_length=2,
+                                         description="[min, max] the amplitude P_d may be trimmed within [mN]")
     max_force_mN: float | None = Field(None, gt=0, le=10_000, description="highest model-predicted A_f a command may have [mN]")
     min_confidence: float = Field(0.5, gt=0, lt=1, description="stop when the tracker's confidence drops below this")
     max_error_mm_s: float | None = Field(None, gt=0, lt=100,
@@ -303,7 +308,22 @@ class Control(BaseModel):
         for name in ("period_ms", "duty"):
             if name != actuated and isinstance(getattr(self, name), list):
                 raise ValueError(f"{name}: only the actuated parameter ({actuated}) takes a [min, max] box")
+        if self.force_trim_mN is not None:
+            low, high = self.force_trim_mN
+            bounds = _bounds("force_mN")
+            if not (_within(low, bounds) and _within(high, bounds) and low <= high):
+                raise ValueError(f"force_trim_mN={self.force_trim_mN}: allowed [min, max] with min <= max, each "
+                                 f"{bounds_text(bounds)}")
         return self
+
+    def trim_box_mN(self, force_mN: float) -> tuple[float, float]:
+        """The amplitude's trim range [mN] around ``force_mN``, the run's P_d."""
+        if self.force_trim_mN is not None:
+            low, high = self.force_trim_mN
+            if not low <= force_mN <= high:
+                raise PlanError(f"control.force_trim_mN={self.force_trim_mN} must contain force_mN={force_mN:g}")
+            return float(low), float(high)
+        return 0.8 * force_mN, 1.25 * force_mN
 
     @property
     def box(self) -> tuple[float, float]:
@@ -523,15 +543,18 @@ def trial_spec(merged: dict, index: int, setting: int, repeat: int, where: str) 
                      rest=float(merged["rest_s"]), label=merged["label"] or "")
 
 
-def control_trial(plan: Plan, command: float | None = None) -> TrialSpec:
+def control_trial(plan: Plan, command: float | None = None, force_mN: float | None = None) -> TrialSpec:
     """A controlled run as one trial: the fixed parameters, the actuated one at ``command``
-    (edge units; default the top of its box, the worst case for the limits) and as many
-    cycles as the run's length needs at the box's shortest period."""
+    (edge units; default the top of its box, the worst case for the limits), the amplitude
+    at ``force_mN`` (default the plan's) and as many cycles as the run's length needs at
+    the box's shortest period."""
     control = plan.control
     fixed = {name: value for name in _REQUIRED if (value := getattr(control, name)) is not None}
     low, high = control.box
     actuated = ACTUATED[control.actuate]
     fixed[actuated] = high if command is None else command
+    if force_mN is not None:
+        fixed["force_mN"] = force_mN
     merged = merged_settings(plan.defaults, {**fixed, "duration_s": control.length_s}, "control")
     shortest = low if actuated == "period_ms" else merged["period_ms"]
     merged["cycles"] = max(1, math.ceil(control.length_s / (shortest * 1e-3) - 1e-9))
@@ -586,10 +609,15 @@ def envelope(plan: Plan) -> list[TrialSpec]:
     adaptive plan, each corner of its box once, then ``budget`` trials at its worst corner
     (highest force and duty, the longest trial), so that whatever it proposes inside the
     box is within the per-trial limits and the heat per minute. A controlled run: its one
-    trial at the top of a duty box; for a period box at both ends, as if run back to back."""
-    if plan.control is not None and plan.control.actuate == "period":
-        low, high = plan.control.box
-        return [control_trial(plan, low), dataclasses.replace(control_trial(plan, high), index=1)]
+    trial at the top of a duty box and of the amplitude's trim; for a period box at both
+    ends, as if run back to back."""
+    if plan.control is not None:
+        control = plan.control
+        top = control.trim_box_mN(control_trial(plan).force_mN)[1]
+        if control.actuate == "duty":
+            return [control_trial(plan, force_mN=top)]
+        low, high = control.box
+        return [control_trial(plan, low, top), dataclasses.replace(control_trial(plan, high, top), index=1)]
     if plan.adaptive is None:
         return expand(plan)
     from rig.adaptive.search_box import SearchBox

@@ -43,10 +43,10 @@ from rig.engine.events import EventBus
 from rig.engine.plan import Plan, TrialSpec, control_trial, envelope, procedure
 from rig.data.recording import CampaignRecorder, RecordingLogHandler
 from rig.data.regime import detect_regime
-from rig.data.records import (CampaignStart, CampaignStop, ControlStop, PowerDown, PwmEvent, Record, SupplyReadback, TrackedCapsule, TrialResult,
+from rig.data.records import (CameraTimestamp, CampaignStart, CampaignStop, ControlStop, PowerDown, PwmEvent, Record, SupplyReadback, TrackedCapsule, TrialResult,
                          TrialSpecRecord, TwinTrial, TwinTruth)
 from rig.ports.rig import Rig, retried, steps_done
-from rig.engine.safety import HEAT_WINDOW_S, check_plan, trial_drive
+from rig.engine.safety import HEAT_WINDOW_S, check_plan, check_trials, trial_drive
 from rig.data.store import RunStore, new_campaign_id
 from rig.engine.stream import RecordStream, indexing, publishing, recording
 
@@ -506,6 +506,9 @@ class CampaignEngine:
         if control is not None:
             trial = self._start_control(trial)
         drive = trial_drive(trial, self.rig.coil, self.rig.limits)
+        if control is not None:
+            drive = dataclasses.replace(drive, current_limit=self._control_limit)
+            self._plan_trial = trial
         spec = TrialSpecRecord(**trial.to_edge(), voltage_V=drive.voltage, current_limit_A=drive.current_limit, heat_J=drive.heat)
         self._emit(spec)
         result = TrialResult(trial=trial.index, setting=trial.setting, repeat=trial.repeat, period_ms=spec.period_ms,
@@ -554,9 +557,24 @@ class CampaignEngine:
         command = first.duty if plan.control.actuate == "duty" else first.period_s * 1e3
         trial = dataclasses.replace(control_trial(plan, command), index=trial.index)
         self._control_halt = None
-        self._control = ControlLoop(controller, self.rig.pwm, trial.index, lambda: self._pulse_start, self._emit,
-                                    self._halt_control)
+        self._control = ControlLoop(controller, self.rig.pwm, self._set_control_force, trial.index,
+                                    lambda: self._pulse_start, self._emit, self._halt_control)
+        self._control_limit = trial_drive(dataclasses.replace(trial, force=plan.control.trim_box_mN(trial.force_mN)[1] * 1e-3),
+                                          self.rig.coil, self.rig.limits).current_limit
         return trial
+
+    def _set_control_force(self, force: float, period: float, duty: float) -> float:
+        """The supply voltage [V] for amplitude ``force`` [N] at (period [s], duty), set while
+        the drive runs; ``TrialFailed`` when the rig's limits refuse it."""
+        probe = dataclasses.replace(self._plan_trial, force=force, period=period, duty=duty)
+        refused = check_trials([probe], self.rig.coil, self.rig.limits)
+        if refused:
+            raise TrialFailed(f"the controller's amplitude {force * 1e3:.2f} mN is refused: {refused[0]}")
+        voltage = trial_drive(probe, self.rig.coil, self.rig.limits).voltage
+        retried(self.rig.supply.set_voltage, voltage)
+        self._voltage_set = voltage
+        log.info("controlled run: P_d %.3f mN, supply %.3f V", force * 1e3, voltage)
+        return voltage
 
     def _halt_control(self, kind: str, message: str) -> None:
         """End the controlled run now, from any thread: the PWM stops; unless it ran its length
@@ -583,8 +601,11 @@ class CampaignEngine:
         if result.status == "ok" and kind not in ("duration", "arrived"):
             result.status, result.message = "stopped", message
         position = loop.position_m if loop is not None else math.nan
+        with self._lock:
+            stopped = [e.t_s for e in self._pwm_events if e.kind == "stopped" and e.t_s >= at]
         self._emit(ControlStop(trial=trial.index, t_s=at - self._pulse_start, reason=kind, message=message,
-                               position_mm=_finite(position * 1e3)))
+                               position_mm=_finite(position * 1e3),
+                               drive_stopped_t_s=stopped[0] - self._pulse_start if stopped else None))
 
     def _record_result(self, result: TrialResult) -> None:
         result.finished_s = self._now()
@@ -618,6 +639,7 @@ class CampaignEngine:
             rig.before_trial()
         self._on_volts = []
         self._energise(lambda: retried(rig.supply.output_on))
+        self._voltage_set = drive.voltage
         self._readback(trial, drive.voltage, check_voltage=True)
         with self._lock:
             self._pwm_events = []
@@ -644,7 +666,7 @@ class CampaignEngine:
                         break
                     now = time.monotonic()
                     if now >= next_readback:
-                        self._readback(trial, drive.voltage)
+                        self._readback(trial, self._voltage_set)
                         next_readback = now + MONITOR_INTERVAL_S
                     status = retried(rig.pwm.status)
                     elapsed = now - t_start
@@ -714,11 +736,16 @@ class CampaignEngine:
         return False
 
     def _record_frame(self, image, t_host: float) -> None:
-        """One camera frame to the recording's ``/camera/image`` (JPEG)."""
+        """One camera frame to the recording's ``/camera/image`` (JPEG), and the camera's own
+        timestamp of it to ``/camera/timestamps`` where the camera keeps one (``camera_time``)."""
         ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
         if not ok:
             raise RuntimeError("a camera frame could not be encoded as JPEG")
-        self._recorder.write_image(jpeg.tobytes(), self._wall_ns(t_host))
+        t_ns = self._wall_ns(t_host)
+        self._recorder.write_image(jpeg.tobytes(), t_ns)
+        camera_time = getattr(self.rig.camera, "camera_time", lambda t: None)(t_host)
+        if camera_time is not None:
+            self._emit(CameraTimestamp(t_host_s=t_host, t_camera_s=camera_time[0], clock=camera_time[1]), t_ns)
 
     def _live_publisher(self, trial: TrialSpec, t_zero: Callable[[], float]) -> Callable[[LivePosition], None]:
         """Publishes the live tracked position (``tracked_position``) at most

@@ -17,13 +17,17 @@ def test_a_controlled_run_is_one_trial_long_enough_for_its_duration_at_the_top_o
     (trial,) = expand(p)
     assert p.trial_count == 1 and trial.duty == 0.65 and trial.period == pytest.approx(0.036)
     assert trial.duration >= 8.0 and trial.force == pytest.approx(8e-3)
-    assert envelope(p) == [trial]
+    (worst,) = envelope(p)
+    assert worst.duty == 0.65 and worst.force == pytest.approx(1.25 * 8e-3)
+    (untrimmed,) = envelope(plan(force_trim_mN=[8.0, 8.0]))
+    assert untrimmed == trial
 
 
 def test_a_period_box_is_checked_at_both_ends():
     p = plan(actuate="period", period_ms=[30.0, 45.0], duty=0.6)
     low, high = envelope(p)
     assert (low.period, high.period) == pytest.approx((0.030, 0.045)) and low.cycles == high.cycles
+    assert low.force == high.force == pytest.approx(1.25 * 8e-3)
 
 
 @pytest.mark.parametrize("change, words", [
@@ -34,6 +38,7 @@ def test_a_period_box_is_checked_at_both_ends():
     ({"duty": [0.3, 1.2]}, ["1.2", "outside the allowed range", "< 1"]),
     ({"duty": [0.6, 0.4]}, ["not a [min, max] pair"]),
     ({"mode": "position", "target_mm_s": None, "target_mm": 8.0}, ["needs timeout_s"]),
+    ({"force_trim_mN": [9.0, 7.0]}, ["force_trim_mN=[9.0, 7.0]", "min <= max"]),
 ])
 def test_a_bad_control_section_names_the_field_the_value_and_what_is_allowed(change, words):
     control = {k: v for k, v in {**HOLD, **change}.items() if v is not None}
