@@ -91,7 +91,9 @@ def build_bench(config: RigConfig) -> Rig:
     try:
         supply = Ka3005pSupply(config.supply.url)
         try:
-            camera = OpenCvCamera(config.camera.source, config.camera.fps, config.camera.width, config.camera.height)
+            asked = config.camera
+            camera = OpenCvCamera(asked.source, asked.fps, asked.width, asked.height, backend=asked.backend,
+                                  fourcc=asked.fourcc, exposure_ms=asked.exposure_ms, gain=asked.gain)
         except BaseException:
             supply.close()
             raise
@@ -101,7 +103,8 @@ def build_bench(config: RigConfig) -> Rig:
     return Rig(
         kind="bench", pwm=pwm, supply=supply, camera=camera, coil=coil, limits=config.limits, model_params=params,
         description={"calibration": calibration_record(config, coil), "pwm_url": config.pwm.url, "supply_url": config.supply.url,
-                     "camera_source": str(config.camera.source), "marker_mm": config.camera.marker_mm},
+                     "camera_source": str(config.camera.source), "marker_mm": config.camera.marker_mm,
+                     "camera_backend": camera.backend, "camera_settings": camera.settings},
     )
 
 

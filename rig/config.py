@@ -9,7 +9,13 @@ Example for ``--rig bench``::
     url = "/dev/ttyUSB0"
     [camera]
     source = 0                     # device index, video file or stream URL
+    backend = "v4l2"               # any, v4l2, gstreamer, ffmpeg, dshow, msmf, avfoundation
+    fourcc = "MJPG"
     fps = 60
+    width = 1280
+    height = 720
+    exposure_ms = 2.0              # manual exposure
+    gain = 0
     marker_mm = 10.0
     [coil]
     position_mm = 40.0             # magnet to coil mid-plane at the start mark
@@ -31,6 +37,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -64,13 +71,33 @@ class SupplyConfig(BaseModel):
     url: str = Field(min_length=1)
 
 
+CAMERA_BACKENDS = ("any", "v4l2", "gstreamer", "ffmpeg", "dshow", "msmf", "avfoundation")
+"""OpenCV capture APIs by name (``cv2.CAP_ANY``, ``cv2.CAP_V4L2``, ...; ``rig.ports.camera.BACKENDS``)."""
+
+
 class CameraSettings(BaseModel):
+    """The bench camera. Each setting given is applied with ``VideoCapture.set`` and read
+    back; one the driver ignores or rounds is logged as a warning naming it, asked and got."""
+
     model_config = ConfigDict(extra="forbid")
-    source: int | str = 0
-    fps: float | None = Field(None, gt=0)
-    width: int | None = Field(None, gt=0)
-    height: int | None = Field(None, gt=0)
+    source: int | str = Field(0, description="device index, video file or stream URL")
+    backend: Literal[CAMERA_BACKENDS] = Field("any", description="OpenCV capture API (any: OpenCV's choice)")
+    fourcc: str | None = Field(None, description="pixel format or codec as four characters, e.g. MJPG, YUYV")
+    fps: float | None = Field(None, gt=0, le=10000, allow_inf_nan=False, description="frame rate [1/s]")
+    width: int | None = Field(None, gt=0, le=16384, description="frame width [px]")
+    height: int | None = Field(None, gt=0, le=16384, description="frame height [px]")
+    exposure_ms: float | None = Field(None, gt=0, le=10000, allow_inf_nan=False,
+                                      description="exposure time, manual exposure [ms]; the v4l2, dshow and msmf backends")
+    gain: float | None = Field(None, allow_inf_nan=False,
+                               description="sensor gain in the driver's own unit (device-specific; v4l2-ctl --list-ctrls gives its range)")
     marker_mm: float = Field(10.0, gt=0, description="edge of the ArUco markers [mm]")
+
+    @field_validator("fourcc")
+    @classmethod
+    def _four_characters(cls, fourcc: str | None) -> str | None:
+        if fourcc is not None and not (len(fourcc) == 4 and all(" " <= c <= "~" for c in fourcc)):
+            raise ValueError(f"fourcc {fourcc!r} must be four printable ASCII characters, e.g. 'MJPG', 'YUYV'")
+        return fourcc
 
 
 class CoilSettings(BaseModel):

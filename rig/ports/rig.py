@@ -88,7 +88,9 @@ class Camera(Protocol):
 
     With a ``sink`` each frame goes to ``sink(frame)`` as it is taken (on the camera's
     thread) and is not kept: :meth:`stop` then returns no frames. Without one, :meth:`stop`
-    returns them all.
+    returns them all. A camera with a clock of its own also has ``camera_time(t)``: its
+    timestamp [s] of the frame stamped ``t`` and that clock's name, or None
+    (``rig.data.records.CameraTimestamp``).
     """
 
     fps: float
