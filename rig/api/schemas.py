@@ -93,7 +93,7 @@ class TrialEntry(BaseModel):
     model_config = ConfigDict(extra="allow")
 
     trial: int = Field(ge=0)
-    status: Literal["pending", "running", "ok", "failed", "aborted"]
+    status: Literal["pending", "running", "ok", "failed", "aborted", "stopped"]
     spec: dict[str, Any] = Field(description="the trial as planned: period_ms, duty, force_mN, cycles, ...")
     result: TrialResult | None = Field(None, description="the /trial/result record once finished")
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from calibration import CalibrationError
 from rig import software_version
+from rig.api.acquisition import CoilAcquisitionRequest, CoilAcquisitions, CoilAcquisitionStatus
 from rig.api.calibrations import CalibrationBook, FitOptionError, FitOptions
 from rig.api.errors import ApiError, Conflict, FieldError, InvalidInput, NotFound
 from rig.api.events import EventHub
@@ -106,6 +107,7 @@ class RigService:
         self.release_failures: list[str] = []
         self._idle_fault: str | None = None
         self._finished: dict[str, CampaignView] = {}
+        self.acquisitions = CoilAcquisitions(self.hub, self.data_dir, self.fit_calibration)
 
     @property
     def _rig(self):
@@ -249,6 +251,7 @@ class RigService:
             running = self._active_campaign_id()
             if running:
                 raise _busy(running, f"campaign {running} is running; abort it or press the emergency stop first")
+            self.acquisitions.refuse_while_driving("disconnect the rig", rig_supply_only=True)
             self._release()
         self._publish_rig()
         return self.status()
@@ -271,7 +274,8 @@ class RigService:
         self._fault = None
 
     def close(self) -> None:
-        """At server shutdown: stop any campaign, leave the coil de-energised, release the rig."""
+        """At server shutdown: stop any campaign or acquisition, leave the coil de-energised, release the rig."""
+        self.acquisitions.close()
         with self._lock:
             engine = self._engine
             if engine is not None and engine.busy:
@@ -296,8 +300,10 @@ class RigService:
         """Stop the PWM and switch the supply off now; returns once both are done (or failed)."""
         rig, engine = self._rig, self._engine
         campaign_id = self._active_campaign_id()
+        acquisition_failures = self.acquisitions.stop("emergency stop from the operator API")
         if rig is None:
-            report = _stop_report(self.release_failures, None, "the rig is not connected; it was de-energised when it was released")
+            report = _stop_report(self.release_failures + acquisition_failures, None,
+                                  "the rig is not connected; it was de-energised when it was released")
         else:
             if engine is not None and campaign_id:
                 failures = engine.emergency_stop("emergency stop from the operator API")
@@ -308,6 +314,7 @@ class RigService:
                 finally:
                     if locked:
                         self._device_lock.release()
+            failures = failures + acquisition_failures
             report = _stop_report(failures, campaign_id, "PWM stopped and supply output off")
             self._fault = None if not failures else "emergency stop incomplete: " + report.message
         self._last_stop = report
@@ -352,6 +359,7 @@ class RigService:
             running = self._active_campaign_id()
             if running:
                 raise _busy(running)
+            self.acquisitions.refuse_while_driving("submit the campaign")
             with self._device_lock:
                 try:
                     campaign_id = engine.submit(plan)
@@ -386,13 +394,15 @@ class RigService:
             raise Conflict("not_controlled", f"campaign {campaign_id} has no controlled run under way")
         wanted, given = ("target_mm_s", target_mm_s) if mode == "velocity" else ("target_mm", target_mm)
         if given is None:
-            raise ApiError(422, "invalid_target", f"a {mode} run takes {wanted}", field=wanted)
+            message = f"a {mode} run takes {wanted}"
+            raise InvalidInput(message, [FieldError(field=wanted, allowed=f"{wanted} for a {mode} run", message=message)])
         try:
             engine.set_control_target(given * 1e-3)
         except RuntimeError as error:
             raise Conflict("not_controlled", f"campaign {campaign_id}: {error}") from error
         except ValueError as error:
-            raise ApiError(422, "invalid_target", f"{wanted}={given}: {error}", field=wanted) from error
+            message = f"{wanted}={given}: {error}"
+            raise InvalidInput(message, [FieldError(field=wanted, value=given, message=message)]) from error
         return mode
 
     def campaigns(self, limit: int) -> list[CampaignRow]:
@@ -515,6 +525,27 @@ class RigService:
             return None
         status = engine.status()
         return status.trials_done, status.trials_total
+
+    # -- coil calibration acquisition ----------------------------------------------------------
+
+    def start_coil_acquisition(self, request: CoilAcquisitionRequest, options: FitOptions) -> CoilAcquisitionStatus:
+        """Start the coil acquisition of ``request`` (:mod:`rig.api.acquisition`) on the supply at its
+        ``supply_url``, or on the connected rig's when it names none. 409 while a campaign or another
+        acquisition drives the rig, or when it names no supply and the rig is not connected; 422 for
+        a value out of range; 503 when an instrument cannot be opened."""
+        with self._lock:
+            if running := self._active_campaign_id():
+                raise _busy(running, f"campaign {running} is driving the rig; start the acquisition once it has finished")
+            rig = self._rig
+            if request.supply_url is None and rig is None:
+                raise Conflict("rig_not_connected", "supply_url is not given and the rig is not connected: POST "
+                                                    "/rig/connect to use the rig's supply, or give supply_url")
+            rig_ports = () if rig is None else (rig.description.get("supply_port"), rig.description.get("supply_url"))
+            if request.supply_url is not None and request.supply_url in rig_ports:
+                message = f"supply_url {request.supply_url} is the connected rig's supply: leave supply_url out to use it"
+                raise InvalidInput(message, [FieldError(field="supply_url", value=request.supply_url, location="body",
+                                                        allowed="another port than the rig's, or null", message=message)])
+            return self.acquisitions.start(request, options, rig.supply if request.supply_url is None else None)
 
 
 def _aged(reading: SupplyReadback) -> SupplyReadback:

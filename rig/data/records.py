@@ -154,7 +154,8 @@ class TrialResult(TrialSetting):
     frames_lost: int = Field(0, ge=0)
     window_start_s: float | None = Field(None, description="start of the v_avg window, seconds since the first pulse")
     window_end_s: float | None = Field(None, description="its end")
-    status: Literal["ok", "failed", "aborted"] = "ok"
+    status: Literal["ok", "failed", "aborted", "stopped"] = Field(
+        "ok", description="stopped: a controlled run its guard ended (the tracker lost the capsule, a lasting speed error)")
     message: str = ""
     started_s: float | None = None
     finished_s: float | None = None
