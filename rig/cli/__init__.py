@@ -18,6 +18,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "rig.cli.calibrate",
     "rig.cli.serve",
     "rig.cli.identify",
+    "rig.cli.firmware",
 )
 
 
