@@ -17,12 +17,19 @@ def _table(result: dict) -> str:
     for name, entry in result["parameters"].items():
         if entry["identifiable"]:
             low, high = entry["interval95"]
+            spread = f", trial to trial ± {entry['spread']:.2g}" if entry.get("per_trial") else ""
             lines.append(f"  {name:18s} {entry['value']:.6g} ± {entry['uncertainty']:.2g} {entry['unit']}  "
-                         f"(95 %: {low:.6g} .. {high:.6g})")
+                         f"(95 %: {low:.6g} .. {high:.6g}{spread})")
         else:
             lines.append(f"  {name:18s} not identifiable: {entry['reason']}")
     lines.append(f"rms {result['rms_mm']:.4f} mm over {result['trials']} trials, chi2/dof {result['chi2_per_dof']:.2f}, "
                  f"converged: {result['converged']} ({result['starts_agreeing']} starts agree)")
+    predictable = result["predictable"]
+    if predictable["trials_cut"]:
+        cut = ", ".join(f"{h['trial']} from {h['beyond_s']:.2f} s" if not h["left_out"] else f"{h['trial']} left out"
+                        for h in predictable["trials_cut"])
+        lines.append(f"fitted {predictable['used']} of {predictable['residuals']} residuals: trials beyond the model's "
+                     f"predictability horizon {cut}")
     if result["heldout_rms_mm_s"] is not None:
         lines.append(f"held-out settings ({result['heldout_folds']}-fold): V_avg rms {result['heldout_rms_mm_s']:.3f} mm/s "
                      f"identified, {result['heldout_rms_before_mm_s']:.3f} mm/s before")
@@ -39,16 +46,17 @@ def _run(args: argparse.Namespace, parser) -> int:
     from rig.data.store import NoDataFolder, RunStore, UnknownCampaign, default_data_dir
 
     free = [name.strip() for name in args.free.split(",") if name.strip()]
+    per_trial = [name.strip() for name in (args.per_trial or "").split(",") if name.strip()]
     try:
-        check_free(free, args.friction or "velocity")
+        check_free(free, args.friction or "velocity", per_trial)
         if args.workers is not None and (not args.workers.isdigit() or int(args.workers) < 1):
             raise IdentificationError(f"--workers: {args.workers!r} must be a whole number >= 1")
         store = RunStore(args.out or default_data_dir(), create=False)
         trials = [t for campaign in args.ids for t in campaign_histories(store, campaign)]
         if args.calibration is not None:
-            base = file_calibration(args.calibration).params
+            calibration = file_calibration(args.calibration)
         else:
-            base = recorded_calibration(store.campaign(args.ids[0]).mcap_path).params
+            calibration = recorded_calibration(store.campaign(args.ids[0]).mcap_path)
     except (ValueError, ArgumentError, UnknownCampaign, NoDataFolder, CalibrationError) as error:
         return _error(str(error))
     try:
@@ -56,7 +64,7 @@ def _run(args: argparse.Namespace, parser) -> int:
     except ArgumentError as error:
         return _error(str(error))
     try:
-        result = _identify(trials, base, free, args, executor)
+        result = _identify(trials, calibration, free, per_trial, args, executor)
     except IdentificationError as error:
         return _error(str(error))
     finally:
@@ -72,18 +80,21 @@ def _run(args: argparse.Namespace, parser) -> int:
     return 0
 
 
-def _identify(trials, base, free, args, executor):
+def _identify(trials, calibration, free, per_trial, args, executor):
     from concurrent.futures import ProcessPoolExecutor
 
     from rig.identification.identified import identify
     from rig.identification.inline_executor import InlineExecutor
 
+    def run(pool):
+        return identify(trials, calibration.params, free, pool, args.friction, args.bootstrap, args.folds, args.seed,
+                        calibration.uncertainties, per_trial)
+
     if executor is not None:
-        return identify(trials, base, free, executor, args.friction, args.bootstrap, args.folds, args.seed)
+        return run(executor)
     workers = None if args.workers is None else int(args.workers)
-    pool = InlineExecutor() if workers == 1 else ProcessPoolExecutor(max_workers=workers)
-    with pool:
-        return identify(trials, base, free, pool, args.friction, args.bootstrap, args.folds, args.seed)
+    with InlineExecutor() if workers == 1 else ProcessPoolExecutor(max_workers=workers) as pool:
+        return run(pool)
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -97,6 +108,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     identify.add_argument("--free", required=True, metavar="NAMES",
                           help="comma-separated: ModelParams fields (k, mu, c, ...), force_scale, and with the velocity "
                                "law friction_gain, friction_exponent, friction_offset")
+    identify.add_argument("--per-trial", metavar="NAMES",
+                          help="comma-separated free parameters that take their own value in every trial (mu: the "
+                               "intestine differs wherever the capsule is put down); their mean and spread are reported")
     identify.add_argument("--friction", choices=("coulomb", "velocity"),
                           help="fit this friction law only (default: both, the lower BIC reported)")
     identify.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")

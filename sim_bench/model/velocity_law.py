@@ -6,6 +6,11 @@ Coulomb friction instead. With this law the modes are no longer linear, so the r
 integrated with fixed steps (:func:`sim_bench.model.fixed_step.capsule_step`, as the
 twin's world is), the excitation (rectangle or RL current) exact per step; X_c at the
 requested times is interpolated linearly between steps.
+
+The scheme is first order: over a 1.6 s run at T = 20–70 ms (D = 0.8, P_d = 7.1 mN, k =
+74.4 N/m, μ = 0.21) X_c differs from a 1.25 µs integration by up to 14 µm at 20 µs steps
+and 2 µm at 5 µs, except where an early stick–slip switch falls the other way below
+2.5 µs (T = 30 ms: 13 µm at every step from 2.5 to 20 µs).
 """
 
 from __future__ import annotations
@@ -19,8 +24,8 @@ from numba import njit
 from sim_bench.model.fixed_step import capsule_step
 from sim_bench.params import Excitation, ModelParams
 
-STEP_S = 2e-5
-"""Default integration step [s]: over 50 steps per contact oscillation of the stiffer stop."""
+STEP_S = 5e-6
+"""Default integration step [s], the twin world's: over 200 steps per contact oscillation of the stiffer stop."""
 
 PAPER_GAIN = 8.778e-3
 PAPER_EXPONENT = 0.25

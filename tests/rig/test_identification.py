@@ -1,5 +1,6 @@
 """Identification on synthetic histories of the exact model: recovery, what cannot be told,
-the CLI's JSON, --save and its error messages."""
+per-trial parameters, fixed parameters' uncertainty, the predictability horizon, the CLI's
+JSON, --save and its error messages."""
 
 import json
 
@@ -8,7 +9,7 @@ import pytest
 
 from calibration.file import CalibrationFile
 from rig.cli import main
-from rig.identification.fit import IdentificationError, Problem, check_free, identify_parameters
+from rig.identification.fit import IdentificationError, Problem, check_free, identify_parameters, trial_horizon
 from rig.identification.data import TrialHistory
 from rig.identification.identified import identify
 from rig.identification.inline_executor import InlineExecutor
@@ -24,16 +25,18 @@ FPS = 30.0
 SIGMA_M = 2e-5
 
 
-def _trials(params=TRUTH, seed=1, repeats=2):
+def _trials(params=TRUTH, seed=1, repeats=2, mus=None):
+    """Histories at PERIODS_MS, ``repeats`` each; ``mus``: each trial's own mu (else ``params.mu``)."""
     rng = np.random.default_rng(seed)
     out = []
     for setting, period_ms in enumerate(PERIODS_MS):
         for _ in range(repeats):
             excitation = Excitation(period=period_ms * 1e-3, duty=0.8, force=7.2e-3, time_constant=1.27e-3)
             t = np.arange(0.01, DURATION_S, 1 / FPS)
-            x = capsule_positions(params, excitation, t) + rng.normal(0, SIGMA_M, t.size)
+            trial_params = params if mus is None else params.model_copy(update={"mu": mus[len(out)]})
+            x = capsule_positions(trial_params, excitation, t) + rng.normal(0, SIGMA_M, t.size)
             window = (0.2, float(t[-1]))
-            v = float(np.diff(capsule_positions(params, excitation, np.array(window)))[0] / (window[1] - window[0]))
+            v = float(np.diff(capsule_positions(trial_params, excitation, np.array(window)))[0] / (window[1] - window[0]))
             out.append(TrialHistory("synthetic", len(out), (period_ms, 0.8, 6.8), excitation, t, x, np.full(t.size, SIGMA_M),
                                     window, v, 1e-5))
     return out
@@ -60,15 +63,49 @@ def test_a_parameter_the_data_cannot_tell_is_reported_without_a_number():
     assert "separately from g" in estimate.reasons["mu"]
 
 
-@pytest.mark.parametrize("names, friction, words", [
-    (["stiffness"], "coulomb", ["'stiffness'", "allowed:", "k,"]),
-    (["friction_gain"], "coulomb", ["'friction_gain'", "velocity law", "--friction velocity"]),
-    (["k"], "viscous", ["--friction", "'viscous'", "coulomb, velocity"]),
-    (["k", "k"], "coulomb", ["k named more than once"]),
+def test_a_per_trial_friction_is_fitted_trial_by_trial_and_reported_as_its_mean_and_spread():
+    mus = TRUTH.mu * (1 + 0.03 * np.random.default_rng(4).standard_normal(2 * len(PERIODS_MS)))
+    trials = _trials(seed=4, mus=mus)
+    c_uncertainty = 0.03 * ModelParams().c
+    result = identify(trials, ModelParams(), ["k", "mu"], InlineExecutor(), friction="coulomb", bootstrap=0, folds=0,
+                      per_trial=["mu"], uncertainties={"c": c_uncertainty, "k": 1.0})
+    document = result.to_json()
+    k, mu = document["parameters"]["k"], document["parameters"]["mu"]
+    assert k["interval95"][0] <= TRUTH.k <= k["interval95"][1] and k["value"] == pytest.approx(TRUTH.k, rel=0.03)
+    assert mu["per_trial"] is True and mu["value"] == pytest.approx(mus.mean(), rel=0.003)
+    assert mu["spread"] == pytest.approx(mus.std(ddof=1), rel=0.1)
+    assert mu["uncertainty"] >= mus.std(ddof=1) / np.sqrt(len(trials)) * 0.9
+    assert set(k["uncertainty_budget"]) == {"fit", "c"} and k["uncertainty_budget"]["c"] > 0
+    assert k["uncertainty"] ** 2 == pytest.approx(k["uncertainty_budget"]["fit"] ** 2 + k["uncertainty_budget"]["c"] ** 2)
+    assert document["chi2_per_dof"] < 1.5
+
+
+def test_a_chaotic_trial_is_fitted_only_up_to_its_horizon_and_a_regular_one_whole():
+    t = np.arange(0.0, 1.6, 1 / 60) + 1 / 120
+    values = np.array([TRUTH.k, TRUTH.mu])
+    problem = Problem(tuple(_trials(repeats=1)), ModelParams(), ("k", "mu"))
+    kept = {}
+    for period_ms in (25.0, 35.0):
+        excitation = Excitation(period=period_ms * 1e-3, duty=0.8, force=7.1e-3, time_constant=1.27e-3)
+        x = capsule_positions(TRUTH, excitation, t)
+        trial = TrialHistory("synthetic", 0, (period_ms, 0.8, 7.1), excitation, t, x, np.full(t.size, SIGMA_M),
+                             (0.4, float(t[-1])), 0.0, 1e-5)
+        kept[period_ms] = trial_horizon(problem, values, trial)
+    assert 3 <= kept[25.0].kept < t.size and kept[25.0].time == pytest.approx(t[kept[25.0].kept])
+    assert kept[35.0].kept == t.size and kept[35.0].time is None and not kept[35.0].left_out
+
+
+@pytest.mark.parametrize("names, friction, per_trial, words", [
+    (["stiffness"], "coulomb", [], ["'stiffness'", "allowed:", "k,"]),
+    (["friction_gain"], "coulomb", [], ["'friction_gain'", "velocity law", "--friction velocity"]),
+    (["k"], "viscous", [], ["--friction", "'viscous'", "coulomb, velocity"]),
+    (["k", "k"], "coulomb", [], ["k named more than once"]),
+    (["k"], "coulomb", ["mu"], ["--per-trial", "'mu' is not free", "(k)"]),
+    (["k", "mu"], "coulomb", ["mu", "mu"], ["--per-trial", "mu named more than once"]),
 ])
-def test_a_bad_request_names_the_field_the_value_and_what_is_allowed(names, friction, words):
+def test_a_bad_request_names_the_field_the_value_and_what_is_allowed(names, friction, per_trial, words):
     with pytest.raises(IdentificationError) as caught:
-        check_free(names, friction)
+        check_free(names, friction, per_trial)
     assert all(word in str(caught.value) for word in words)
 
 
