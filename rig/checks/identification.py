@@ -1,16 +1,18 @@
-"""Does identification find the twin's hidden values? Recovery, coverage, law choice, time.
+"""Does identification find the twin's hidden values? Recovery, coverage, law choice.
 
-The twin's world (``sim_bench.world``) runs each trial directly, as ``rig.adaptive.twin_trial``
-does (no ports, no camera): its true capsule displacement at the frames of a camera of
-``--fps`` with Gaussian tracker noise of ``--sigma-mm`` stands for the tracked history.
-The fit starts from Table 2 with the excitation the world applied.
+The twin's world (``sim_bench.world``) runs each campaign's trials directly, one after
+another on one world (no ports, no camera): its true capsule displacement at the frames
+of a camera of ``--fps`` with Gaussian tracker noise of ``--sigma-mm`` stands for the
+tracked history. The fit starts from Table 2 with the excitation the world applied.
 
 1. Hidden k 20 % stiffer (74.4 N/m), μ = 0.21, Coulomb, no falloff, no scatter, a period
    sweep of 6 settings × 2 repeats: ``--free k,mu`` within 3 %, 95 % intervals covering.
-2. Parameter and trial-to-trial scatter on (3 %): how often the 95 % intervals cover the
-   world's own k and μ over ``--seeds`` seeds.
+2. The world's k, c, μ, k1, k2 scattered by 3 % (one draw per seed) and the friction by 3 %
+   from trial to trial: ``--free k,mu --per-trial mu`` with c, k1 and k2 stated uncertain by
+   3 %; how often the 95 % intervals cover the world's own k and μ over ``--seeds`` seeds.
 3. Coulomb twin against velocity-law twin, the law left to the BIC: how often it is right.
-4. Time of a 44-trial identification (11 periods × 4 repeats, k and μ free, both laws).
+
+The time of a 44-trial identification is ``python -m sim_bench.benchmarks identification``.
 
     python -m rig.checks.identification [--seeds 20] [--workers 2]
 """
@@ -18,7 +20,6 @@ The fit starts from Table 2 with the excitation the world applied.
 from __future__ import annotations
 
 import argparse
-import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -36,43 +37,84 @@ DUTY = 0.8
 FORCE = 7.1e-3
 DURATION_S = 1.6
 SETTLE_S = 0.4
+REST_S = 0.2
+SCATTER = 0.03
 
 
-def twin_history(config: WorldConfig, period: float, trial: int, fps: float, sigma: float, rng: np.random.Generator,
-                 coil: CoilDrive = CoilDrive()) -> tuple[TrialHistory, World]:
-    """One trial of a fresh world of ``config``, as identification sees a tracked trial."""
-    pull = abs(float(coil.force_per_amp(config.coil_distance)))
-    world = World(config, coil, SquareWaveDrive(period, DUTY, FORCE * coil.coil_resistance / pull, t_start=START_S), 0.0)
-    world.reset(START_S)
-    world.advance_to(START_S + DURATION_S)
-    times = np.arange(0.0, DURATION_S, 1.0 / fps) + 0.5 / fps
-    x = world.capsule_position(times + START_S) + rng.normal(0.0, sigma, times.size)
-    window = (SETTLE_S, float(times[-1]))
-    x0, x1 = world.capsule_position(np.array(window) + START_S)
-    tau = coil.time_constant if config.coil_dynamics else 0.0
-    excitation = Excitation(period=period, duty=DUTY, force=FORCE, time_constant=tau)
-    history = TrialHistory("twin", trial, (period * 1e3, DUTY, FORCE * 1e3), excitation, times, x, np.full(times.size, sigma),
-                           window, float((x1 - x0) / (window[1] - window[0])), sigma * np.sqrt(2) / (window[1] - window[0]))
-    return history, world
+class TrialDrives:
+    """Rectangular amplifier outputs one trial after another, each a :class:`SquareWaveDrive`
+    of whole cycles; 0 V between them."""
+
+    def __init__(self):
+        self.drives: list[SquareWaveDrive] = []
+
+    def segments(self, t0: float, t1: float) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
+        for drive in self.drives:
+            end = drive.t_start + drive.cycles * drive.period
+            a, b = max(t0, drive.t_start), min(t1, end)
+            if a < b:
+                out.extend(drive.segments(a, b))
+                if b < t1:
+                    out.append((b, 0.0))
+        return out if out and out[0][0] <= t0 else [(t0, 0.0), *out]
 
 
-def campaign(config: WorldConfig, periods_ms, repeats: int, fps: float, sigma: float, seed: int):
-    """Trials of a period sweep and the world's true k and μ (of its last trial's world)."""
+def campaign(config: WorldConfig, periods_ms, repeats: int, fps: float, sigma: float, seed: int,
+             coil: CoilDrive = CoilDrive()) -> tuple[list[TrialHistory], dict[str, float]]:
+    """A period sweep on one world of ``config``, as identification sees its tracked trials,
+    and the world's k [N/m] and μ.
+
+    The trials run one after another, the capsule put back on its start mark at rest between
+    them (``World.reset``, which draws each trial's friction factor); each trial's true
+    displacement at the frames of a camera of ``fps`` [1/s], with Gaussian tracker noise of
+    ``sigma`` [m], stands for its tracked history.
+    """
     rng = np.random.default_rng(seed)
-    trials, world = [], None
+    pull = abs(float(coil.force_per_amp(config.coil_distance)))
+    drives = TrialDrives()
+    world = World(config, coil, drives, 0.0)
+    tau = coil.time_constant if config.coil_dynamics else 0.0
+    times = np.arange(0.0, DURATION_S, 1.0 / fps) + 0.5 / fps
+    window = (SETTLE_S, float(times[-1]))
+    trials, start = [], START_S
     for period_ms in periods_ms:
-        for repeat in range(repeats):
-            world_config = config.model_copy(update={"seed": seed * 1000 + len(trials)}) if config.trial_scatter else config
-            history, world = twin_history(world_config, period_ms * 1e-3, len(trials), fps, sigma, rng)
-            trials.append(history)
-    truth = {"k": world.physical.k, "mu": world.physical.static_friction / ((HIDDEN.m_magnet + HIDDEN.m_capsule) * HIDDEN.g)}
-    return trials, truth
+        period = period_ms * 1e-3
+        for _ in range(repeats):
+            drives.drives.append(SquareWaveDrive(period, DUTY, FORCE * coil.coil_resistance / pull, t_start=start,
+                                                 cycles=int(np.ceil(DURATION_S / period))))
+            world.reset(start)
+            x = world.capsule_position(times + start) + rng.normal(0.0, sigma, times.size)
+            x0, x1 = world.capsule_position(np.array(window) + start)
+            excitation = Excitation(period=period, duty=DUTY, force=FORCE, time_constant=tau)
+            trials.append(TrialHistory("twin", len(trials), (period_ms, DUTY, FORCE * 1e3), excitation, times, x,
+                                       np.full(times.size, sigma), window, float((x1 - x0) / (window[1] - window[0])),
+                                       sigma * np.sqrt(2) / (window[1] - window[0])))
+            start += DURATION_S + REST_S
+    physical = world.physical
+    return trials, {"k": physical.k, "mu": physical.static_friction / ((physical.m_magnet + physical.m_capsule) * HIDDEN.g)}
 
 
 def _covers(result, truth: dict) -> dict[str, bool]:
     entries = result.to_json()["parameters"]
     return {name: entries[name]["identifiable"] and entries[name]["interval95"][0] <= truth[name] <= entries[name]["interval95"][1]
             for name in truth}
+
+
+def _line(result, truth: dict) -> str:
+    """Each parameter: identified ± uncertainty, the truth, how far off and whether covered."""
+    entries, covered = result.to_json()["parameters"], _covers(result, truth)
+    parts = []
+    for name, value in truth.items():
+        entry = entries[name]
+        if not entry["identifiable"]:
+            parts.append(f"{name} not identifiable ({entry['reason']})")
+            continue
+        parts.append(f"{name} {entry['value']:.5g} ± {entry['uncertainty']:.2g} (hidden {value:.5g}, "
+                     f"{entry['value'] / value - 1:+.2%}, z = {(entry['value'] - value) / entry['uncertainty']:+.2f}, "
+                     f"{'covered' if covered[name] else 'NOT covered'})")
+    cut = result.to_json()["predictable"]
+    return "; ".join(parts) + f"; {cut['used']}/{cut['residuals']} residuals within the horizon"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -87,36 +129,32 @@ def main(argv: list[str] | None = None) -> int:
     with ProcessPoolExecutor(args.workers) as pool:
         trials, truth = campaign(plain, PERIODS_MS, 2, args.fps, sigma, 0)
         result = identify(trials, ModelParams(), ["k", "mu"], pool, friction="coulomb")
-        entries = result.to_json()["parameters"]
-        for name, value in truth.items():
-            entry = entries[name]
-            print(f"1. {name}: identified {entry['value']:.5g} ± {entry['uncertainty']:.2g} (95 %: {entry['interval95'][0]:.5g}"
-                  f" .. {entry['interval95'][1]:.5g}), hidden {value:.5g}: {abs(entry['value'] / value - 1):.2%} off, "
-                  f"covered: {_covers(result, truth)[name]}")
+        print(f"1. no scatter: {_line(result, truth)}", flush=True)
 
-        scattered = plain.model_copy(update={"scatter": 0.03, "trial_scatter": 0.03})
-        covered = {"k": 0, "mu": 0}
+        scattered = plain.model_copy(update={"scatter": SCATTER, "trial_scatter": SCATTER})
+        stated = {name: SCATTER * getattr(ModelParams(), name) for name in ("c", "k1", "k2")}
+        covered = {"k": 0, "mu": 0, "both": 0}
         for seed in range(args.seeds):
             trials, truth = campaign(scattered.model_copy(update={"seed": seed}), PERIODS_MS, 2, args.fps, sigma, seed)
-            for name, inside in _covers(identify(trials, ModelParams(), ["k", "mu"], pool, friction="coulomb", seed=seed),
-                                        truth).items():
-                covered[name] += inside
-        print(f"2. scatter 3 %: 95 % intervals covered k in {covered['k']}/{args.seeds}, mu in {covered['mu']}/{args.seeds} seeds")
+            result = identify(trials, ModelParams(), ["k", "mu"], pool, friction="coulomb", seed=seed, uncertainties=stated,
+                              per_trial=["mu"])
+            inside = _covers(result, truth)
+            for name in truth:
+                covered[name] += inside[name]
+            covered["both"] += all(inside.values())
+            print(f"   seed {seed}: {_line(result, truth)}", flush=True)
+        print(f"2. scatter {SCATTER:.0%}: 95 % intervals covered k in {covered['k']}/{args.seeds}, mu in "
+              f"{covered['mu']}/{args.seeds}, both in {covered['both']}/{args.seeds} seeds", flush=True)
 
         right = 0
         for seed in range(args.seeds):
             law = "coulomb" if seed % 2 == 0 else "velocity"
             world = plain.model_copy(update={"friction": "coulomb" if law == "coulomb" else "velocity-scaled"})
             trials, _ = campaign(world, PERIODS_MS, 2, args.fps, sigma, seed)
-            chosen = identify(trials, ModelParams(), ["k", "mu"], pool, bootstrap=0, folds=0, seed=seed).friction_law
-            right += chosen == law
+            result = identify(trials, ModelParams(), ["k", "mu"], pool, bootstrap=0, folds=0, seed=seed)
+            right += result.friction_law == law
+            print(f"   seed {seed}: {law} twin, {result.selection()['evidence']}", flush=True)
         print(f"3. friction law chosen right in {right}/{args.seeds} seeds (half Coulomb twins, half velocity-law twins)")
-
-        trials, _ = campaign(plain, np.arange(20.0, 71.0, 5.0), 4, args.fps, sigma, 0)
-        began = time.perf_counter()
-        identify(trials, ModelParams(), ["k", "mu"], pool)
-        print(f"4. {len(trials)} trials, k and mu free, both laws, bootstrap and 5-fold: "
-              f"{time.perf_counter() - began:.1f} s on {args.workers} workers")
     return 0
 
 
