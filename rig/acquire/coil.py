@@ -44,7 +44,12 @@ class SupplyNotSwitchedOff(InstrumentError):
 
 
 class CoilPlanError(ValueError):
-    """A plan value outside its allowed range; the message names the field, value and range."""
+    """A plan value outside its allowed range: ``field``, ``value`` and ``allowed`` (the range),
+    also said in the message."""
+
+    def __init__(self, field: str, value: Any, allowed: str, message: str):
+        super().__init__(message)
+        self.field, self.value, self.allowed = field, value, allowed
 
 
 @dataclass(frozen=True)
@@ -60,24 +65,29 @@ class CoilPlan:
 
     def __post_init__(self) -> None:
         if not self.positions_m:
-            raise CoilPlanError("positions_mm: at least one position is needed")
+            raise CoilPlanError("positions_mm", [], "at least one position", "positions_mm: at least one position is needed")
         for position in self.positions_m:
             if not math.isfinite(position):
-                raise CoilPlanError(f"positions_mm: {position * 1e3} is not a finite position")
+                raise CoilPlanError("positions_mm", position * 1e3, "finite positions",
+                                    f"positions_mm: {position * 1e3} is not a finite position")
         if not self.currents_A:
-            raise CoilPlanError("currents_A: at least one current is needed")
+            raise CoilPlanError("currents_A", [], "at least one current", "currents_A: at least one current is needed")
         low, high = CURRENT_RANGE_A
         for current in self.currents_A:
             if not low < current <= high:
-                raise CoilPlanError(f"currents_A: {current:g} A is outside the allowed range {low:g} < I <= {high:g} A "
+                allowed = f"{low:g} < I <= {high:g} A"
+                raise CoilPlanError("currents_A", current, allowed,
+                                    f"currents_A: {current:g} A is outside the allowed range {allowed} "
                                     f"(the supply's; give magnitudes, the leads set the sign)")
         if not (isinstance(self.repeats, int) and REPEATS_RANGE[0] <= self.repeats <= REPEATS_RANGE[1]):
-            raise CoilPlanError(f"repeats: {self.repeats!r} is outside the allowed range "
-                                f"{REPEATS_RANGE[0]}..{REPEATS_RANGE[1]} (an integer)")
+            allowed = f"{REPEATS_RANGE[0]}..{REPEATS_RANGE[1]} (an integer)"
+            raise CoilPlanError("repeats", self.repeats, allowed,
+                                f"repeats: {self.repeats!r} is outside the allowed range {allowed}")
         low, high = VOLTAGE_LIMIT_RANGE_V
         if not low < self.voltage_limit_V <= high:
-            raise CoilPlanError(f"voltage_limit_V: {self.voltage_limit_V:g} V is outside the allowed range "
-                                f"{low:g} < V <= {high:g} V")
+            allowed = f"{low:g} < V <= {high:g} V"
+            raise CoilPlanError("voltage_limit_V", self.voltage_limit_V, allowed,
+                                f"voltage_limit_V: {self.voltage_limit_V:g} V is outside the allowed range {allowed}")
 
     def to_json(self) -> dict[str, Any]:
         """The plan as stored in the file's plan line (edge units, named with them)."""
@@ -98,7 +108,8 @@ class CoilPlan:
             return cls(tuple(p * 1e-3 for p in data["positions_mm"]), tuple(data["currents_A"]), data["repeats"],
                        data["reverse"], data["voltage_limit_V"])
         except (KeyError, TypeError) as exc:
-            raise CoilPlanError(f"the plan {data!r} lacks or mistypes {exc}") from exc
+            raise CoilPlanError("plan", data, "the plan line an acquisition wrote",
+                                f"the plan {data!r} lacks or mistypes {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -214,6 +225,12 @@ class CoilAcquisition:
         what = "zero" if not current else f"{step.polarity}{current:.3f} A, {voltage:.2f} V"
         self.operator.say(f"[{step.index + 1}/{len(self.steps)}] {step.position_m * 1e3:g} mm {what}: "
                           f"{mass * 1e3:.4f} g")
+
+
+def coil_notes(supply_identity: str, balance_identity: str) -> list[str]:
+    """The note lines a new coil file starts with: the set-up and the instruments."""
+    return ["coil above the magnet on a balance; rows at 0 A are the zero reading, polarity - : leads swapped",
+            f"supply {supply_identity}; balance {balance_identity}"]
 
 
 def open_coil_log(path, plan: CoilPlan | None, resume: bool, notes: list[str]) -> tuple[DataLog, CoilPlan]:

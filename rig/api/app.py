@@ -15,7 +15,7 @@ from starlette.concurrency import run_in_threadpool
 from rig.api.auth import ApiToken
 from rig.api.errors import ApiError, ErrorBody, install_error_handlers
 from rig.api.guard import LOOPBACK_NAMES, RequestGuard
-from rig.api.routers import calibration, campaigns, console, events, health, model, rig
+from rig.api.routers import acquisition, calibration, campaigns, console, events, health, model, rig
 from rig.api.routers.console import STATIC_DIR
 from rig import software_version
 from rig.api.service import RigService
@@ -79,7 +79,7 @@ def create_app(
     app.state.token = token
     install_error_handlers(app)
     app.add_middleware(RequestGuard, allowed_hosts=allowed_hosts)
-    for module in (health, rig, campaigns, events, model, calibration, console):
+    for module in (health, rig, campaigns, events, model, calibration, acquisition, console):
         app.include_router(module.router, responses=ERROR_RESPONSES)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.openapi = lambda: _openapi_with_plan(app)

@@ -105,9 +105,9 @@ def allowed_range(error_type: str, ctx: dict[str, Any] | None) -> str | None:
     if "expected" in ctx:
         return f"one of {ctx['expected']}"
     if "max_length" in ctx:
-        return f"at most {ctx['max_length']} characters"
+        return f"at most {_length(ctx['max_length'], error_type)}"
     if "min_length" in ctx:
-        return f"at least {ctx['min_length']} characters"
+        return f"at least {_length(ctx['min_length'], error_type)}"
     if error_type == "missing":
         return "required"
     if error_type.endswith("_parsing") or error_type.endswith("_type"):
@@ -116,6 +116,13 @@ def allowed_range(error_type: str, ctx: dict[str, Any] | None) -> str | None:
     if error_type == "extra_forbidden":
         return "no such field"
     return None
+
+
+def _length(count: int, error_type: str) -> str:
+    """``count`` items of a list (pydantic's too_long and too_short), else characters of a string."""
+    if error_type in ("too_long", "too_short"):
+        return f"{count} item" if count == 1 else f"{count} items"
+    return f"{count} characters"
 
 
 def _described(metadata: list) -> str | None:
@@ -127,7 +134,8 @@ def _described(metadata: list) -> str | None:
 
 
 def _declared_bounds(request: Request) -> dict[tuple[str, str], str]:
-    """The full declared range of every query and path parameter of the matched route."""
+    """The full declared range of every query and path parameter of the matched route, and
+    of every field of its JSON body model."""
     route = request.scope.get("route")
     dependant = getattr(route, "dependant", None)
     if dependant is None:
@@ -149,6 +157,13 @@ def _declared_bounds(request: Request) -> dict[tuple[str, str], str]:
                 described = _described(param.field_info.metadata)
                 if described:
                     bounds[(location, param.alias)] = described
+        for param in current.body_params:
+            annotation = param.field_info.annotation
+            if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+                for name, info in annotation.model_fields.items():
+                    described = _described(info.metadata)
+                    if described:
+                        bounds[("body", info.alias or name)] = described
     return bounds
 
 

@@ -108,7 +108,7 @@ def _require(args: argparse.Namespace, *names: str) -> None:
 
 
 def _coil(args: argparse.Namespace, path: Path, resume: bool, operator) -> None:
-    from rig.acquire.coil import CoilAcquisition, CoilPlan, open_coil_log
+    from rig.acquire.coil import CoilAcquisition, CoilPlan, coil_notes, open_coil_log
     from rig.instruments.balance import open_balance
     from rig.instruments.ka3005p import Ka3005pSupply
 
@@ -120,8 +120,7 @@ def _coil(args: argparse.Namespace, path: Path, resume: bool, operator) -> None:
                         args.voltage_limit_V)
     with Ka3005pSupply(args.supply) as supply, \
             open_balance(args.balance, args.balance_protocol, baudrate=args.balance_baud) as balance:
-        notes = ["coil above the magnet on a balance; rows at 0 A are the zero reading, polarity - : leads swapped",
-                 f"supply {supply.identity}; balance {getattr(balance, 'identity', args.balance_protocol)}"]
+        notes = coil_notes(supply.identity, getattr(balance, "identity", args.balance_protocol))
         log, plan = open_coil_log(path, plan, resume, notes)
         with log:
             CoilAcquisition(plan, supply, balance, operator, log, args.stable_timeout_s).run()

@@ -4,7 +4,8 @@ Plans carry rules a schema cannot state (a grid or a trial, the safety limits), 
 schema-valid plan may rightly be refused: the check that every schema-valid request
 is accepted is left out; every other check runs. The server runs over a disconnected rig, so no generated request can start the twin or a
 campaign; submissions reach validation, the safety check's refusal path and the 409
-for a rig that is not connected. The live event stream never ends and is left out.
+for a rig that is not connected. The live event stream never ends and is left out, and so
+is starting a coil acquisition, which opens whatever serial ports its request names.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ EXAMPLES_PER_OPERATION = 25
 def live_schema(tmp_path_factory):
     live = serve(RigService("sim", tmp_path_factory.mktemp("api-fuzz")))
     schema = schemathesis.openapi.from_url(f"{live.url}/openapi.json")
-    yield schema.exclude(path="/events").exclude(path="/rig/connect", method="POST")
+    yield (schema.exclude(path="/events").exclude(path="/rig/connect", method="POST")
+           .exclude(path="/acquisitions/coil", method="POST"))
     live.stop()
 
 
