@@ -20,6 +20,7 @@ from rig.instruments.pwm_board import PwmBoard
 from rig.instruments.pwm_sources import open_pwm_source
 from rig.ports.rig import Rig
 from sim_bench.coil import CoilDrive
+from sim_bench.params import ModelParams
 
 TRUTH_INTERVAL_S = 2e-3
 CALIBRATED_AS = {"resistance_ohm": "coil_resistance", "inductance_H": "coil_inductance", "axial_offset_mm": "coil_axial_offset",
@@ -62,10 +63,25 @@ def coil_calibration(config: RigConfig) -> CoilCalibration:
 def calibration_record(config: RigConfig, coil: CoilCalibration) -> dict:
     """The calibration in force, for the recording: the coil as used and the file's values."""
     calibration = config.calibration_file()
-    record = {"coil": coil.to_json(), "file": None, "values": []}
+    record = {"coil": coil.to_json(), "file": None, "values": [], "identified": None}
     if calibration is not None:
-        record.update(file=str(config.model.calibration), values=calibration.rows())
+        record.update(file=str(config.model.calibration), values=calibration.rows(),
+                      identified=None if calibration.identified is None else calibration.identified.model_dump(mode="json"))
     return json.loads(json.dumps(record, default=str))
+
+
+def twin_physics(config: RigConfig, coil: CoilCalibration) -> tuple[ModelParams, CoilDrive]:
+    """The twin world's nominal capsule parameters and coil: the calibration's bench values,
+    not those of its ``identified`` section, which model the world and do not change it
+    (its ``force_scale`` taken back out of the coil unless ``[coil]`` sets the moment)."""
+    calibration = config.calibration_file()
+    if calibration is None or calibration.identified is None:
+        return config.model_params(), coil.drive
+    scale = calibration.identified.values.get("force_scale")
+    drive = coil.drive
+    if scale is not None and "magnet_moment_A_m2" not in config.coil.model_fields_set:
+        drive = drive.with_moment(drive.magnet.moment / scale.value)
+    return calibration.model_copy(update={"identified": None}).model_params(), drive
 
 
 def build_rig(kind: str, config: RigConfig) -> Rig:
@@ -129,7 +145,8 @@ def build_twin(config: RigConfig) -> Rig:
 
     coil = coil_calibration(config)
     params = config.model_params()
-    world_config = WorldConfig(**{"params": params, "coil_distance": coil.position, **config.twin.world})
+    world_params, world_coil = twin_physics(config, coil)
+    world_config = WorldConfig(**{"params": world_params, "coil_distance": coil.position, **config.twin.world})
     board = SimulatedBoard()
     supply_device = SimulatedKa3005p(load_ohm=coil.coil_resistance)
     opened: list = []
@@ -142,7 +159,7 @@ def build_twin(config: RigConfig) -> Rig:
         def supply_trace() -> list[tuple[float, float]]:
             return [(s.t_s, s.voltage_set_V if s.output_on else 0.0) for s in supply_device.history()]
 
-        world = World(world_config, coil.drive, RecordedDrive(board.drive_trace, supply_trace), time.monotonic())
+        world = World(world_config, world_coil, RecordedDrive(board.drive_trace, supply_trace), time.monotonic())
         camera_config = twin_camera_config(config)
         camera = TwinCamera(SyntheticCamera(camera_config), world, lambda t: level_at(board.sync_trace(), t),
                             config.twin.occlusions_s)

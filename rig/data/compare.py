@@ -9,7 +9,8 @@ model's steady states along the sweep at the delivered excitation (stable branch
 unstable dashed; :mod:`rig.data.sweep_model`), z per setting, measured against modelled
 displacement time histories (Fig. 15b–d) and the setting of fastest progression; a campaign
 over both T and D also gets the (T, D) plane with the model's impacting region and grazing
-boundary (Fig. 16).
+boundary (Fig. 16). A campaign run with an identified calibration also gets the calibrated
+and the identified model side by side (:mod:`rig.data.identified_report`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rig.data.agreement import DRAWS, Z_LIMIT, Agreement, SettingAgreement, comparable  # noqa: E402
+from rig.data.identified_report import identified_section  # noqa: E402
 from rig.ports.analysis import Predictor  # noqa: E402
 from rig.data.campaign_comparison import compare_campaign, recorded_calibration  # noqa: E402
 from rig.engine.plan import Adaptive, Plan  # noqa: E402
@@ -354,7 +356,7 @@ TRIAL_COLUMNS = ("trial", "setting", "repeat", "actual_period_ms", "actual_duty"
                  "model_steady_state_mm_s", "difference_mm_s", "model_impacting", "frames", "frames_lost", "status", "message")
 
 
-def _html(summary: dict, agreement: Agreement, trials: list[dict], figures: list[str], name: str) -> str:
+def _html(summary: dict, agreement: Agreement, trials: list[dict], figures: list[str], name: str, identified: str = "") -> str:
     axis = summary["axis"]
     unit = {"period_ms": "ms", "duty": "", "force_mN": "mN"}.get(axis or "", "")
     facts = [
@@ -392,7 +394,7 @@ after the settle time) against the capsule model predicted the way it was measur
 (RL current rise), from rest, over the same window; beside it the model's steady state.</p>
 <dl>{''.join(f'<dt>{html.escape(k)}</dt><dd>{v}</dd>' for k, v in facts)}</dl>
 {images}
-<h2>Settings (measured mean with standard error and 95 % interval; model as measured with its band; z)</h2>
+{identified}<h2>Settings (measured mean with standard error and 95 % interval; model as measured with its band; z)</h2>
 {_table([asdict(s) for s in agreement.settings], SETTING_COLUMNS)}
 <h2>Trials</h2>
 {_table(trials, TRIAL_COLUMNS)}
@@ -449,12 +451,16 @@ def build_report(store: RunStore, campaign_id: str, predictor: Predictor, draws:
     trials = [with_difference(t) for t in store.trials(campaign_id)]
     agreement = compare_campaign(store, campaign_id, draws=draws)
     figures, facts = _figures(folder, row, agreement, trials, predictor)
+    identified = identified_section(store, row.mcap_path, trials, _history_picks(trials), folder) \
+        if Path(row.mcap_path).exists() else None
     summary = {"campaign_id": campaign_id, **facts, "rms_difference_mm_s": rms_difference(agreement),
+               "identified": None if identified is None else identified[1],
                "trials_ok": sum(1 for t in trials if t["status"] == "ok"), "trials_total": len(trials),
                "outcome": row.outcome, "agreement": agreement.to_json()}
     _write_csv(folder / "results.csv", trials, (*RESULT_COLUMNS, "difference_mm_s"))
     rows = setting_rows(agreement)
     _write_csv(folder / "settings.csv", rows, rows[0] if rows else SETTING_COLUMNS)
     (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    (folder / "index.html").write_text(_html(summary, agreement, trials, figures, row.name), encoding="utf-8")
+    (folder / "index.html").write_text(_html(summary, agreement, trials, figures, row.name,
+                                             identified[0] if identified else ""), encoding="utf-8")
     return folder / "index.html"
