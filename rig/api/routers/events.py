@@ -50,7 +50,9 @@ async def _stream(request: Request, hub: EventHub) -> AsyncIterator[str]:
                 "campaign), `trial_started`, `trial_finished` (the trial's result record), `progress` "
                 "(`done`, `total`), `supply` (readback `voltage_V`, `current_A`, `output_on`), "
                 "`position` (latest tracked capsule position `x_mm`, `t_s`, `confidence`), `fault` "
-                "(`message`), `stop` (emergency stop) and `dropped` (a slow client lost `events_lost` "
+                "(`message`), `stop` (emergency stop), `acquisition` (a coil calibration acquisition's status, "
+                "as `GET /acquisitions/{id}`), `balance` (its live balance reading: `acquisition_id`, `reading_g`, "
+                "`stable`, or `error`) and `dropped` (a slow client lost `events_lost` "
                 "events). Each `data` line is one JSON object with `time_s` (s since the epoch). On "
                 "connection the latest rig, campaign, progress, supply and position events are replayed."
             ),

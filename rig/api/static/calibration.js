@@ -53,11 +53,13 @@ function fmt(value, digits) {
   return typeof value === "number" && isFinite(value) ? value.toFixed(digits) : "–";
 }
 
-function withUncertainty(value, u) {
-  // as calibration.result.format_value: digits matched to the uncertainty
-  if (!(u > 0) || !isFinite(u)) return String(+value.toPrecision(6));
+function withUncertainty(value, u, unit) {
+  // as calibration.result.format_value: digits matched to the uncertainty; a value known to
+  // better than 1e-10 (a given coil dimension, a computed resistance) as a plain number
+  const shown = unit === "1" ? "" : " " + unit;
+  if (!(u > 0) || !isFinite(u) || u < Math.abs(value) * 1e-10) return String(+value.toPrecision(10)) + shown;
   const digits = Math.max(2 - Math.floor(Math.log10(u)), 0);
-  return value.toFixed(digits) + " ± " + u.toFixed(digits);
+  return value.toFixed(digits) + " ± " + u.toFixed(digits) + shown;
 }
 
 // "2:30:2" (inclusive start:stop:step) and/or "2,5,9" → numbers, as capsule-rig calibrate --positions reads them
@@ -145,14 +147,14 @@ function showFit(status) {
   }
   const r = fit.result;
   const [low, high] = r.interval95;
-  $("fit-headline").textContent = r.name + " = " + withUncertainty(r.value, r.uncertainty) + " " + r.unit
+  $("fit-headline").textContent = r.name + " = " + withUncertainty(r.value, r.uncertainty, r.unit)
     + "   (95 %: " + low.toPrecision(7) + " … " + high.toPrecision(7) + ")"
     + (r.adequate ? "" : "; adequate: false (" + r.adequacy_reason + ")");
   $("fit-estimates").replaceChildren(...Object.entries(r.estimates).slice(1).flatMap(([name, e]) => {
     const dt = document.createElement("dt");
     dt.textContent = name;
     const dd = document.createElement("dd");
-    dd.textContent = withUncertainty(e.value, e.uncertainty) + " " + e.unit;
+    dd.textContent = withUncertainty(e.value, e.uncertainty, e.unit);
     return [dt, dd];
   }));
   $("fit-saved").textContent = "merged into " + fit.saved_to + " (applies " + fit.applies + ")";

@@ -329,6 +329,14 @@ function onEvent(kind, data) {
       pollRig();
       log("rig " + data.state);
       return;
+    case "balance":
+      return;
+    case "acquisition":
+      if (data.prompt || ["completed", "cancelled", "failed"].includes(data.state)) {
+        log("coil acquisition " + data.id + " " + data.state + ": " + (data.prompt ? data.prompt.message : data.error || "fitted"),
+          data.state === "failed" ? "fault" : "");
+      }
+      return;
     default:
       log(kind + " " + JSON.stringify(data));
   }
