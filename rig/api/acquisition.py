@@ -96,6 +96,8 @@ class CoilAcquisitionRequest(BaseModel):
 
 
 class ConfirmRequest(BaseModel):
+    """The operator has done what the prompt asks (moved the coil, swapped the leads)."""
+
     model_config = ConfigDict(extra="forbid")
 
     prompt: int = Field(ge=1, description="the id of the prompt done (the status's prompt.id)")
@@ -253,7 +255,9 @@ class LiveBalance:
 
 
 class ApiOperator:
-    """The person at the console, as :class:`rig.acquire.coil.CoilAcquisition` sees them.
+    """The person at the console, as :class:`rig.acquire.coil.CoilAcquisition` sees them: the
+    ``say`` and ``confirm`` of :class:`rig.acquire.operator.Operator` (the coil procedure asks
+    for nothing typed).
 
     ``say`` hands each message to ``told``. ``confirm`` shows its prompt (``prompted``) and
     waits until :meth:`answer` is given its id, calling ``waiting()`` between waits of
