@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                                              sample_memory=True, limits={"trial_duration_max_s": seconds + 60,
                                                                          "trial_heat_max_J": 5.0 * seconds})
             quarter = max(1, len(memory) // 4)
-            print(f"memory over a {args.memory_minutes:g} min hold of 0.05 mm/s ({status.state}, "
+            print(f"memory over a {args.memory_minutes:g} min hold of 0.05 mm/s ({status.state}: {status.message}; "
                   f"{time.monotonic() - started:.0f} s): resident {memory[0]:.0f} MB at 1 s, "
                   f"median of the first quarter {np.median(memory[:quarter]):.0f} MB, of the last quarter "
                   f"{np.median(memory[-quarter:]):.0f} MB, peak {max(memory):.0f} MB")

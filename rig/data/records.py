@@ -278,7 +278,7 @@ class ControlCommand(Record):
     duty: float
     actual_period_ms: float
     actual_duty: float
-    force_mN: float = Field(description="the amplitude P_d commanded (the supply follows within a quarter second)")
+    force_mN: float = Field(description="the amplitude P_d commanded (the supply follows within a second)")
 
 
 class ControlStop(Record):

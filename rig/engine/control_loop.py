@@ -27,9 +27,9 @@ RETUNE_DUTY_STEP = 1e-4
 """A new command retunes the source only when its duty moves by more than this [-] ..."""
 RETUNE_PERIOD_STEP_S = 1e-6
 """... or its period by more than this [s]."""
-FORCE_STEP = 0.005
+FORCE_STEP = 0.02
 """A new amplitude resets the supply voltage when it moves by more than this fraction ..."""
-SUPPLY_INTERVAL_S = 0.25
+SUPPLY_INTERVAL_S = 1.0
 """... at most this often [s]."""
 
 Controller = VelocityController | PositionController
