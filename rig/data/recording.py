@@ -43,6 +43,9 @@ LOG_LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERR
 CHUNK_SIZE = 256 * 1024
 IMAGE_TOPIC = "/camera/image"
 ANNOTATIONS_TOPIC = "/camera/annotations"
+SPEC_TOPIC = "/trial/spec"
+Span = tuple[int, int | None]
+"""Log times [ns] from (inclusive) and to (exclusive; None: the end of the file)."""
 PLAN_ATTACHMENT = "plan.json"
 """The campaign's plan as it ran (JSON)."""
 CALIBRATION_ATTACHMENT = "calibration.json"
@@ -271,11 +274,6 @@ def first_message(path: str | Path, topic: str) -> dict | None:
         elif isinstance(record, Message) and record.channel_id in channels:
             return json.loads(record.data)
     return None
-
-
-SPEC_TOPIC = "/trial/spec"
-Span = tuple[int, int | None]
-"""Log times [ns] from (inclusive) and to (exclusive; None: the end of the file)."""
 
 
 def read_recording(path: str | Path, topics: Iterable[str] | None = None, trials: Iterable[int] | None = None) -> Recording:
