@@ -72,16 +72,19 @@ def export_videos(mcap_path: str | Path, folder: str | Path, name: str, codec: s
         notes.append(f"OpenCV's build cannot write {CODECS[codec][0]} ({cv2.__version__}); wrote MJPG in .avi instead")
         codec = "mjpg"
     specs = [(m.log_time, int(m.data["trial"])) for m in read_recording(mcap_path, [SPEC_TOPIC]).messages]
-    videos, unmarked = [], []
+    videos = []
     for trial, spans in sorted(spans_by_trial(specs).items()):
         markers = _markers(mcap_path, spans) if marker else None
         if markers is not None and not markers[0].size:
-            unmarked.append(trial)
             markers = None
         video = _write_trial(mcap_path, spans, folder / f"{name}_trial{trial:03d}{CODECS[codec][1]}", codec, markers)
         if video is not None:
             videos.append(TrialVideo(trial, video[0], video[1], video[2], codec, markers is not None))
-    if unmarked:
+    unmarked = [v.trial for v in videos if marker and not v.marker]
+    if unmarked and len(unmarked) == len(videos):
+        notes.append(f"the recording has no tracked positions on {ANNOTATIONS_TOPIC} (made before it had them, or "
+                     "without image positions from the tracker): the videos have no marker")
+    elif unmarked:
         notes.append(f"no tracked positions recorded on {ANNOTATIONS_TOPIC} for trial(s) "
                      f"{', '.join(map(str, unmarked))}: their videos have no marker")
     return VideoExport(videos, notes)
