@@ -28,9 +28,9 @@ def jpeg(k: int) -> bytes:
     return cv2.imencode(".jpg", frame(k), [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
 
 
-def recorded_campaign(root, lost_frame: int | None = None) -> tuple[RunStore, str]:
+def recorded_campaign(root, lost_frame: int | None = None, markers: bool = True) -> tuple[RunStore, str]:
     """A campaign of two trials filmed at ``FPS``, each frame tracked at ``CENTRE_PX`` (the
-    frame ``lost_frame`` of trial 0 lost)."""
+    frame ``lost_frame`` of trial 0 lost), recorded on /camera/annotations unless not ``markers``."""
     store = RunStore(root)
     campaign_id = new_campaign_id("films")
     row = store.create_campaign(campaign_id, "films", "sim", {"name": "films"}, len(FRAMES))
@@ -53,7 +53,8 @@ def recorded_campaign(root, lost_frame: int | None = None) -> tuple[RunStore, st
                                uncertainty=np.full(n, 1e-5), lost=lost, velocity=0.0, velocity_uncertainty=0.0,
                                window=(0.0, 1.0), t0_host=float(times[0]), mm_per_px=MM_PER_PX,
                                x_px=np.full(n, CENTRE_PX[0]), y_px=np.full(n, CENTRE_PX[1]))
-        recorder.write_markers(tracked, wall_ns, MARKER_MM)
+        if markers:
+            recorder.write_markers(tracked, wall_ns, MARKER_MM)
         recorder.flush()
     recorder.close()
     store.set_state(campaign_id, "completed")
@@ -138,3 +139,13 @@ def test_the_csv_still_goes_to_stdout_beside_the_films_when_asked(tmp_path, cli_
                          "--csv")
     assert run.returncode == 0, run.stderr
     assert run.stdout.startswith("trial,") and "wrote" in run.stderr
+
+
+def test_a_recording_without_tracked_positions_gives_films_without_a_marker_and_says_so(tmp_path, cli_in_process):
+    store, campaign_id = recorded_campaign(tmp_path / "data", markers=False)
+    run = cli_in_process("runs", "export", campaign_id, "--out", tmp_path / "data", "--video", tmp_path / "films",
+                         "--marker")
+    assert run.returncode == 0, run.stderr
+    assert run.stderr.count("no tracked positions") == 1 and "marker drawn" not in run.stdout
+    frames, _ = decoded(tmp_path / "films" / f"{campaign_id}_trial000.avi")
+    assert len(frames) == FRAMES[0] and abs(ring_pixel(frames[3]) - 40).max() < 30
