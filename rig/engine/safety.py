@@ -114,14 +114,19 @@ def check_trials(trials: Sequence[TrialSpec], coil: ForceToVoltage, limits: Safe
         violations.append(Violation(trial.index, trial.setting, trial.repeat, field, value, allowed))
 
     for trial in trials:
+        drivable = True
         if not _range(trial.period_ms, limits.period_min_ms, limits.period_max_ms):
             bad(trial, "period_ms", trial.period_ms, f"[{limits.period_min_ms:g}, {limits.period_max_ms:g}] ms")
+            drivable = False
         if not _range(trial.duty, limits.duty_min, limits.duty_max):
             bad(trial, "duty", trial.duty, f"[{limits.duty_min:g}, {limits.duty_max:g}]")
+            drivable = False
         if trial.duration > limits.trial_duration_max_s:
             bad(trial, "duration_s", trial.duration, f"<= {limits.trial_duration_max_s:g} s")
         if not _range(trial.force, f_low, f_high):
             bad(trial, "force_mN", trial.force_mN, f"calibrated range [{f_low * 1e3:g}, {f_high * 1e3:g}] mN")
+            drivable = False
+        if not drivable:
             drives.append(None)
             continue
         drive = trial_drive(trial, coil, limits)

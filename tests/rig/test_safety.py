@@ -74,3 +74,13 @@ def test_minute_budget_counts_rest_as_cooling():
 def test_limits_validate_their_own_order():
     with pytest.raises(ValueError, match="duty_min"):
         SafetyLimits(duty_min=0.9, duty_max=0.5)
+
+
+def test_a_setting_beyond_the_period_or_duty_limits_is_refused_without_computing_its_drive():
+    from rig.assemble import coil_calibration
+    from rig.config import RigConfig
+
+    trials = expand(parse_plan({"name": "p", "defaults": {"duty": 1e-300, "force_mN": 6.0, "cycles": 2},
+                                "grid": {"period_ms": [1e-300]}}))
+    violations = check_trials(trials, coil_calibration(RigConfig()), SafetyLimits())
+    assert {v.field for v in violations} == {"period_ms", "duty"}
