@@ -808,7 +808,8 @@ class CampaignEngine:
         if self.rig.truth_values is not None:
             self._emit(TwinTrial(trial=trial.index, **self.rig.truth_values()))
         if self.rig.truth is not None:
-            for t, x, xr, f in self.rig.truth(tracked.t0_host, tracked.t0_host + trial.duration):
+            filmed_s = float(tracked.t[-1]) if tracked.frames else trial.duration
+            for t, x, xr, f in self.rig.truth(tracked.t0_host, tracked.t0_host + min(trial.duration, filmed_s)):
                 self._emit(TwinTruth(trial=trial.index, t_s=float(t - tracked.t0_host), x_mm=float(x * 1e3),
                                      xr_mm=float(xr * 1e3), force_mN=float(f * 1e3)), self._wall_ns(t))
         period, duty = result.actual_period_ms * 1e-3, result.actual_duty

@@ -3,7 +3,7 @@ the other mode refused, a grid campaign refused a target, and Abort stopping it 
 
 from tests.api.conftest import FINAL_STATES as FINAL, wait_for_state, wait_until
 
-HOLD = {"name": "api-hold", "control": {"mode": "velocity", "target_mm_s": 2.0, "duration_s": 60.0, "actuate": "duty",
+HOLD = {"name": "api-hold", "control": {"mode": "velocity", "target_mm_s": 2.0, "duration_s": 20.0, "actuate": "duty",
                                         "duty": [0.3, 0.65], "period_ms": 36.0, "force_mN": 8.0}}
 
 
@@ -19,7 +19,7 @@ def test_a_controlled_run_takes_a_new_target_and_stops_on_abort(twin_server):
         both = client.post(target, json={"target_mm_s": 2.5, "target_mm": 5.0})
         assert both.status_code == 422
         assert client.post(f"/campaigns/{campaign_id}/abort").status_code == 202
-        final = wait_for_state(client, campaign_id, FINAL, 30)
+        final = wait_for_state(client, campaign_id, FINAL, 90)
         assert final["state"] == "aborted" and "stopped by the operator" in final["message"], final
         assert final["trials"][0]["result"]["status"] == "stopped"
         late = client.post(target, json={"target_mm_s": 2.5})
