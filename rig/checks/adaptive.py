@@ -14,15 +14,18 @@ Table 2 model with the coil's time constant.
   the measured label is the twin's contact truth (the magnet touching an end stop after
   the settling time); its truth D*(T) is a bisection on the twin to 0.0025 in duty.
 
-Figures go to ``--out``. Runs a few minutes on 2 cores.
+Beside each seed's ratios it prints the number of distinct settings the adaptive plan
+ran. Figures go to ``--out``. Runs a few minutes on 2 cores (``--workers 2`` runs two
+seeds at a time).
 
-    python -m rig.checks.adaptive [--seeds 10] [--boundary-seeds 3] [--out adaptive-check]
+    python -m rig.checks.adaptive [--seeds 10] [--boundary-seeds 3] [--workers 1] [--out adaptive-check]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -115,6 +118,11 @@ class VelocityOutcome:
     def measured_ratio(self) -> float:
         """The optimum's reported velocity over the grid's best measured trial."""
         return self.optimum["velocity_mm_s"] / self.grid_best["velocity_mm_s"]
+
+    @property
+    def settings(self) -> int:
+        """Distinct settings among the adaptive plan's trials."""
+        return len({row["setting"] for row in self.adaptive})
 
 
 def velocity_check(seed: int, prior: Prior) -> VelocityOutcome:
@@ -263,31 +271,54 @@ def table2_prior() -> Prior:
     return lambda period, duty, force: predictor.predict(period, duty, force, time_constant)
 
 
+_worker_prior: Prior | None = None
+
+
+def _start_worker() -> None:
+    """Give a worker process its own Table 2 prior."""
+    global _worker_prior
+    _worker_prior = table2_prior()
+
+
+def _velocity_seed(seed: int) -> VelocityOutcome:
+    """The ``max_velocity`` check of ``seed`` in a worker."""
+    return velocity_check(seed, _worker_prior)
+
+
+def _boundary_seed(seed: int) -> BoundaryOutcome:
+    """The ``boundary`` check of ``seed`` in a worker."""
+    return boundary_check(seed, _worker_prior)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rig.checks.adaptive", description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10, help="twin seeds of the max_velocity check (default 10)")
     parser.add_argument("--boundary-seeds", type=int, default=3, help="twin seeds of the boundary check (default 3)")
+    parser.add_argument("--workers", type=int, default=1, help="seeds run at a time, one process each (default 1)")
     parser.add_argument("--out", type=Path, default=Path("adaptive-check"), help="folder of the figures")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     prior = table2_prior()
+    with ProcessPoolExecutor(max(args.workers, 1), initializer=_start_worker) as pool:
+        outcomes = list(pool.map(_velocity_seed, range(args.seeds)))
+        results = list(pool.map(_boundary_seed, range(args.boundary_seeds)))
 
-    outcomes = [velocity_check(seed, prior) for seed in range(args.seeds)]
     print("max_velocity, T = 20-60 ms, D = 0.8, 6.8 mN, twin k = 1.3 x 62 N/m, budget 12 against a 21-trial grid")
-    print(" seed  trials  optimum T [ms]  v [mm/s]   grid best T  v [mm/s]   twin mean there: optimum / grid  ratio  measured ratio")
+    print(" seed  trials  settings  optimum T [ms]  v [mm/s]   grid best T  v [mm/s]   twin mean there: optimum / grid  ratio  measured ratio")
     for o in outcomes:
-        print(f" {o.seed:4d}  {len(o.adaptive):6d}  {o.optimum['period_ms']:14.1f}  {o.optimum['velocity_mm_s']:5.2f}±"
-              f"{o.optimum['velocity_uncertainty_mm_s']:.2f}  {o.grid_best['period_ms']:11.1f}  "
-              f"{o.grid_best['velocity_mm_s']:8.2f}   {o.optimum_truth_mm_s:15.2f} / {o.grid_best_truth_mm_s:.2f}  "
-              f"{o.ratio:6.1%}  {o.measured_ratio:14.1%}")
+        print(f" {o.seed:4d}  {len(o.adaptive):6d}  {o.settings:8d}  {o.optimum['period_ms']:14.1f}  "
+              f"{o.optimum['velocity_mm_s']:5.2f}±{o.optimum['velocity_uncertainty_mm_s']:.2f}  "
+              f"{o.grid_best['period_ms']:11.1f}  {o.grid_best['velocity_mm_s']:8.2f}   "
+              f"{o.optimum_truth_mm_s:15.2f} / {o.grid_best_truth_mm_s:.2f}  {o.ratio:6.1%}  {o.measured_ratio:14.1%}")
+        print("       trials (T [ms]: v [mm/s]): " + ", ".join(f"{r['period_ms']:.1f}: {r['velocity_mm_s']:.2f}" for r in o.adaptive))
     passed = sum(o.ratio >= 0.95 for o in outcomes)
     print(f"reached >= 95 % of the grid's best in {passed} of {len(outcomes)} seeds (required: 9 of 10); "
-          f"by the measured values in {sum(o.measured_ratio >= 0.95 for o in outcomes)} of {len(outcomes)}")
+          f"by the measured values in {sum(o.measured_ratio >= 0.95 for o in outcomes)} of {len(outcomes)}; "
+          f"distinct settings per seed: {', '.join(str(o.settings) for o in outcomes)}")
     velocity_figure(outcomes[0], prior, args.out / "max_velocity.png")
     print(f"figure: {args.out / 'max_velocity.png'}")
 
     print("\nboundary (impacting), T = 20-80 ms, D = 0.2-0.8, 6.8 mN, budget 30; label: the twin's contact truth")
-    results = [boundary_check(seed, prior) for seed in range(args.boundary_seeds)]
     for o in results:
         columns = ", ".join(f"{p['period_ms']:g} ms: " + ("none" if p["duty"] is None else f"{p['duty']:.3f}")
                             + " / " + ("none" if t is None else f"{t:.3f}") for p, t in zip(o.found, o.truth))

@@ -150,3 +150,58 @@ def test_envelope_checks_every_corner_then_the_budget_at_the_worst():
     assert all(t.duty == 0.7 and math.isclose(t.force_mN, 8.0) for t in worst)
     assert max(t.duration for t in trials) == worst[0].duration
     assert [t.index for t in trials] == list(range(13)) and [t.repeat for t in worst] == [1, 2, 3, 4, 5]
+
+
+def cliff(period_ms, edge_ms):
+    """A model-like V_avg [mm/s]: nothing below the cliff at ``edge_ms``, 5 mm/s at it, falling after."""
+    return 0.0 if period_ms < edge_ms else 5.0 - 0.1 * (period_ms - edge_ms)
+
+
+def test_a_cliff_the_model_puts_too_late_is_looked_behind_without_repeating_its_edge():
+    prior = lambda period, duty, force: Prediction(cliff(period * 1e3, 30.0) * 1e-3, 5e-3, False)
+    trials, outcome = drive(fastest_plan(budget=12), prior, lambda t: row(t, velocity_mm_s=cliff(t.period_ms, 27.0)))
+    assert cliff(outcome["optimum"]["period_ms"], 27.0) >= 0.97 * 5.0
+    assert any(t.period_ms < 29.0 for t in trials)
+    assert max(sum(t.setting == s for t in trials) for s in {t.setting for t in trials}) <= 2
+
+
+def test_the_last_trial_repeats_an_incumbent_measured_once():
+    prior = lambda period, duty, force: Prediction(bump(period * 1e3, 35.0) * 1e-3, 5e-3, False)
+    trials, outcome = drive(fastest_plan(budget=6), prior, lambda t: row(t, velocity_mm_s=bump(t.period_ms, 45.0)))
+    optimum = outcome["optimum"]
+    assert optimum["trials"] == 2 and trials[-1].period_ms == pytest.approx(optimum["period_ms"])
+    assert len({t.setting for t in trials}) == 5
+
+
+def test_displaced_model_errors_follow_the_models_steps():
+    from rig.adaptive.velocity_search import DisplacedModel, displacements
+
+    step = np.where(np.linspace(0.0, 1.0, 81) < 0.5, 0.0, 1.0)
+    errors = displacements(step, 81, 1, 0.1)
+    assert errors.shape == (81, 17)
+    assert np.all(errors[:30] == 0.0) and np.all(errors[51:] == 0.0)
+    assert np.max(np.abs(errors[39:41])) == 1.0
+    kernel = DisplacedModel(errors, 81, 0.1)
+    units = np.linspace(0.0, 1.0, 81)[:, None]
+    covariance = kernel(units)
+    assert np.allclose(np.diag(covariance), kernel.diag(units)) and np.min(np.linalg.eigvalsh(covariance)) > -1e-12
+    below, above = 39, 41
+    correlation = covariance[below, above] / np.sqrt(covariance[below, below] * covariance[above, above])
+    assert correlation < 0.5
+
+
+def test_scatter_comes_from_repeats_pooled_with_its_prior():
+    from rig.adaptive.velocity_search import SCATTER, SCATTER_WEIGHT, ResidualSurrogate, pooled_scatter
+
+    units = np.linspace(0.0, 1.0, 81)[:, None]
+    distinct = units[[10, 30, 50, 70]]
+    assert pooled_scatter(distinct, np.array([0.1, -0.2, 0.3, 0.0]), np.zeros(4)) == SCATTER
+    repeated = units[[10, 10, 10, 30, 30, 50]]
+    values = np.array([0.1, 0.2, 0.3, -0.2, -0.1, 0.3])
+    spread = 0.02 + 0.005
+    assert pooled_scatter(repeated, values, np.zeros(6)) == pytest.approx((SCATTER_WEIGHT * SCATTER + spread) / (SCATTER_WEIGHT + 3))
+    assert pooled_scatter(repeated, values, np.full(6, 0.01)) == pytest.approx(
+        (SCATTER_WEIGHT * SCATTER + spread - 3 * 0.01) / (SCATTER_WEIGHT + 3))
+    surrogate = ResidualSurrogate(1, 1e-3, 0, np.zeros((81, 3)))
+    surrogate.fit(repeated, values * 1e-3, np.zeros(6))
+    assert surrogate.noise == pytest.approx(pooled_scatter(repeated, values, np.zeros(6)) * 1e-6)
