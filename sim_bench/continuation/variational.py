@@ -120,7 +120,7 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
     initial_mode(p, u, mode)
     start_slip = mode[1]
     part = np.zeros(N_STATS)
-    jac_unused = np.eye(3)
+    no_jac = np.zeros((0, 0))
     counts[0] = 0
     counts[1] = 0
     tau = p[P_TAU]
@@ -131,8 +131,7 @@ def run_map(p, period, duty, force, z0, n, segments, events, counts, stats, sens
         new_stats(part, u[0])
         cur[0] = fe0
         status = advance_period(
-            p, period, duty, force, u, mode, cur, k * period, period, part, jac_unused, False, True, segments, events,
-            counts,
+            p, period, duty, force, u, mode, cur, k * period, period, part, no_jac, segments, events, counts
         )
         if status != OK:
             return status

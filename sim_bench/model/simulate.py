@@ -89,7 +89,7 @@ def _record_run(p, excitation: Excitation, u: np.ndarray, t_end: float, fe0: flo
     initial_mode(p, u, mode)
     seg_parts, ev_parts = [], []
     stats = np.zeros(0)
-    jac = np.eye(3)
+    jac = np.zeros((0, 0))
     n_periods = max(1, math.ceil(t_end / period - 1e-12))
     rows = INITIAL_ROWS
     for k in range(n_periods):
@@ -103,8 +103,7 @@ def _record_run(p, excitation: Excitation, u: np.ndarray, t_end: float, fe0: flo
             events = np.empty((rows, EVENT_COLUMNS))
             counts = np.zeros(2, dtype=np.int64)
             status = advance_period(
-                p, period, duty, force, u_try, mode_try, cur_try, t0, stop, stats, jac, False, True, segments, events,
-                counts,
+                p, period, duty, force, u_try, mode_try, cur_try, t0, stop, stats, jac, segments, events, counts
             )
             if status != OK:
                 raise RuntimeError(f"mode switches chatter without time advancing near t = {t0:.6g} s")

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import int64, njit
 
 from sim_bench.model.events import (
     NO_EVENT,
@@ -298,25 +298,27 @@ def _matmul_into(a, b, tmp):
             b[i, j] = tmp[i, j]
 
 
-@njit(cache=True, nogil=True)
-def advance_period(
-    p, period, duty, force, u, mode, cur, t0, phase_stop, stats, jac, want_jac, record, segments, events, counts
-):
+@njit(cache=True, nogil=True, locals={"kind": int64})
+def advance_period(p, period, duty, force, u, mode, cur, t0, phase_stop, stats, jac, segments, events, counts):
     """Advance ``u`` in place from phase 0 of a period starting at time t0 to phase ``phase_stop``.
 
     p: packed parameters; period [s], duty [-], force [N]; u = (Xr, Vr, Xc, Vc);
     mode = int array (contact, slip), updated in place; phase_stop <= period [s].
     cur: one-element array, the excitation force Fe [N] at phase 0 in and at phase_stop
     out (read and written only under the RL excitation, p[P_TAU] > 0).
-    stats: per-period statistics, folded in (reset them with ``new_stats``).
-    jac: 3x3 monodromy of (Xr, Vr, Vc), left-multiplied when ``want_jac``.
-    When ``record``, segments (start time, state, mode) and events are appended
-    to the arrays at ``counts = [n_segments, n_events]``; counts grow past the
-    array sizes when they overflow (the caller retries with larger arrays).
+    stats: per-period statistics, folded in (reset them with ``new_stats``); an empty
+    array keeps none.
+    jac: 3x3 monodromy of (Xr, Vr, Vc), left-multiplied; an empty (0 x 0) array skips it.
+    segments, events: when they have rows, segments (start time, state, mode) and events
+    are appended to them at ``counts = [n_segments, n_events]``; counts grow past the
+    array sizes when they overflow (the caller retries with larger arrays); empty
+    arrays record nothing.
     Returns OK, or TOO_MANY_EVENTS when events chatter without time advancing.
     """
     tol_x, tol_v, tol_f = p[P_TOL_X], p[P_TOL_V], p[P_TOL_F]
     mm, mtot, pf = p[P_MM], p[P_MTOT], p[P_PF]
+    want_jac = jac.shape[0] > 0
+    record = segments.shape[0] > 0
     seg_jac = np.empty((3, 3))
     tmp = np.empty((3, 3))
     nxt = np.empty(4)
@@ -444,10 +446,8 @@ def advance_period(
                 _record_event(events, counts, t0 + t, kind, before, mode_code(mode[0], mode[1], forcing))
         if record and natural_end <= phase_stop:
             code = mode_code(mode[0], mode[1], forcing)
-            if forcing == 1:
-                _record_event(events, counts, t0 + phase_end, EV_FORCING_OFF, code, code - 1)
-            else:
-                _record_event(events, counts, t0 + phase_end, EV_FORCING_ON, code, code + 1)
+            kind = EV_FORCING_OFF if forcing == 1 else EV_FORCING_ON
+            _record_event(events, counts, t0 + phase_end, kind, code, code - 1 if forcing == 1 else code + 1)
         if rl:
             fe_now = fe + amp_phase * math.exp(-(phase_end - phase_start) / tau)
     if rl:

@@ -20,8 +20,9 @@ the map stays a map of z alone.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import int64, njit
 
+from sim_bench.model import lapack
 from sim_bench.model.modes import P_TAU, P_TOL_V, P_TOL_X, P_VSCALE, P_XSCALE, periodic_drive, start_jacobian
 from sim_bench.model.stepper import (
     N_STATS,
@@ -132,9 +133,7 @@ def run_periods(p, period, duty, force, z, n, z_out, stats, jac, intermediate):
     for k in range(n):
         new_stats(part, u[0])
         cur[0] = fe0
-        status = advance_period(
-            p, period, duty, force, u, mode, cur, 0.0, period, part, jac, True, False, dummy_seg, dummy_ev, counts
-        )
+        status = advance_period(p, period, duty, force, u, mode, cur, 0.0, period, part, jac, dummy_seg, dummy_ev, counts)
         if status != OK:
             return status, 0.0
         merge_stats(stats, part)
@@ -149,7 +148,7 @@ def run_periods(p, period, duty, force, z, n, z_out, stats, jac, intermediate):
 
 @njit(cache=True)
 def _spectral_radius(jac):
-    ev = np.linalg.eigvals(jac.astype(np.complex128))
+    ev = lapack.eigvals(jac.astype(np.complex128))
     rho = 0.0
     for v in ev:
         rho = max(rho, abs(v))
@@ -174,7 +173,7 @@ def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermed
             return False, np.inf, 0.0
         res = distance(p, zn, z)
         if res < tol:
-            z_fix[:] = z
+            z_fix[0], z_fix[1], z_fix[2] = z[0], z[1], z[2]
             return True, res, dxc
         if res >= previous:
             return False, res, 0.0
@@ -183,9 +182,9 @@ def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermed
             for j in range(3):
                 a[i, j] = jac[i, j] - (1.0 if i == j else 0.0)
         rhs = z - zn
-        if abs(np.linalg.det(a)) < 1e-300:
+        if abs(lapack.det(a)) < 1e-300:
             return False, res, 0.0
-        delta = np.linalg.solve(a, rhs)
+        delta = lapack.solve(a, rhs)
         for i in range(3):
             z[i] += delta[i]
         if not (np.isfinite(z[0]) and np.isfinite(z[1]) and np.isfinite(z[2])):
@@ -214,18 +213,18 @@ def _orbit_period(p, period, duty, force, n, tol, z_fix, res, stats, jac, interm
         corrected = np.empty(3)
         found, closure, _ = _newton(p, period, duty, force, z_fix, d, tol, corrected, stats, jac, intermediate)
         if found:
-            z_fix[:] = corrected
+            z_fix[0], z_fix[1], z_fix[2] = corrected[0], corrected[1], corrected[2]
         return d, closure, found
     return n, res, True
 
 
 @njit(cache=True)
-def _write(out, z, xc, dxc, mult, converged, periods, residual, stats, rho, newton):
+def _write(out, z, xc, dxc, mult, periods, residual, stats, rho):
+    """Write an orbit's results into ``out``, all but O_CONVERGED, O_NEWTON and O_STATUS."""
     out[O_XR], out[O_VR], out[O_VC] = z[0], z[1], z[2]
     out[O_XC] = xc
     out[O_DXC] = dxc
     out[O_MULT] = mult
-    out[O_CONVERGED] = 1.0 if converged else 0.0
     out[O_PERIODS] = periods
     out[O_RESIDUAL] = residual
     out[O_FMAX] = stats[S_FMAX]
@@ -235,23 +234,23 @@ def _write(out, z, xc, dxc, mult, converged, periods, residual, stats, rho, newt
     out[O_TK2] = stats[S_TK2]
     out[O_TSTICK] = stats[S_TSTICK]
     out[O_RHO] = rho
-    out[O_NEWTON] = 1.0 if newton else 0.0
 
 
 @njit(cache=True)
-def _measure_orbit(p, period, duty, force, z, n, xc, converged, periods, residual, newton, out, max_mult):
-    """Write the results for the orbit of n periods starting at z (capsule at xc)."""
+def _measure_orbit(p, period, duty, force, z, n, xc, periods, residual, out, max_mult):
+    """Write the results for the orbit of n periods starting at z (capsule at xc), all but
+    O_CONVERGED and O_NEWTON."""
     stats = np.zeros(N_STATS)
     jac = np.eye(3)
     z_end = np.zeros(3)
     intermediate = np.zeros((max(n, max_mult), 3))
     status, dxc = run_periods(p, period, duty, force, z, n, z_end, stats, jac, intermediate)
     rho = _spectral_radius(jac)
-    _write(out, z, xc, dxc, n, converged, periods, residual, stats, rho, newton)
+    _write(out, z, xc, dxc, n, periods, residual, stats, rho)
     out[O_STATUS] = status
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, locals={"best_n": int64})
 def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerate, out):
     """Steady orbit reached from u0 = (Xr, Vr, Xc, Vc) at phase 0; results into ``out`` (see O_*).
 
@@ -273,6 +272,7 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
     hist_z[0, 0], hist_z[0, 1], hist_z[0, 2] = u[0], u[1], u[3]
     hist_xc[0] = u[2]
     no_stats = np.zeros(0)
+    no_jac = np.zeros((0, 0))
     jac = np.eye(3)
     dummy_seg = np.zeros((0, 9))
     dummy_ev = np.zeros((0, 4))
@@ -290,7 +290,7 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
     for k in range(1, max_periods + 1):
         cur[0] = fe0
         status = advance_period(
-            p, period, duty, force, u, mode, cur, 0.0, period, no_stats, jac, False, False, dummy_seg, dummy_ev, counts
+            p, period, duty, force, u, mode, cur, 0.0, period, no_stats, no_jac, dummy_seg, dummy_ev, counts
         )
         if status != OK:
             out[O_STATUS] = status
@@ -306,7 +306,8 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
             r = distance(p, hist_z[slot], hist_z[(k - n) % hsize])
             if r < tol and separated(p, smallest_shorter, r, tol):
                 start = (k - n) % hsize
-                _measure_orbit(p, period, duty, force, hist_z[start], n, hist_xc[start], True, k, r, False, out, max_mult)
+                _measure_orbit(p, period, duty, force, hist_z[start], n, hist_xc[start], k, r, out, max_mult)
+                out[O_CONVERGED] = 1.0
                 return
             if r < 0.1 * best_r:
                 best_n, best_r = n, r
@@ -320,11 +321,13 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
                 )
             if found:
                 if mult != n:
-                    _measure_orbit(p, period, duty, force, z_fix, mult, u[2], True, k, res, True, out, max_mult)
+                    _measure_orbit(p, period, duty, force, z_fix, mult, u[2], k, res, out, max_mult)
                     rho = out[O_RHO]
                 else:
                     rho = _spectral_radius(jac)
-                    _write(out, z_fix, u[2], dxc, mult, True, k, res, orbit_stats, rho, True)
+                    _write(out, z_fix, u[2], dxc, mult, k, res, orbit_stats, rho)
+                out[O_CONVERGED] = 1.0
+                out[O_NEWTON] = 1.0
                 # the iterates approach the orbit over its period or over the n periods
                 # Newton solved (a transient alternating between two sides of a period-d
                 # orbit approaches it only every n periods)
@@ -340,4 +343,6 @@ def find_orbit(p, period, duty, force, u0, max_periods, tol, max_mult, accelerat
                     min_n = 2 * mult
             next_attempt = k + NEWTON_WARMUP
     start = (max_periods - best_n) % hsize
-    _measure_orbit(p, period, duty, force, hist_z[start], best_n, hist_xc[start], False, max_periods, best_r, False, out, max_mult)
+    _measure_orbit(p, period, duty, force, hist_z[start], best_n, hist_xc[start], max_periods, best_r, out, max_mult)
+    out[O_CONVERGED] = 0.0
+    out[O_NEWTON] = 0.0

@@ -26,16 +26,16 @@ def _positions(p, period, duty, force, u, fe0, times, out):
     initial_mode(p, u, mode)
     cur = np.array([fe0])
     stats = np.zeros(0)
-    jac = np.eye(3)
-    segments = np.empty((1, SEGMENT_COLUMNS))
-    events = np.empty((1, EVENT_COLUMNS))
+    jac = np.zeros((0, 0))
+    segments = np.zeros((0, SEGMENT_COLUMNS))
+    events = np.zeros((0, EVENT_COLUMNS))
     counts = np.zeros(2, dtype=np.int64)
     done = 0
     for i in range(times.shape[0]):
         whole = int(math.floor(times[i] / period + 1e-12))
         while done < whole:
-            status = advance_period(p, period, duty, force, u, mode, cur, done * period, period, stats, jac, False, False,
-                                    segments, events, counts)
+            status = advance_period(p, period, duty, force, u, mode, cur, done * period, period, stats, jac, segments,
+                                    events, counts)
             if status != OK:
                 return status
             done += 1
@@ -46,8 +46,8 @@ def _positions(p, period, duty, force, u, fe0, times, out):
         v = u.copy()
         m = mode.copy()
         c = cur.copy()
-        status = advance_period(p, period, duty, force, v, m, c, whole * period, phase, stats, jac, False, False,
-                                segments, events, counts)
+        status = advance_period(p, period, duty, force, v, m, c, whole * period, phase, stats, jac, segments, events,
+                                counts)
         if status != OK:
             return status
         out[i] = v[2]
