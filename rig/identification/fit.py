@@ -45,7 +45,10 @@ T = 25 ms, D = 0.8 of a 20 % stiffer spring) any difference in the model, numeri
 physical, grows until the history no longer tells the parameters but the difference's
 detail: such a trial's exact model and the twin's 5 µs integration part by up to 47 µm
 (with 1 µs steps still 31 µm), and fitted whole it gave a k 16 of its σ off. The horizon
-is taken at the start, then again at the fit, until it stays.
+depends on the parameters, so the search with one value for all trials runs within the
+horizon at the start, and from that search's best on every horizon keeps the shorter of
+it and those before it (:func:`identify_parameters`): a fit that compared points on
+frames chaotic at some of them would prefer those where the frames are regular.
 """
 
 from __future__ import annotations
@@ -688,23 +691,30 @@ def fixed_parameter_shifts(problem: Problem, scaled: np.ndarray, uncertainties: 
 def identify_parameters(problem: Problem, executor: Executor, points: int = 32, rounds: int = 5, keep: int = 4,
                         seed: int = 0, centre: np.ndarray | None = None, spread: float = START_SPREAD) -> Estimate:
     """Global search, least squares from its ``keep`` best points, the covariance at the best
-    fit; each trial within its horizon, taken at the start (``centre``) and again at the fit
-    until it stays (at most :data:`HORIZON_PASSES` times)."""
+    fit; each trial within its horizon. The horizon at the start (``centre``) serves the
+    search with one value for all trials; from that search's best on, each further one (at
+    the profiled search's best, at the fit, until it stays, at most :data:`HORIZON_PASSES`
+    times) keeps per trial the shorter of it and the horizons before it, so that points are
+    compared only on frames every point the fit went through predicts."""
     full = problem
     scales = full.scales()
-    found = horizons(full, np.ones(len(full.free)) if centre is None else centre, executor)
-    problem = within(full, found)
-    rough = searching(problem)
+    rough = searching(within(full, horizons(full, np.ones(len(full.free)) if centre is None else centre, executor)))
     starts = global_search(rough, executor, points, rounds, seed, spread, centre, keep)
+    found = horizons(full, starts[0], executor)
+    rough = searching(within(full, found))
     if problem.per_trial:
         starts = profiled_search(rough, executor, starts[0], seed)
+        found = shared_horizons(found, horizons(full, full.carry(starts[0], rough), executor))
+        previous, rough = rough, searching(within(full, found))
+        starts = np.array([rough.carry(start, previous) for start in starts])
     fits = polish(rough, executor, starts)
     best = min(fits, key=lambda f: f.cost)
     agreeing = sum(f.cost <= best.cost * (1 + 1e-3) + 1e-9 for f in fits)
-    if rough is not problem:
+    problem = within(full, found)
+    if rough.step != problem.step:
         best = polish(problem, executor, best.scaled[None, :])[0]
     for _ in range(HORIZON_PASSES):
-        again = horizons(full, full.carry(best.scaled, problem), executor)
+        again = shared_horizons(found, horizons(full, full.carry(best.scaled, problem), executor))
         if [h.kept for h in again] == [h.kept for h in found]:
             break
         following = within(full, again)
