@@ -32,10 +32,13 @@ def _compile_kernels() -> None:
 
 
 def pytest_sessionstart(session):
-    """With ``-n`` workers, compile once in the controller before they start, so that each
-    loads the kernels from the cache rather than compiling them at the same time."""
+    """With ``-n`` workers, fill numba's cache before they start (``sim_bench.kernels.compile_all``,
+    two compile processes at a time), so that each loads the kernels rather than compiling
+    them at the same time."""
     if getattr(session.config.option, "numprocesses", None) and not hasattr(session.config, "workerinput"):
-        _compile_kernels()
+        from sim_bench.kernels import compile_all
+
+        compile_all()
 
 
 @pytest.fixture(scope="session", autouse=True)
