@@ -19,6 +19,7 @@ from rig.api.routers import acquisition, calibration, campaigns, console, events
 from rig.api.routers.console import STATIC_DIR
 from rig import software_version
 from rig.api.service import RigService
+from rig.api.warmup import KernelWarmUp, WarmingUp, warming_up_response
 from rig.engine.plan import Plan
 
 DESCRIPTION = """
@@ -51,13 +52,15 @@ def create_app(
     """A FastAPI app over ``service``, guarded by ``token``; the service is closed on shutdown.
 
     With ``connect_on_start`` the rig is connected as the server starts; a failure leaves
-    the server up with the rig in state ``fault`` and the reason in ``GET /rig``.
+    the server up with the rig in state ``fault`` and the reason in ``GET /rig``. The
+    model's kernels are made ready in the background meanwhile (``rig.api.warmup``).
     ``allowed_hosts`` are the names the ``Host`` header may carry
     (:func:`rig.api.guard.server_names`).
     """
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        app.state.kernels.start(service.model_params())
         if connect_on_start:
             try:
                 await run_in_threadpool(service.connect)
@@ -77,7 +80,9 @@ def create_app(
     )
     app.state.service = service
     app.state.token = token
+    app.state.kernels = KernelWarmUp()
     install_error_handlers(app)
+    app.add_exception_handler(WarmingUp, warming_up_response)
     app.add_middleware(RequestGuard, allowed_hosts=allowed_hosts)
     for module in (health, rig, campaigns, events, model, calibration, acquisition, console):
         app.include_router(module.router, responses=ERROR_RESPONSES)

@@ -13,9 +13,11 @@ from rig.api.errors import FieldError, InvalidInput
 from rig.api.predictions import predict, sweep
 from rig.api.schemas import ModelPrediction, ModelSweepResult
 from rig.api.service import RigService
+from rig.api.warmup import WARMING_UP_RESPONSE, kernels_ready
 from rig.engine.plan import bounds_text
 
-router = APIRouter(prefix="/model", tags=["model"], dependencies=[Depends(allow_read)])
+router = APIRouter(prefix="/model", tags=["model"], dependencies=[Depends(allow_read), Depends(kernels_ready)],
+                   responses=WARMING_UP_RESPONSE)
 
 PERIOD_MS = {"ge": 1.0, "le": 1_000.0}
 DUTY = {"ge": 0.01, "le": 0.99}
