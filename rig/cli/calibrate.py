@@ -1,7 +1,7 @@
 """``capsule-rig calibrate ...``: bench fits, the calibration file, the coil voltage for a force.
 
-The calibration package (scipy, matplotlib) is imported by the handlers, so that other
-commands do not pay for it.
+The calibration package (scipy, matplotlib) is imported by the handlers and the parsers
+are built only when ``calibrate`` runs, so that other commands do not pay for them.
 """
 
 from __future__ import annotations
@@ -12,9 +12,7 @@ import math
 import sys
 from pathlib import Path
 
-from rig.cli.calibrate_acquire import ACQUIRE_KINDS, add_acquire_options
-from sim_bench.coil import NOMINAL_MAGNET_POSITION, AxialMagnet
-
+COMMANDS = {"calibrate": "fit bench calibration data; show the calibration file"}
 DEFAULT_FILE = Path("calibration.json")
 PLOT_FORMATS = (".png", ".pdf", ".svg")
 
@@ -119,6 +117,8 @@ def _run_fit(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if status is not None:
             return status
     elif args.file is None:
+        from rig.cli.calibrate_acquire import ACQUIRE_KINDS
+
         hint = " (or --acquire to measure it at the bench)" if args.kind in ACQUIRE_KINDS else ""
         return _fail(args, f"FILE.csv is required{hint}")
     try:
@@ -175,6 +175,7 @@ def _run_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 def _run_voltage(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from calibration import CalibrationError, CalibrationFile
     from calibration.coil import check_drive, supply_voltage
+    from sim_bench.coil import NOMINAL_MAGNET_POSITION
 
     try:
         calibration = CalibrationFile.load_or_nominal(args.file)
@@ -213,8 +214,11 @@ def _instrument_options(parser: argparse.ArgumentParser, kind: str) -> None:
 def register(commands: argparse._SubParsersAction) -> None:
     """Add ``calibrate spring|damping|friction|coil|show|voltage`` (coil, damping and friction
     also ``--acquire`` at the bench, :mod:`rig.cli.calibrate_acquire`)."""
+    from rig.cli.calibrate_acquire import ACQUIRE_KINDS, add_acquire_options
+    from sim_bench.coil import AxialMagnet
+
     group = commands.add_parser(
-        "calibrate", help="fit bench calibration data; show the calibration file",
+        "calibrate", help=COMMANDS["calibrate"],
         description="Fit bench calibration data (CSV with unit-suffixed headers) and manage the calibration file.",
     ).add_subparsers(dest="calibrate_command", required=True, metavar="COMMAND", parser_class=_OneLineParser)
     helps = {

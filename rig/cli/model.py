@@ -5,50 +5,27 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import sys
 from pathlib import Path
 
-import numpy as np
+from rig.cli.groups import GROUP_HELP, subgroup
+from rig.cli.ranges import FORM, ArgumentError, parse_number, parse_span
 
-from rig.cli.groups import subgroup
-
-
-class ArgumentError(Exception):
-    """A bad command-line value; the message names the argument."""
+COMMANDS = {"model": GROUP_HELP["model"]}
 
 
-def parse_number(text: str, name: str) -> float:
-    """A finite float from ``text``."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise ArgumentError(f"{name}: {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise ArgumentError(f"{name}: {text!r} is not a finite number")
-    return value
-
-
-def parse_values(text: str, name: str, allow_range: bool = True) -> np.ndarray:
+def parse_values(text: str, name: str, allow_range: bool = True):
     """One number, or an inclusive ``start:stop:step`` range, as an array."""
-    parts = text.split(":")
-    if len(parts) == 1:
-        return np.array([parse_number(text, name)])
-    if not allow_range:
+    import numpy as np
+
+    if not allow_range and ":" in text:
         raise ArgumentError(f"{name}: expected one number, got the range {text!r}")
-    if len(parts) != 3:
-        raise ArgumentError(f"{name}: {text!r} is neither a number nor start:stop:step")
-    start, stop, step = (parse_number(p, name) for p in parts)
-    if step <= 0:
-        raise ArgumentError(f"{name}: step must be > 0 in {text!r}")
-    if stop < start:
-        raise ArgumentError(f"{name}: empty range {text!r} (stop < start)")
-    count = int(math.floor((stop - start) / step + 1e-9)) + 1
-    return start + step * np.arange(count)
+    span = parse_span(text, name)
+    return np.array([float(text)] if span is None else span.grid())
 
 
-def check_excitation(name: str, values: np.ndarray) -> None:
-    """Range checks of one excitation argument (user units)."""
+def check_excitation(name: str, values) -> None:
+    """Range checks of the values of one excitation argument (user units)."""
     for v in values:
         if name == "--period-ms" and not v > 0:
             raise ArgumentError(f"--period-ms: {v:g} must be > 0 ms")
@@ -58,7 +35,7 @@ def check_excitation(name: str, values: np.ndarray) -> None:
             raise ArgumentError(f"--force-mN: {v:g} must be >= 0 mN")
 
 
-def excitation_values(args, ranges: tuple[str, ...]) -> dict[str, np.ndarray]:
+def excitation_values(args, ranges: tuple[str, ...]) -> dict:
     """Validated period_ms, duty, force_mN arrays from the arguments; only those named
     in ``ranges`` may be a start:stop:step range."""
     values = {}
@@ -105,9 +82,11 @@ def _check_output(path: str | None, option: str) -> None:
 
 
 def _progress_bar(total: int, args):
+    """A progress bar on stderr, shown only when stderr is a terminal and not ``--no-progress``."""
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="pt", file=sys.stderr, disable=args.no_progress, dynamic_ncols=True)
+    return tqdm(total=total, unit="pt", file=sys.stderr, disable=args.no_progress or not sys.stderr.isatty(),
+                dynamic_ncols=True)
 
 
 def _bool(v) -> str:
@@ -184,6 +163,8 @@ USER_UNITS = {
 
 
 def _write_csv(path: str, columns, rows) -> None:
+    import numpy as np
+
     with open(path, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
         writer.writerow(columns)
@@ -254,6 +235,8 @@ def plot_sweep(result, path: str) -> None:
 
 def run_sweep(args, parser) -> int:
     """``model sweep``: one swept excitation parameter, three branches."""
+    import numpy as np
+
     from sim_bench.model import sweep
 
     values = excitation_values(args, ranges=SWEEP_RANGES)
@@ -308,6 +291,7 @@ def map_rows(result):
 def plot_map(result, path: str) -> None:
     """V_avg and A_f heat maps over (T, D) with the impacting / non-impacting boundary."""
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -350,6 +334,8 @@ def _executor(args):
 
 def run_map(args, parser) -> int:
     """``model map``: steady states over a (period, duty) grid."""
+    import numpy as np
+
     from sim_bench.model import map as model_map
 
     values = excitation_values(args, ranges=MAP_RANGES)
@@ -398,7 +384,7 @@ def _guarded(handler):
 
 
 def excitation_arguments(
-    p: argparse.ArgumentParser, ranged: tuple[str, ...] = (), range_form: str = "start:stop:step"
+    p: argparse.ArgumentParser, ranged: tuple[str, ...] = (), range_form: str = FORM
 ) -> None:
     """Add --period-ms, --duty, --force-mN, --time-constant-ms and --params to ``p``; the help
     of the options whose attribute is in ``ranged`` says they also take a ``range_form`` range."""
@@ -421,7 +407,7 @@ def _output_arguments(p: argparse.ArgumentParser, rows: str, plot: str) -> None:
     """Add --out (CSV, one row per ``rows``), --plot (PNG of ``plot``) and --no-progress."""
     p.add_argument("--out", metavar="CSV", help=f"write one row per {rows}")
     p.add_argument("--plot", metavar="PNG", help=plot)
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
 
 
 SWEEP_RANGES = ("period_ms", "duty", "force_mN")

@@ -5,20 +5,19 @@ from __future__ import annotations
 import csv
 import json
 
-import numpy as np
-
-from rig.cli.groups import subgroup
+from rig.cli.groups import GROUP_HELP, subgroup
 from rig.cli.model import (
-    ArgumentError,
+    USER_UNITS,
     _check_output,
     _guarded,
     check_excitation,
     excitation_arguments,
-    USER_UNITS,
     load_params,
-    parse_number,
     time_constant,
 )
+from rig.cli.ranges import OPTIONAL_STEP_FORM, ArgumentError, parse_number, parse_span
+
+COMMANDS = {"model": GROUP_HELP["model"]}
 
 EDGE = {name: (edge_name, factor) for name, (edge_name, factor, _) in USER_UNITS.items()}
 """SI parameter name -> (user-edge name, factor from SI)."""
@@ -30,37 +29,39 @@ BRANCH_COLUMNS = (
 )
 
 
-def _value_or_range(text: str, option: str):
-    parts = text.split(":")
-    if len(parts) == 1:
+def _interval(text: str, option: str):
+    """(lo, hi) of an interval ``lo:hi``, or (value, None) for one number."""
+    span = parse_span(text, option, step_required=False)
+    if span is None:
         return parse_number(text, option), None
-    if len(parts) != 2:
-        raise ArgumentError(f"{option}: {text!r} is neither a number nor start:stop")
-    lo, hi = (parse_number(p, option) for p in parts)
-    if not lo < hi:
-        raise ArgumentError(f"{option}: empty range {text!r} (stop <= start)")
-    return lo, hi
+    if span.step is not None:
+        raise ArgumentError(f"{option}: {text!r} is an interval lo:hi, without a step")
+    return span.start, span.stop
 
 
 def _excitation(args):
-    """(free parameter name, (lo, hi) SI, Excitation) from --period-ms/--duty/--force-mN."""
+    """(free parameter name, (lo, hi) SI, largest step SI or None, Excitation) from
+    --period-ms/--duty/--force-mN."""
     from sim_bench.params import Excitation
 
     values, free = {}, []
     for name, attr in (("period", "period_ms"), ("duty", "duty"), ("force", "force_mN")):
-        a, b = _value_or_range(getattr(args, attr), OPTIONS[name])
-        check_excitation(OPTIONS[name], np.array([a] if b is None else [a, b]))
+        text = getattr(args, attr)
+        span = parse_span(text, OPTIONS[name], step_required=False)
+        given = [parse_number(text, OPTIONS[name])] if span is None else [span.start, span.stop]
+        check_excitation(OPTIONS[name], given)
         scale = EDGE[name][1]
-        values[name] = a / scale
-        if b is not None:
-            free.append((name, (a / scale, b / scale)))
+        values[name] = given[0] / scale
+        if span is not None:
+            free.append((name, (span.start / scale, span.stop / scale), None if span.step is None else span.step / scale))
     if len(free) != 1:
         raise ArgumentError(
-            f"--period-ms/--duty/--force-mN: exactly one must be a start:stop range, got {len(free)}"
+            f"--period-ms/--duty/--force-mN: exactly one must be a range {OPTIONAL_STEP_FORM}, got {len(free)}"
         )
-    name, bounds = free[0]
+    name, bounds, step = free[0]
     tau = time_constant(args)
-    return name, bounds, Excitation(period=values["period"], duty=values["duty"], force=values["force"], time_constant=tau)
+    excitation = Excitation(period=values["period"], duty=values["duty"], force=values["force"], time_constant=tau)
+    return name, bounds, step, excitation
 
 
 def _edge_values(ev) -> dict:
@@ -108,7 +109,7 @@ def _write_branches(result, path: str) -> None:
                 w.writerow([
                     i, ev.multiplicity, ev.parameters[0] * 1e3, ev.parameters[1], ev.parameters[2] * 1e3,
                     ev.velocity * 1e3, ev.max_force * 1e3, ev.xr_min * 1e3, ev.xr_max * 1e3,
-                    "true" if p.stable else "false", float(np.max(np.abs(mu))),
+                    "true" if p.stable else "false", float(max(abs(m) for m in mu)),
                     " ".join(f"{m.real:.9g}{m.imag:+.9g}j" for m in mu),
                     " ".join(mode_name(c).replace(" ", "") for c in ev.modes),
                 ])
@@ -120,6 +121,7 @@ LABELS = {"grazing": "G", "fold": "F", "period_doubling": "PD", "stick_boundary"
 def plot_branches(result, path: str) -> None:
     """Fig. 3 style: V_avg and A_f against the parameter, solid stable, dashed unstable, labelled points."""
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -161,18 +163,37 @@ def plot_branches(result, path: str) -> None:
     plt.close(fig)
 
 
+def _step_control(parameter: str, step: float | None):
+    """The continuation's step rule, its steps keeping the parameter within ``step`` [SI]
+    between branch points when given."""
+    from dataclasses import replace
+
+    from sim_bench.continuation.branch import PARAMETER_SCALES, StepControl
+
+    default = StepControl()
+    if step is None:
+        return default
+    largest = step / PARAMETER_SCALES[parameter]
+    if not largest > default.minimum:
+        raise ArgumentError(f"{OPTIONS[parameter]}: step {step * EDGE[parameter][1]:g} is below the continuation's "
+                            f"smallest step {default.minimum * PARAMETER_SCALES[parameter] * EDGE[parameter][1]:g}")
+    return replace(default, initial=min(default.initial, largest), maximum=min(default.maximum, largest))
+
+
 def run_continue(args, parser) -> int:
     from sim_bench.continuation.analysis import continue_orbits
     from sim_bench.continuation.shooting import OrbitError
 
-    parameter, bounds, exc = _excitation(args)
+    parameter, bounds, step, exc = _excitation(args)
     _check_output(args.out, "--out")
     _check_output(args.plot, "--plot")
     if args.max_multiplicity < 1:
         raise ArgumentError(f"--max-multiplicity: {args.max_multiplicity} must be >= 1")
+    control = _step_control(parameter, step)
     params = load_params(args.params)
     try:
-        result = continue_orbits(params, exc, parameter, bounds, max_multiplicity=args.max_multiplicity)
+        result = continue_orbits(params, exc, parameter, bounds, max_multiplicity=args.max_multiplicity,
+                                 control=control)
     except OrbitError as exc_:
         raise ArgumentError(f"{OPTIONS[parameter]}: no periodic orbit to start the branch from ({exc_})") from None
     if args.out:
@@ -193,10 +214,10 @@ def run_continue(args, parser) -> int:
 
 
 def _box(args):
-    lo, hi = _value_or_range(args.period_range_ms, "--period-range-ms")
-    dlo, dhi = _value_or_range(args.duty_range, "--duty-range")
+    lo, hi = _interval(args.period_range_ms, "--period-range-ms")
+    dlo, dhi = _interval(args.duty_range, "--duty-range")
     if hi is None or dhi is None:
-        raise ArgumentError("--period-range-ms and --duty-range take start:stop")
+        raise ArgumentError("--period-range-ms and --duty-range take lo:hi")
     if not lo > 0:
         raise ArgumentError(f"--period-range-ms: {lo:g} must be > 0 ms")
     if not (0 < dlo and dhi < 1):
@@ -239,6 +260,8 @@ def plot_curves(curves, path: str, title: str, extrema=()) -> None:
 
 
 def run_curve(args, parser) -> int:
+    import numpy as np
+
     from sim_bench.continuation.analysis import continue_orbits, orbit_from_steady_state
     from sim_bench.continuation.curves import CurveProblem, follow_level, follow_special_points
     from sim_bench.continuation.optimise import attractor_grid
@@ -246,7 +269,7 @@ def run_curve(args, parser) -> int:
     from sim_bench.params import Excitation
 
     force = parse_number(args.force_mN, "--force-mN")
-    check_excitation("--force-mN", np.array([force]))
+    check_excitation("--force-mN", [force])
     box = _box(args)
     _check_output(args.out, "--out")
     _check_output(args.plot, "--plot")
@@ -255,7 +278,7 @@ def run_curve(args, parser) -> int:
     extrema = []
     if args.kind in ("grazing", "fold"):
         duty = parse_number(args.duty, "--duty")
-        check_excitation("--duty", np.array([duty]))
+        check_excitation("--duty", [duty])
         line = continue_orbits(params, Excitation(period=box[0][0], duty=duty, force=force * 1e-3), "period", box[0])
         curves = follow_special_points(shooting, line, args.kind, box, args.constraint)
         if not curves:
@@ -320,7 +343,7 @@ def run_optimise(args, parser) -> int:
     if (args.max_force_mN is None) == (args.velocity_mm_s is None):
         raise ArgumentError("give exactly one of --max-force-mN and --velocity-mm-s")
     force = parse_number(args.force_mN, "--force-mN")
-    check_excitation("--force-mN", np.array([force]))
+    check_excitation("--force-mN", [force])
     box = _box(args)
     cap = vel = None
     if args.max_force_mN is not None:
@@ -352,9 +375,10 @@ def register(commands) -> None:
     cont = group.add_parser(
         "continue",
         help="bifurcation diagram: periodic orbits continued in T, D or P_d",
-        description="Exactly one of --period-ms, --duty, --force-mN is a start:stop range.",
+        description="Exactly one of --period-ms, --duty, --force-mN is a range start:stop[:step]: the branch is "
+        "followed from start to stop, with the parameter changing by at most step between points when a step is given.",
     )
-    excitation_arguments(cont, ("period_ms", "duty", "force_mN"), range_form="start:stop")
+    excitation_arguments(cont, ("period_ms", "duty", "force_mN"), range_form=OPTIONAL_STEP_FORM)
     cont.add_argument("--max-multiplicity", type=int, default=4, help="follow period doublings up to this period")
     cont.add_argument("--out", metavar="CSV", help="one row per branch point")
     cont.add_argument("--plot", metavar="PNG", help="V_avg and A_f bifurcation diagram")

@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
-from rig.engine.events import CampaignEvent
-from rig.engine.plan import PlanError, envelope, load_plan
-from rig.data.records import outcome_lines
-from rig.engine.safety import PlanRefused, check_plan
-from rig.data.store import DATA_ENV, NoDataFolder, RunStore, UnknownCampaign, default_data_dir
+from rig.cli.data_folder import DataFolderError, add_data_option, data_folder
 
+COMMANDS = {
+    "run": "run a campaign plan on the bench or the twin",
+    "demo": "run the Fig. 15a period sweep on the digital twin",
+    "runs": "recorded campaigns: list, show, export, compare, layout",
+}
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DEMO_PLAN = "fig15a.toml"
 EXIT_STATES = {"completed": 0, "failed": 1, "aborted": 3}
@@ -35,7 +37,8 @@ class ProgressPrinter:
         self.live = stream.isatty()
         self._lock = threading.Lock()
 
-    def __call__(self, event: CampaignEvent) -> None:
+    def __call__(self, event) -> None:
+        """Print what the campaign event (``rig.engine.events.CampaignEvent``) says."""
         d = event.data
         with self._lock:
             if event.kind == "trial_started":
@@ -85,11 +88,38 @@ def _result_table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _compile_in_background() -> threading.Thread:
+    """numba's cache filled by worker processes (:func:`sim_bench.kernels.compile_all`) while
+    the rig connects; should that fail, the engine compiles the kernels itself."""
+
+    def compile_kernels() -> None:
+        from sim_bench.kernels import CompileError, compile_all
+
+        try:
+            compile_all()
+        except (CompileError, OSError) as error:
+            logging.getLogger("capsule_rig.cli").warning("compiling the kernels in worker processes failed: %s", error)
+
+    thread = threading.Thread(target=compile_kernels, name="kernel-compile", daemon=True)
+    thread.start()
+    return thread
+
+
+def _await(compiling: threading.Thread, report) -> None:
+    """Wait for the background compile, saying so when it is still under way."""
+    if not compiling.is_alive():
+        return
+    print("preparing: compiling the numba kernels (the first time only) …", file=report, flush=True)
+    started = time.monotonic()
+    compiling.join()
+    print(f"preparing: kernels compiled in {time.monotonic() - started:.0f} s", file=report, flush=True)
+
+
 def _terminate(signum, frame) -> None:
     raise SystemExit(128 + signum)
 
 
-def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: str | None, check_only: bool = False,
+def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, data_dir: Path, check_only: bool = False,
                  as_json: bool = False) -> int:
     """Load, check, connect, run, report; returns the exit code. With ``check_only`` the
     plan is validated and checked against the rig's limits, and nothing is connected. With
@@ -97,6 +127,9 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
     final state, its trial results, and an adaptive plan's ``optimum`` or ``boundary``."""
     from rig.assemble import coil_calibration
     from rig.config import ConfigError, load_rig_config
+    from rig.data.records import outcome_lines
+    from rig.engine.plan import PlanError, envelope, load_plan
+    from rig.engine.safety import PlanRefused, check_plan
 
     try:
         plan = load_plan(plan_path)
@@ -116,7 +149,7 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
     report = sys.stderr if as_json else sys.stdout
     from rig.campaign import open_session
 
-    data_dir = Path(out) if out else default_data_dir()
+    compiling = _compile_in_background()
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         try:
@@ -132,6 +165,7 @@ def run_campaign(plan_path: str, rig_kind: str, config_path: str | None, out: st
             unsubscribe = session.engine.events.subscribe(printer)
             started = time.monotonic()
             try:
+                _await(compiling, report)
                 status = session.engine.run(plan)
             except KeyboardInterrupt:
                 session.engine.events.drain()
@@ -178,15 +212,23 @@ def _checked(plan, trials, rig_kind: str, as_json: bool) -> int:
 
 
 def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    return run_campaign(args.plan, args.rig, args.config, args.out, args.check, args.json)
+    try:
+        data = data_folder(args, "run")
+    except DataFolderError as error:
+        return _error(str(error))
+    return run_campaign(args.plan, args.rig, args.config, data, args.check, args.json)
 
 
 def _demo(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     plan = EXAMPLES / DEMO_PLAN
     if not plan.exists():
         return _error(f"the demo plan {plan} is missing (run from a source checkout installed with pip install -e .)")
+    try:
+        data = data_folder(args, "demo")
+    except DataFolderError as error:
+        return _error(str(error))
     print(f"demo: {plan.name} (the paper's Fig. 15a sweep) on the digital twin")
-    return run_campaign(str(plan), "sim", None, args.out)
+    return run_campaign(str(plan), "sim", None, data)
 
 
 def _reading(handler):
@@ -194,17 +236,21 @@ def _reading(handler):
     folder is an error (exit 2), never created."""
 
     def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+        from rig.data.store import DATA_ENV, NoDataFolder, RunStore
+
         try:
-            store = RunStore(Path(args.out) if args.out else default_data_dir(), create=False)
+            store = RunStore(data_folder(args, f"runs {args.runs_command}"), create=False)
+        except DataFolderError as error:
+            return _error(str(error))
         except NoDataFolder as error:
-            return _error(f"{error}; name the data folder with --out or ${DATA_ENV}")
+            return _error(f"{error}; name the data folder with --data or ${DATA_ENV}")
         return handler(args, store)
 
     return run
 
 
 @_reading
-def _runs_list(args: argparse.Namespace, store: RunStore) -> int:
+def _runs_list(args: argparse.Namespace, store) -> int:
     rows = store.campaigns(args.limit)
     if args.json:
         print(json.dumps([{**row.to_json(), "trials_done": len(store.trials(row.id))} for row in rows], indent=2))
@@ -220,7 +266,10 @@ def _runs_list(args: argparse.Namespace, store: RunStore) -> int:
 
 
 @_reading
-def _runs_show(args: argparse.Namespace, store: RunStore) -> int:
+def _runs_show(args: argparse.Namespace, store) -> int:
+    from rig.data.records import outcome_lines
+    from rig.data.store import UnknownCampaign
+
     try:
         row = store.campaign(args.id)
     except (ValueError, UnknownCampaign) as error:
@@ -241,7 +290,9 @@ def _runs_show(args: argparse.Namespace, store: RunStore) -> int:
 
 
 @_reading
-def _runs_export(args: argparse.Namespace, store: RunStore) -> int:
+def _runs_export(args: argparse.Namespace, store) -> int:
+    from rig.data.store import UnknownCampaign
+
     try:
         row = store.campaign(args.id)
         text = store.export_csv(args.id) if args.csv is not None or args.video is None else None
@@ -305,9 +356,10 @@ def _agreement_table(agreement) -> str:
 
 
 @_reading
-def _runs_compare(args: argparse.Namespace, store: RunStore) -> int:
+def _runs_compare(args: argparse.Namespace, store) -> int:
     from calibration import CalibrationError
     from rig.data.campaign_comparison import compare_campaign
+    from rig.data.store import UnknownCampaign
 
     try:
         agreement = compare_campaign(store, args.id, args.calibration)
@@ -323,24 +375,24 @@ def _runs_compare(args: argparse.Namespace, store: RunStore) -> int:
 
 
 def register(commands: argparse._SubParsersAction) -> None:
-    run = commands.add_parser("run", help="run a campaign plan on the bench or the twin",
+    run = commands.add_parser("run", help=COMMANDS["run"],
                               description="Run a campaign plan (TOML or JSON) with a live progress line per trial.")
     run.add_argument("plan", help="plan file (.toml or .json)")
     run.add_argument("--rig", choices=("sim", "bench"), required=True, help="the digital twin or the bench")
     run.add_argument("--config", help="rig configuration file (TOML); required for --rig bench")
-    run.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
+    add_data_option(run)
     run.add_argument("--check", action="store_true",
                      help="validate the plan and check it against the rig's limits, then stop: nothing is connected or started")
     run.add_argument("--json", action="store_true",
                      help="print the final document as JSON (progress goes to stderr): state, results, optimum or boundary")
     run.set_defaults(handler=_run)
 
-    demo = commands.add_parser("demo", help="run the Fig. 15a period sweep on the digital twin",
+    demo = commands.add_parser("demo", help=COMMANDS["demo"],
                                description="Run examples/fig15a.toml on the twin and print where the report is.")
-    demo.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
+    add_data_option(demo)
     demo.set_defaults(handler=_demo)
 
-    runs = commands.add_parser("runs", help="recorded campaigns: list, show, export, compare, layout",
+    runs = commands.add_parser("runs", help=COMMANDS["runs"],
                                description="Browse the run index of a data folder.")
     runs_commands = runs.add_subparsers(dest="runs_command", required=True, metavar="COMMAND")
     listing = runs_commands.add_parser("list", help="campaigns, newest first")
@@ -366,7 +418,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     compare.add_argument("--calibration", help="compare with this calibration file instead of the one recorded with the campaign")
     compare.add_argument("--json", action="store_true", help="print one JSON object")
     for sub, handler in ((listing, _runs_list), (show, _runs_show), (export, _runs_export), (compare, _runs_compare)):
-        sub.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
+        add_data_option(sub)
         sub.set_defaults(handler=handler)
     layout = runs_commands.add_parser(
         "layout", help="the Foxglove layout for campaign recordings",

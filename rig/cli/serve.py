@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import socket
 import sys
 from pathlib import Path
 
-from rig.api.auth import TOKEN_ENV, TokenFileError, is_loopback, load_or_create_token
+from rig.cli.data_folder import add_data_option, data_folder
+
+COMMANDS = {"serve": "serve the operator REST API and console"}
 
 
 def _port(text: str) -> int:
@@ -22,9 +23,11 @@ def _port(text: str) -> int:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add ``serve``."""
+    from rig.api.auth import TOKEN_ENV
+
     parser = commands.add_parser(
         "serve",
-        help="serve the operator REST API and console",
+        help=COMMANDS["serve"],
         description=(
             "Serve the operator REST API (OpenAPI docs at /docs) and the operator console (/) on "
             "uvicorn. Endpoints that change state need the bearer token from "
@@ -37,13 +40,16 @@ def register(commands: argparse._SubParsersAction) -> None:
                         help="a further name the Host header may carry (repeatable), e.g. the name operators browse to when bound beyond loopback")
     parser.add_argument("--port", type=_port, default=8000, help="TCP port (default: 8000)")
     parser.add_argument("--config", type=Path, help="rig configuration file (TOML); required for --rig bench")
-    parser.add_argument("--data", type=Path, default=None, help="data folder: recordings, run index, token file (default: $CAPSULE_RIG_DATA or ./runs)")
+    add_data_option(parser, out_alias=False,
+                    help="data folder: recordings, run index, token file (default $CAPSULE_RIG_DATA, else ./runs)")
     parser.add_argument("--no-connect", action="store_true", help="do not connect the rig at start (connect later with POST /rig/connect or the console)")
     parser.set_defaults(handler=run_serve)
 
 
-def _listen(host: str, port: int) -> socket.socket:
+def _listen(host: str, port: int):
     """The listening socket, bound before uvicorn starts so a busy port is a clear error."""
+    import socket
+
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -62,12 +68,12 @@ def _fail(message: str) -> int:
 
 def run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from rig.api import create_app
+    from rig.api.auth import TOKEN_ENV, TokenFileError, is_loopback, load_or_create_token
     from rig.api.guard import server_names
     from rig.api.server import ApiServer
     from rig.api.service import RigService, ServiceConfigError
-    from rig.cli.run import default_data_dir
 
-    data = args.data or default_data_dir()
+    data = data_folder(args, "serve")
     try:
         token = load_or_create_token(data)
         service = RigService.from_options(args.rig, args.config, data)

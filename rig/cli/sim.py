@@ -8,11 +8,15 @@ import signal
 import sys
 import threading
 
-from rig.cli.groups import subgroup
-from sim_bench.devices.function_generator import IDENTITIES as GENERATOR_IDENTITIES
+from rig.cli.groups import GROUP_HELP, subgroup
+
+COMMANDS = {"sim": GROUP_HELP["sim"]}
 
 
 def register(commands: argparse._SubParsersAction) -> None:
+    """Add ``sim devices``."""
+    from sim_bench.devices.function_generator import IDENTITIES as GENERATOR_IDENTITIES
+
     sim = subgroup(commands, "sim")
     devices = sim.add_parser(
         "devices", help="Start the simulated PWM board, supply and function generator and print where they are.",

@@ -7,10 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from rig.cli.groups import subgroup
-from sim_bench.calibration_data import FRICTION_FORMS, KINDS, generate
-from sim_bench.params import ModelParams
+from rig.cli.groups import GROUP_HELP, subgroup
 
+COMMANDS = {"sim": GROUP_HELP["sim"]}
 
 
 def _seed(text: str) -> int:
@@ -39,6 +38,9 @@ def _only(kind: str, args: argparse.Namespace, option: str, given: bool) -> str 
 
 
 def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from sim_bench.calibration_data import generate
+    from sim_bench.params import ModelParams
+
     for problem in (_only("damping", args, "--dry-friction-mN", args.dry_friction_mN is not None),
                     _only("spring", args, "--nonlinearity", args.nonlinearity is not None),
                     _only("coil", args, "--tared", args.tared)):
@@ -73,6 +75,8 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add ``sim calibration-data``."""
+    from sim_bench.calibration_data import FRICTION_FORMS, KINDS
+
     sim = subgroup(commands, "sim")
     text = "write synthetic bench calibration data (known truth, noise, offsets, drift, outliers) as CSV"
     parser = sim.add_parser("calibration-data", help=text, description=text)

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-import numpy as np
+COMMANDS = {"track": "track the capsule in a video: displacement in mm and average velocity (eq. 14)"}
 
 
 def _box(text: str) -> tuple[int, int, int, int]:
@@ -75,7 +75,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     """Add ``track`` to the command parser."""
     p = commands.add_parser(
         "track",
-        help="track the capsule in a video: displacement in mm and average velocity (eq. 14)",
+        help=COMMANDS["track"],
         description="Track the capsule in a video file: scale from ArUco markers (or --mm-per-px), "
         "time zero from the sync LED, per-frame position with confidence, v_avg over a window.",
     )
@@ -148,6 +148,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _plain(value):
+    import numpy as np
+
     if isinstance(value, (np.floating, np.integer)):
         return value.item()
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")

@@ -34,7 +34,7 @@ def truth_velocity(truth, trial, window, exposure_s):
 def test_small_campaign_on_the_twin(tmp_path):
     plan = write_plan(tmp_path / "small.toml", "e2e small", [30.0, 45.0], duration_s=1.2, repeats=2)
     out = tmp_path / "data"
-    run = capsule_rig("run", plan, "--rig", "sim", "--out", out)
+    run = capsule_rig("run", plan, "--rig", "sim", "--data", out)
     stdout, stderr = run.communicate(timeout=170)
     assert run.returncode == 0, stderr
     assert len(re.findall(r"^trial +\d \(\d/4\) .* v = ", stdout, re.M)) == 4
@@ -87,12 +87,12 @@ def test_small_campaign_on_the_twin(tmp_path):
     rows = list(csv.DictReader(io.StringIO((folder / "settings.csv").read_text())))
     assert [float(r["period_ms"]) for r in rows] == [30.0, 45.0]
 
-    listing = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "list", "--out", out], capture_output=True, text=True)
+    listing = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "list", "--data", out], capture_output=True, text=True)
     assert campaign.id in listing.stdout and "completed" in listing.stdout
-    shown = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "show", campaign.id, "--out", out], capture_output=True, text=True)
+    shown = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "show", campaign.id, "--data", out], capture_output=True, text=True)
     assert shown.returncode == 0 and "30.000" in shown.stdout
-    exported = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "export", campaign.id, "--csv", "--out", out],
+    exported = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "export", campaign.id, "--csv", "--data", out],
                               capture_output=True, text=True)
     assert list(csv.DictReader(io.StringIO(exported.stdout)))[0]["status"] == "ok"
-    bad = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "show", "../../etc", "--out", out], capture_output=True, text=True)
+    bad = subprocess.run([sys.executable, "-m", "rig.cli", "runs", "show", "../../etc", "--data", out], capture_output=True, text=True)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

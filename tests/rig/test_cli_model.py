@@ -141,3 +141,29 @@ def test_map_on_a_dask_scheduler(tmp_path, cli):
     assert [row["period_ms"] for row in rows] == ["26.839", "32.4958"]
     assert [round(float(row["velocity_mm_s"]), 2) for row in rows] == [5.00, 5.00]
     assert [round(float(row["max_force_mN"]), 1) for row in rows] == [64.7, 11.5]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["sweep", "--period-ms", "20:50", "--duty", "0.8"], ["--period-ms", "'20:50'", "start:stop:step"]),
+        (["sweep", "--period-ms", "20:50:0", "--duty", "0.8"], ["--period-ms", "step '0'", "start:stop:step"]),
+        (["map", "--period-ms", "20:50:1", "--duty", "0.1:x:0.1"], ["--duty", "stop 'x'", "start:stop:step"]),
+        (["continue", "--period-ms", "20:50:1:2", "--duty", "0.8"], ["--period-ms", "start:stop[:step]"]),
+        (["continue", "--period-ms", "50:20:1", "--duty", "0.8"], ["--period-ms", "'50:20:1'", "stop must be > start"]),
+        (["continue", "--period-ms", "20:50:-1", "--duty", "0.8"], ["--period-ms", "step '-1'", "must be > 0"]),
+    ],
+)
+def test_one_range_syntax_and_its_errors_name_option_value_and_form(args, words, capsys):
+    assert main(["model", *args, "--force-mN", "6.8"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and all(w in err for w in words), err
+
+
+def test_continue_takes_a_step_as_the_largest_parameter_change(tmp_path, cli):
+    out = tmp_path / "branch.csv"
+    r = cli("continue", "--period-ms", "24:27:0.25", "--duty", "0.8", "--force-mN", "6.8", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    periods = [float(row["period_ms"]) for row in csv.DictReader(out.open()) if row["branch"] == "0"]
+    assert min(periods) <= 24.01 and max(periods) >= 26.99
+    assert max(abs(b - a) for a, b in zip(periods, periods[1:])) <= 0.25 * 1.1

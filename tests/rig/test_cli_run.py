@@ -11,7 +11,7 @@ def run(cli_in_process):
 def test_refused_plan_lists_every_violation_and_starts_nothing(tmp_path, run):
     plan = tmp_path / "hot.toml"
     plan.write_text('name = "hot"\n[defaults]\nduty = 0.8\ncycles = 50\n[grid]\nperiod_ms = [2.0, 30.0]\nforce_mN = [6.8, 900.0]\n')
-    result = run("run", plan, "--rig", "sim", "--out", tmp_path / "data")
+    result = run("run", plan, "--rig", "sim", "--data", tmp_path / "data")
     assert result.returncode == 2
     assert "plan refused, 4 limit violation(s)" in result.stderr
     assert "period_ms=2" in result.stderr and "force_mN=900" in result.stderr
