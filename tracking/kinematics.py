@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from .errors import TrackingError
 
@@ -39,8 +38,24 @@ def velocity(t_s: np.ndarray, x: np.ndarray, method: str = "savgol", window_fram
         if w <= polyorder:
             out = np.gradient(filled, t)
         else:
-            out = savgol_filter(filled, w, polyorder, deriv=1, delta=dt, mode="interp")
+            out = savgol_derivative(filled, w, polyorder, dt)
     out[~good] = np.nan
+    return out
+
+
+def savgol_derivative(x: np.ndarray, window: int, polyorder: int, delta: float) -> np.ndarray:
+    """First derivative of ``x`` (samples ``delta`` apart) by a Savitzky–Golay filter: at
+    each sample, the slope of the least-squares polynomial of ``polyorder`` over the
+    ``window`` (odd, <= len(x)) samples centred on it; within half a window of either end,
+    the slope of the polynomial fitted to the first or last ``window`` samples there
+    (``scipy.signal.savgol_filter(x, window, polyorder, deriv=1, delta=delta, mode="interp")``)."""
+    half = window // 2
+    offsets = np.arange(-half, half + 1, dtype=np.float64)
+    slope = np.linalg.pinv(offsets[:, None] ** np.arange(polyorder + 1))[1] / delta
+    out = np.correlate(x, slope, mode="same")
+    for start, ends in ((0, np.arange(half)), (len(x) - window, np.arange(len(x) - half, len(x)))):
+        fit = np.polyder(np.polyfit(np.arange(window, dtype=np.float64), x[start:start + window], polyorder))
+        out[ends] = np.polyval(fit, ends - start) / delta
     return out
 
 

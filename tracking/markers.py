@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
 from .errors import TrackingError
 
@@ -163,6 +162,8 @@ def perspective_fit(markers: dict[int, np.ndarray], marker_mm: float) -> MarkerF
     marker becomes a square of edge ``marker_mm`` (least squares over all corners,
     each marker's position and rotation free). Bench x is the markers' mean printed x.
     """
+    from scipy.optimize import least_squares
+
     if len(markers) < 4:
         raise TrackingError(f"perspective correction needs at least 4 markers, found {len(markers)}")
     ideal = _square(marker_mm)

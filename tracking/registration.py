@@ -8,7 +8,9 @@ runs on the template pixels with the strongest gradients inside the capsule outl
 values by bicubic interpolation. The sharp level starts from the predicted position;
 a Gaussian-blurred level widens the capture range when that fails. A normalised
 cross-correlation search (``cv2.matchTemplate`` with a parabolic peak fit)
-re-acquires the capsule when the prediction is off or after it was lost.
+re-acquires the capsule when the prediction is off or after it was lost; over a wide
+area it first finds the peak on images shrunk ``_SEARCH_SHRINK`` times, then the
+full-resolution correlation around it.
 """
 
 from __future__ import annotations
@@ -22,6 +24,14 @@ _COARSE_SIGMA_PX = 2.0
 _STOP_PX = 2e-3
 _QUICK_ITER = 5
 _QUICK_REACH_PX = 1.0
+_SEARCH_SHRINK = 4
+"""the wide search's coarse level: image and template shrunk this many times (area average)"""
+_SEARCH_MARGIN = 2 * _SEARCH_SHRINK
+"""full-resolution positions searched either side of the coarse peak [px]"""
+_COARSE_MIN_PX = 8
+"""smallest side of the shrunk template [px]; a smaller template is searched at full resolution only"""
+_BLUR_REACH_PX = 32
+"""how far the blurred level may move from its start on an image blurred only around it [px]"""
 
 
 @dataclass(frozen=True)
@@ -126,6 +136,10 @@ class TemplateTracker:
             _Level(self.template, weights, ref_arr, n_points, 0.0),
         ]
         self.box_size = template.shape[::-1]
+        th, tw = self.template.shape
+        shrunk = (tw // _SEARCH_SHRINK, th // _SEARCH_SHRINK)
+        self._coarse = (cv2.resize(self.template, shrunk, interpolation=cv2.INTER_AREA)
+                        if min(shrunk) >= _COARSE_MIN_PX else None)
 
     def locate(self, image: np.ndarray, x: float, y: float, max_iter: int = 12) -> Fix:
         """Refine a position guess ``(x, y)`` [px in ``image``] to sub-pixel precision.
@@ -137,12 +151,26 @@ class TemplateTracker:
         coarse, fine = self.levels
         fx, fy, sampled, residual, ok = fine.iterate(image, x, y, _QUICK_ITER)
         if not ok or np.hypot(fx - x, fy - y) > _QUICK_REACH_PX:
-            blurred = cv2.GaussianBlur(image, (0, 0), coarse.sigma)
-            cx, cy, _, _, ok = coarse.iterate(blurred, x, y, max_iter)
+            blurred, ox, oy = self._blurred_around(image, x, y, coarse.sigma)
+            cx, cy, _, _, ok = coarse.iterate(blurred, x - ox, y - oy, max_iter)
+            cx, cy = cx + ox, cy + oy
             if not ok:
                 return Fix(cx, cy, np.inf, np.inf, 0.0, False)
             fx, fy, sampled, residual, ok = fine.iterate(image, cx, cy, max_iter)
         return self._fix(fine, fx, fy, sampled, residual, ok)
+
+    def _blurred_around(self, image: np.ndarray, x: float, y: float, sigma: float) -> tuple[np.ndarray, int, int]:
+        """The part of ``image`` the template covers at (x, y) [px], widened by
+        ``_BLUR_REACH_PX`` and the kernel's radius, blurred (as blurring all of ``image``
+        gives it there), and its top-left corner."""
+        th, tw = self.template.shape
+        pad = _BLUR_REACH_PX + int(np.ceil(4 * sigma)) + 1
+        left, top = int(np.floor(x - self.ref[0])), int(np.floor(y - self.ref[1]))
+        x0, y0 = max(left - pad, 0), max(top - pad, 0)
+        x1, y1 = min(left + tw + pad, image.shape[1]), min(top + th + pad, image.shape[0])
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return cv2.GaussianBlur(image, (0, 0), sigma), 0, 0
+        return cv2.GaussianBlur(image[y0:y1, x0:x1], (0, 0), sigma), x0, y0
 
     @staticmethod
     def _fix(fine: "_Level", x: float, y: float, sampled: np.ndarray, residual: np.ndarray | None, ok: bool) -> Fix:
@@ -161,10 +189,27 @@ class TemplateTracker:
 
     def search(self, image: np.ndarray) -> tuple[float, float, float]:
         """Best match of the whole template anywhere in ``image``: (x, y, score) of the
-        reference point [px in ``image``], peak refined by a parabola, score NCC."""
+        reference point [px in ``image``], peak refined by a parabola, score NCC.
+
+        Where the template fits at many more positions than the full-resolution margin
+        around a coarse peak holds, the peak is found on the shrunk level first."""
         th, tw = self.template.shape
         if image.shape[0] < th or image.shape[1] < tw:
             return np.nan, np.nan, 0.0
+        span_y, span_x = image.shape[0] - th, image.shape[1] - tw
+        if self._coarse is None or min(span_x, span_y) <= 4 * _SEARCH_MARGIN:
+            return self._match(image)
+        f = _SEARCH_SHRINK
+        small = cv2.resize(image, (image.shape[1] // f, image.shape[0] // f), interpolation=cv2.INTER_AREA)
+        coarse = cv2.matchTemplate(small.astype(np.float32), self._coarse, cv2.TM_CCOEFF_NORMED)
+        _, _, _, (cx, cy) = cv2.minMaxLoc(coarse)
+        x0, y0 = max(cx * f - _SEARCH_MARGIN, 0), max(cy * f - _SEARCH_MARGIN, 0)
+        x1, y1 = min(cx * f + _SEARCH_MARGIN, span_x), min(cy * f + _SEARCH_MARGIN, span_y)
+        x, y, score = self._match(image[y0:y1 + th, x0:x1 + tw])
+        return x + x0, y + y0, score
+
+    def _match(self, image: np.ndarray) -> tuple[float, float, float]:
+        """The full-resolution search of :meth:`search` over all of ``image``."""
         scores = cv2.matchTemplate(image.astype(np.float32), self.template, cv2.TM_CCOEFF_NORMED)
         _, best, _, (bx, by) = cv2.minMaxLoc(scores)
         ox = _parabola(scores[by, bx - 1:bx + 2]) if 0 < bx < scores.shape[1] - 1 else 0.0

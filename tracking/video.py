@@ -14,7 +14,10 @@ import numpy as np
 
 from .errors import TrackingError
 
-_PREFETCH = 8
+_PREFETCH_BYTES = 128 * 2**20
+"""decoded frames held ahead of the tracker at most [bytes]: enough to keep decoding while
+the first frame's markers, scale and capsule are worked out"""
+_PREFETCH_MIN = 8
 # The decoder's luma plane must match the grey of the colour frame this closely
 # (correlation over a coarse grid) to be used instead of it.
 _LUMA_MIN_CORRELATION = 0.99
@@ -117,9 +120,12 @@ class VideoFile:
 
     def __iter__(self) -> Iterator[tuple[np.ndarray, float]]:
         """Frames in order with timestamps ``k / fps``; decoding runs ahead in a thread
-        (OpenCV releases the GIL), so decoding and tracking overlap."""
+        (OpenCV releases the GIL) by up to ``_PREFETCH_BYTES`` of frames, so decoding goes
+        on while the first frame is worked out and then overlaps the tracking."""
         fps = self.info.fps
-        frames: queue.Queue = queue.Queue(maxsize=_PREFETCH)
+        channels = 1 if self.luma else 3
+        depth = max(_PREFETCH_MIN, _PREFETCH_BYTES // max(self.info.width * self.info.height * channels, 1))
+        frames: queue.Queue = queue.Queue(maxsize=depth)
         stop = threading.Event()
         reader = threading.Thread(target=self._decode, args=(frames, stop), daemon=True)
         reader.start()

@@ -11,11 +11,19 @@ time (goal < 25 %), and the speed against real time (goal >= 5x) by wall clock a
 CPU time (on one free core; other load slows the wall clock, not the CPU time). The tracker
 decodes to the luma plane, skipping the colour conversion, so its own cost is also
 given against decoding to luma alone.
+
+``--process`` times whole processes instead, as a user runs them: ``capsule-rig track``
+(imports, decoding, tracking, the CSV) against a process that only imports OpenCV and
+decodes the file to BGR, interleaved, and prints the ratio and the speed against real
+time by wall clock (goals: within 25 % of decoding alone, >= 5x real time).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -59,6 +67,34 @@ def _track(path: Path) -> tuple[int, float, float]:
     return _timed(lambda: track_video(path).frames)
 
 
+_DECODE = "import sys, cv2\ncap = cv2.VideoCapture(sys.argv[1])\nwhile cap.read()[0]:\n    pass\n"
+
+
+def _process(command: list[str]) -> tuple[float, float]:
+    """Wall and CPU time [s] of running ``command`` to its end."""
+    start = time.perf_counter()
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _, status, usage = os.wait4(process.pid, 0)
+    wall = time.perf_counter() - start
+    process.returncode = os.waitstatus_to_exitcode(status)
+    if process.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} failed: {process.stderr.read()[-2000:]}")
+    process.stderr.close()
+    return wall, usage.ru_utime + usage.ru_stime
+
+
+def _processes(path: Path, out: Path, repeats: int, seconds: float) -> None:
+    """``capsule-rig track`` against decoding alone, as whole processes."""
+    track = [sys.executable, "-m", "rig.cli", "track", str(path), "--out", str(out)]
+    decode = [sys.executable, "-c", _DECODE, str(path)]
+    _process(decode), _process(track)
+    runs = np.array([(*_process(decode), *_process(track)) for _ in range(repeats)])
+    print(f"      processes: decode only {_spread(runs[:, 0])} s wall, {np.median(runs[:, 1]):.1f} s CPU | "
+          f"capsule-rig track {_spread(runs[:, 2])} s wall, {np.median(runs[:, 3]):.1f} s CPU")
+    print(f"      capsule-rig track / decoding alone {_spread(100 * (runs[:, 2] / runs[:, 0] - 1))} % wall "
+          f"(goal < 25 %) | {_spread(seconds / runs[:, 2])} x real time (goal >= 5x)")
+
+
 def _spread(values) -> str:
     """Median and range of a few figures, e.g. ``12.3 (11.0..14.1)``."""
     v = np.asarray(values, dtype=np.float64)
@@ -70,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=6.0, help="clip length [s] (default 6)")
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats after one warm-up, median kept (default 5)")
     parser.add_argument("--codecs", default="MJPG,MP4V", help="comma-separated FourCCs (default MJPG,MP4V)")
+    parser.add_argument("--process", action="store_true",
+                        help="time whole processes: capsule-rig track against decoding alone (imports included)")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     fps = 60.0
@@ -86,6 +124,10 @@ def main(argv: list[str] | None = None) -> int:
         for codec in args.codecs.split(","):
             path = Path(tmp) / f"clip_{codec}.avi"
             write_video(camera, trajectory, path, duration_s=args.seconds, codec=codec)
+            if args.process:
+                print(f"{codec:5s}")
+                _processes(path, Path(tmp) / "track.csv", args.repeats, args.seconds)
+                continue
             _decode_only(path), _decode_luma(path), _track(path)
             runs = [(_decode_only(path), _decode_luma(path), _track(path)) for _ in range(args.repeats)]
             n = runs[0][0][0]
