@@ -594,12 +594,16 @@ class CampaignEngine:
                 self._power_down(f"controlled run stopped ({kind}): {message}")
 
     def _end_control(self, trial: TrialSpec, result: TrialResult) -> None:
-        """Record how the controlled run ended; a guard's stop marks the trial stopped."""
+        """Record how the controlled run ended; a stop (the operator's or a guard's) marks the
+        trial stopped, also when the run was too short for its analysis (the reason kept)."""
         loop, self._control = self._control, None
+        halted = self._control_halt is not None and self._control_halt[0] not in ("duration", "arrived")
         kind, message, at = self._control_halt or ("failed", result.message or "the run ended before its controller",
                                                    time.monotonic())
-        if result.status == "ok" and kind not in ("duration", "arrived"):
+        if halted and result.status == "ok":
             result.status, result.message = "stopped", message
+        elif halted and result.status == "failed" and result.message.startswith("analysis: "):
+            result.status, result.message = "stopped", f"{message} ({result.message})"
         position = loop.position_m if loop is not None else math.nan
         with self._lock:
             stopped = [e.t_s for e in self._pwm_events if e.kind == "stopped" and e.t_s >= at]

@@ -18,6 +18,7 @@ from rig.config import RigConfig
 from rig.instruments.pwm_source import PwmSource, PwmStatus
 from rig.ports.rig import Frame, Rig
 from sim_bench.params import ModelParams
+from tracking.errors import TrackingError
 
 Velocity = Callable[[float, float], float]
 """(period [s], duty) → velocity [m/s]."""
@@ -220,9 +221,12 @@ class FakeTrackingSession:
         return LivePosition(len(self.times) - 1, t_host, self.x, 0.0, 1e-5, 4.0 + self.x * 1e4, 4.0, 1.0, False)
 
     def result(self, pulse_start_host: float, window: tuple[float, float]) -> TrackedTrial:
+        """As the tracker's: no average velocity from fewer than two frames in ``window``."""
         v = self._velocity()
         t = np.array(self.times) - pulse_start_host
         n = t.size
+        if np.count_nonzero((t >= window[0]) & (t <= window[1])) < 2:
+            raise TrackingError("fewer than two tracked frames: no average velocity")
         return TrackedTrial(t=t, x=v * t, y=np.zeros(n), confidence=np.ones(n), uncertainty=np.full(n, 1e-5),
                             lost=np.zeros(n, bool), velocity=v, velocity_uncertainty=2e-5, window=window,
                             t0_host=pulse_start_host, mm_per_px=0.1)

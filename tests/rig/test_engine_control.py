@@ -30,8 +30,9 @@ def slower_than_model(table, factor=0.8):
     return lambda period, duty: factor * table.velocity_at(duty)
 
 
-def control_plan(**control):
-    return parse_plan({"name": "hold", "defaults": {"period_ms": PERIOD_S * 1e3, "force_mN": FORCE_N * 1e3},
+def control_plan(settle_s=0.0, **control):
+    return parse_plan({"name": "hold", "defaults": {"period_ms": PERIOD_S * 1e3, "force_mN": FORCE_N * 1e3,
+                                                    "settle_s": settle_s},
                        "control": {"actuate": "duty", "duty": [0.3, 0.9], **control}})
 
 
@@ -112,3 +113,20 @@ def test_the_operator_changes_the_target_live_and_stops_the_run(model_table, tmp
     assert seen.of(ControlStop)[0].reason == "operator"
     with pytest.raises(RuntimeError, match="no controlled run"):
         engine.set_control_target(1e-3)
+
+
+def test_a_run_stopped_before_its_window_has_frames_is_stopped_not_failed(model_table, tmp_path):
+    bench = FakeBench(slower_than_model(model_table))
+    bench.camera.fps = 60.0
+    engine = CampaignEngine(bench.rig, RunStore(tmp_path / "data"), bench.tracker, bench.predictor)
+    engine.submit(control_plan(settle_s=10.0, mode="velocity", target_mm_s=2.0, duration_s=30.0))
+    deadline = time.monotonic() + 20
+    while engine.control_mode() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    engine.abort()
+    engine.wait(20)
+    status = engine.status()
+    assert status.state == "aborted" and status.message.startswith("stopped: stopped by the operator"), status.message
+    assert bench.coil_safe
+    result = status.results[0]
+    assert result["status"] == "stopped" and result["message"].startswith("stopped by the operator"), result
