@@ -28,7 +28,7 @@ from rig.config import RigConfig
 from rig.data.recording import read_recording
 from rig.engine.plan import parse_plan
 
-BOX = {"period_ms": 36.0, "force_mN": 8.0, "actuate": "duty", "duty": [0.3, 0.65]}
+BOX = {"period_ms": 35.0, "force_mN": 6.8, "actuate": "duty", "duty": [0.3, 0.9]}
 CONTROL_TOPICS = ["/control/state", "/control/command", "/control/stop", "/twin/truth", "/pwm/event", "/rig/power"]
 
 

@@ -4,7 +4,7 @@ the other mode refused, a grid campaign refused a target, and Abort stopping it 
 from tests.api.conftest import FINAL_STATES as FINAL, wait_for_state, wait_until
 
 HOLD = {"name": "api-hold", "control": {"mode": "velocity", "target_mm_s": 2.0, "duration_s": 20.0, "actuate": "duty",
-                                        "duty": [0.3, 0.65], "period_ms": 36.0, "force_mN": 8.0}}
+                                        "duty": [0.3, 0.9], "period_ms": 35.0, "force_mN": 6.8}}
 
 
 def test_a_controlled_run_takes_a_new_target_and_stops_on_abort(twin_server):
