@@ -270,6 +270,10 @@ def _finish(times, xs, ys, sx, sy, conf, geometry: PlaneGeometry, start, leds, b
         frame_rate = 1.0 / float(np.median(steps)) if steps.size else 1.0
     spikes = _spikes(xs, ys)
     lost = ~np.isfinite(xs) | spikes
+    if np.count_nonzero(~lost) < 2:
+        raise TrackingError(f"fewer than two tracked frames: no average velocity ({times.size} frames, "
+                            f"{np.count_nonzero(~np.isfinite(xs))} lost by the tracker, "
+                            f"{np.count_nonzero(spikes & np.isfinite(xs))} rejected as spikes)")
     xs, ys = np.where(lost, np.nan, xs), np.where(lost, np.nan, ys)
     bench = geometry.to_mm(np.stack([xs, ys], axis=1))
     origin = geometry.to_mm(start[None, :])[0]

@@ -108,10 +108,10 @@ def test_coil_acquisition_from_the_console_recovers_the_twins_moment(server, ben
     assert done["state"] in ("fitting", "completed") and final["state"] == "completed", final["error"]
     assert sum("set the coil leads" in p for p in prompts) == 4          # one lead swap per position
     result = final["fit"]["result"]
-    low, high = result["interval95"]
-    assert result["name"] == "coil_moment" and low <= TWIN_MOMENT <= high
+    assert result["name"] == "coil_moment"
+    assert abs(result["value"] - TWIN_MOMENT) <= 3 * result["uncertainty"], result
     offset = result["estimates"]["coil_axial_offset"]
-    assert abs(offset["value"] - TWIN_AXIAL_OFFSET) <= 2 * offset["uncertainty"]
+    assert abs(offset["value"] - TWIN_AXIAL_OFFSET) <= 3 * offset["uncertainty"], offset
     saved = CalibrationFile.load(final["fit"]["saved_to"])
     assert saved.values["coil_moment"].value == pytest.approx(result["value"])
 

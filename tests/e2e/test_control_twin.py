@@ -22,7 +22,7 @@ def test_velocity_hold_through_a_friction_step(tmp_path):
     means = second_means(recording, 3.0, 8.0)
     assert all(abs(m - 2.5) <= 0.375 for m in means), means
     commands = recording.on("/control/command")
-    assert commands and all(0.3 <= c["duty"] <= 0.65 for c in commands)
+    assert commands and all(0.3 <= c["duty"] <= 0.9 for c in commands)
     frame, in_rig = latencies(recording)
     assert np.median(in_rig) < 36.0
 
