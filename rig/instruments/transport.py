@@ -181,6 +181,15 @@ class SerialTransport(Transport):
             self._last_activity = time.monotonic()
 
     def _read(self, size: int) -> bytes:
+        """Up to ``size`` bytes: first those a line read took beyond its line, then the port's."""
+        if self._partial:
+            data = bytes(self._partial[:size])
+            del self._partial[:size]
+            return data
+        return self._read_port(size)
+
+    def _read_port(self, size: int) -> bytes:
+        """Up to ``size`` bytes from the port within its timeout."""
         try:
             data = self._port.read(size)
         except (*PORT_FAILURES, TypeError) as error:
@@ -209,20 +218,28 @@ class SerialTransport(Transport):
         """One line without its terminator, None if none completes within ``timeout_s`` [s].
 
         A partial line is kept for the next call; a line reaching ``max_bytes`` without
-        terminator is returned as it is (the caller sees it is not valid).
+        terminator is returned as it is (the caller sees it is not valid). The port is read
+        a chunk at a time (what has arrived), not byte by byte: what follows the line is
+        kept for the next read.
         """
-        self._set_timeout(self.timeout_s if timeout_s is None else timeout_s)
-        try:
-            chunk = self._port.read_until(terminator, max_bytes - len(self._partial))
-        except (*PORT_FAILURES, TypeError) as error:
-            raise self._fail("reading", error) from error
-        self._partial += chunk
-        if not (self._partial.endswith(terminator) or len(self._partial) >= max_bytes):
-            return None
-        self._last_activity = time.monotonic()
-        line = bytes(self._partial)
-        self._partial.clear()
-        return line[: -len(terminator)] if line.endswith(terminator) else line
+        limit_s = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + limit_s
+        while True:
+            end = self._partial.find(terminator)
+            if end >= 0 or len(self._partial) >= max_bytes:
+                cut = min(end + len(terminator) if end >= 0 else max_bytes, max_bytes)
+                line = bytes(self._partial[:cut])
+                del self._partial[:cut]
+                return line[: -len(terminator)] if line.endswith(terminator) else line
+            self._set_timeout(max(0.0, deadline - time.monotonic()))
+            try:
+                waiting = self._port.in_waiting
+            except PORT_FAILURES as error:
+                raise self._fail("reading", error) from error
+            chunk = self._read_port(max(1, min(waiting, max_bytes)))
+            if not chunk:
+                return None
+            self._partial += chunk
 
     def read_some(self, timeout_s: float) -> bytes:
         """Whatever has arrived, waiting up to ``timeout_s`` [s] for the first byte (b"" if

@@ -62,3 +62,23 @@ def test_a_reply_after_its_timeout_is_dropped_not_read_by_the_next_query(prompt,
     finally:
         transport.close()
         instrument.close()
+
+
+def test_lines_arriving_together_are_read_one_by_one_and_the_rest_kept_for_other_reads():
+    port = PtyPort()
+    transport = SerialTransport(port.path, timeout_s=0.5)
+    try:
+        port.write(b'{"a": 1}\n{"b": 2}\nhalf')
+        time.sleep(0.05)
+        assert transport.read_line() == b'{"a": 1}'
+        assert transport.read_line() == b'{"b": 2}'
+        assert transport.read_line(timeout_s=0.05) is None
+        port.write(b" a line\nRAW")
+        assert transport.read_line() == b"half a line"
+        assert transport.read_exact(3) == b"RAW"
+        port.write(b"x" * 10 + b"\n")
+        assert transport.read_line(max_bytes=4) == b"xxxx"
+        assert transport.read_line() == b"xxxxxx"
+    finally:
+        transport.close()
+        port.close()
