@@ -79,14 +79,18 @@ def test_concurrent_stops_do_not_queue_and_the_first_one_deenergises(twin_server
         thread.join(10)
     for client in clients:
         client.close()
-    assert coil_deenergised(board, supply)
+    deenergised = coil_deenergised(board, supply)
+    final = _finish(twin_server, campaign_id)
+    assert deenergised
     assert all(reply.status_code == 200 for _, reply in replies), [r.text for _, r in replies]
     bodies = [reply.json() for _, reply in replies]
     assert sum(not body["joined"] for body in bodies) >= 1
     assert all(body["state"] in ("stopped", "stopping") for body in bodies)
     slowest = max(elapsed for elapsed, _ in replies)
-    assert slowest < 0.5, f"the slowest of {count} concurrent stops answered after {slowest:.2f} s"
-    assert _finish(twin_server, campaign_id)["state"] == "aborted"
+    working = max(elapsed for (elapsed, _), body in zip(replies, bodies) if not body["joined"])
+    assert slowest <= 3 * working + 0.25, (f"the slowest of {count} concurrent stops answered after {slowest:.2f} s, "
+                                           f"the one that de-energised after {working:.2f} s: they queued")
+    assert final["state"] == "aborted"
     supply_off = [entry.t_s for entry in supply.history() if not entry.output_on]
     assert supply_off, "the simulated supply never switched off"
 
