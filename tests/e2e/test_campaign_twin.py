@@ -8,11 +8,11 @@ import subprocess
 import sys
 
 import cv2
-import jsonschema
 import numpy as np
 
 from campaign_helpers import capsule_rig, write_plan
 from rig.data.recording import read_recording
+from tests.recording_checks import assert_messages_match_their_schemas
 from rig.data.schemas import TOPICS
 from rig.data.store import RunStore
 
@@ -52,8 +52,7 @@ def test_small_campaign_on_the_twin(tmp_path):
     assert recording.complete
     seen = {m.topic for m in recording.messages}
     assert {t for t in TOPICS if not t.startswith("/control/")} <= seen
-    for message in recording.messages:
-        jsonschema.validate(message.data, message.schema)
+    assert_messages_match_their_schemas(recording)
     assert recording.schemas["foxglove.CompressedImage"]["title"] == "foxglove.CompressedImage"
     assert {"software", "firmware", "calibration"} <= set(recording.metadata)
     images = recording.on("/camera/image")

@@ -1,12 +1,12 @@
 
 import threading
 
-import jsonschema
 import pytest
 
 from rig.data.recording import CampaignRecorder, read_recording, repair_recording, stamp
 from rig.data.schemas import TOPICS
 from rig.data.store import RunStore, UnknownCampaign, new_campaign_id, validate_campaign_id
+from tests.recording_checks import assert_messages_match_their_schemas
 
 DEAD_PID = 2**22 + 12345
 
@@ -33,8 +33,7 @@ def test_messages_round_trip_and_validate(tmp_path):
     assert recording.complete
     assert recording.topics == set(TOPICS)
     assert [m.topic for m in recording.messages] == ["/trial/result", "/camera/image", "/log"]
-    for message in recording.messages:
-        jsonschema.validate(message.data, message.schema)
+    assert_messages_match_their_schemas(recording)
     assert recording.metadata["software"] == {"capsule-rig": "0.1.0"}
     assert recording.on("/log")[0]["timestamp"] == stamp(12)
 
