@@ -155,7 +155,7 @@ def _run_stage(stage, workers: int, times: dict[str, tuple[float, float]]) -> No
         while pending and len(running) < workers:
             job = pending.pop(0)
             err = tempfile.TemporaryFile("w+")
-            process = subprocess.Popen([sys.executable, "-m", __name__, job.__name__], stdout=subprocess.DEVNULL,
+            process = subprocess.Popen([sys.executable, "-m", "sim_bench.kernels", job.__name__], stdout=subprocess.DEVNULL,
                                        stderr=err)
             running.append((job, time.perf_counter(), err, process))
         for entry in list(running):
