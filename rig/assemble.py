@@ -93,6 +93,17 @@ def build_rig(kind: str, config: RigConfig) -> Rig:
     raise ValueError(f"--rig {kind!r}: allowed are sim, bench")
 
 
+BOARD_LIMIT_GRACE_S = 60.0
+"""The board's own on-time limit lies this far [s] beyond the rig's longest trial."""
+
+
+def board_run_limit(config: RigConfig) -> float:
+    """The PWM board's on-time limit [s]: the rig's longest trial (``[limits]
+    trial_duration_max_s``) plus :data:`BOARD_LIMIT_GRACE_S`, within the board's 3600 s; a
+    backstop for a host that can no longer stop the run, never the first to end one."""
+    return min(3600.0, config.limits.trial_duration_max_s + BOARD_LIMIT_GRACE_S)
+
+
 def build_bench(config: RigConfig) -> Rig:
     """Connect the bench instruments named in the configuration."""
     from rig.ports.camera import OpenCvCamera
@@ -101,7 +112,7 @@ def build_bench(config: RigConfig) -> Rig:
     coil = coil_calibration(config)
     params = config.model_params()
     if config.pwm.kind == "board":
-        pwm = PwmBoard(config.pwm.url, watchdog_s=config.pwm.watchdog_s)
+        pwm = PwmBoard(config.pwm.url, watchdog_s=config.pwm.watchdog_s, limit_s=board_run_limit(config))
     else:
         pwm = open_pwm_source(config.pwm.kind, config.pwm.url)
     try:
@@ -151,7 +162,7 @@ def build_twin(config: RigConfig) -> Rig:
     supply_device = SimulatedKa3005p(load_ohm=coil.coil_resistance)
     opened: list = []
     try:
-        pwm = PwmBoard(board.path, watchdog_s=config.pwm.watchdog_s if config.pwm else 2.0)
+        pwm = PwmBoard(board.path, watchdog_s=config.pwm.watchdog_s if config.pwm else 2.0, limit_s=board_run_limit(config))
         opened.append(pwm)
         supply = Ka3005pSupply(supply_device.path)
         opened.append(supply)
