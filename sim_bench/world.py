@@ -331,7 +331,9 @@ class World:
         self._time = t
         self._t_reset = t
         self._next_record = t
-        self._rows: list[np.ndarray] = []
+        self._recorded = 0
+        if not hasattr(self, "_track"):
+            self._track = np.empty((4096, 4))
 
     def reset(self, t: float) -> None:
         """Put the capsule back on its start mark at rest (the operator's job between trials),
@@ -384,8 +386,19 @@ class World:
                 continue
             rows, self._next_record = self._run_integrator(self._state, start, end, volts, self._next_record, out)
             if rows:
-                self._rows.append(out[:rows].copy())
+                self._record(out[:rows])
         self._time = t
+
+    def _record(self, rows: np.ndarray) -> None:
+        """Append trajectory rows to the trial's record, a buffer that doubles when full (the
+        camera reads it at every frame: no copy of the whole record per read)."""
+        end = self._recorded + rows.shape[0]
+        if end > self._track.shape[0]:
+            grown = np.empty((max(end, 2 * self._track.shape[0]), 4))
+            grown[: self._recorded] = self._track[: self._recorded]
+            self._track = grown
+        self._track[self._recorded:end] = rows
+        self._recorded = end
 
     def _run_integrator(self, state: np.ndarray, t0: float, t1: float, volts: float, next_record: float,
                    out: np.ndarray) -> tuple[int, float]:
@@ -408,12 +421,16 @@ class World:
     def trajectory(self) -> np.ndarray:
         """Rows (t [s], x_capsule [m], x_relative [m], force [N]) recorded since the last reset."""
         with self._lock:
-            return np.concatenate(self._rows) if self._rows else np.empty((0, 4))
+            return self._track[: self._recorded].copy()
 
     def capsule_position(self, times: np.ndarray | float) -> np.ndarray:
         """Capsule displacement [m] from its start mark at ``times`` [s] (advancing as needed)."""
         times = np.atleast_1d(np.asarray(times, dtype=float))
         with self._lock:
             self.advance_locked(float(times.max()))
-            rows = np.concatenate(self._rows) if self._rows else np.zeros((1, 4))
-        return np.interp(times, rows[:, 0], rows[:, 1])
+            if self._recorded == 0:
+                return np.zeros(times.shape)
+            rows = self._track[: self._recorded]
+            first = max(0, int(np.searchsorted(rows[:, 0], times.min())) - 1)
+            last = int(np.searchsorted(rows[:, 0], times.max(), side="right")) + 1
+            return np.interp(times, rows[first:last, 0], rows[first:last, 1])
