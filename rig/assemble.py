@@ -167,12 +167,12 @@ def build_twin(config: RigConfig) -> Rig:
         supply = Ka3005pSupply(supply_device.path)
         opened.append(supply)
 
-        def supply_trace() -> list[tuple[float, float]]:
-            return [(s.t_s, s.voltage_set_V if s.output_on else 0.0) for s in supply_device.history()]
+        def supply_trace(since: float) -> list[tuple[float, float]]:
+            return [(s.t_s, s.voltage_set_V if s.output_on else 0.0) for s in supply_device.history(since)]
 
         world = World(world_config, world_coil, RecordedDrive(board.drive_trace, supply_trace), time.monotonic())
         camera_config = twin_camera_config(config)
-        camera = TwinCamera(SyntheticCamera(camera_config), world, lambda t: level_at(board.sync_trace(), t),
+        camera = TwinCamera(SyntheticCamera(camera_config), world, lambda t: level_at(board.sync_trace(float(np.min(t))), t),
                             config.twin.occlusions_s)
     except BaseException:
         for instrument in reversed(opened):

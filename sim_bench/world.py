@@ -250,9 +250,9 @@ class SquareWaveDrive:
 class RecordedDrive:
     """The amplifier output from the instruments' recorded histories.
 
-    ``drive_trace()`` gives the PWM output's level changes ``[(t, 0|1), ...]``;
-    ``supply_trace()`` the supply's output voltage changes ``[(t, volts), ...]`` (0 V
-    while its output is off). The amplifier gives the supply's voltage while the PWM is
+    ``drive_trace(since)`` gives the PWM output's level changes ``[(t, 0|1), ...]``;
+    ``supply_trace(since)`` the supply's output voltage changes ``[(t, volts), ...]`` (0 V
+    while its output is off); each from the change in force at ``since`` [s] on. The amplifier gives the supply's voltage while the PWM is
     high, 0 V otherwise. Times are the host's monotonic clock [s].
     """
 
@@ -262,8 +262,8 @@ class RecordedDrive:
 
     def segments(self, t0: float, t1: float) -> list[tuple[float, float]]:
         changes = sorted(
-            [(t, "pwm", float(v)) for t, v in self.drive_trace() if t < t1]
-            + [(t, "supply", float(v)) for t, v in self.supply_trace() if t < t1]
+            [(t, "pwm", float(v)) for t, v in self.drive_trace(t0) if t < t1]
+            + [(t, "supply", float(v)) for t, v in self.supply_trace(t0) if t < t1]
         )
         level, volts = 0.0, 0.0
         out: list[tuple[float, float]] = []

@@ -202,13 +202,15 @@ class SimulatedBoard(ServedDevice):
         """The firmware's events (optionally only ``name``), with host send time [s]."""
         return [(t, m) for t, m in self.messages() if "evt" in m and (name is None or m["evt"] == name)]
 
-    def drive_trace(self) -> list[tuple[float, int]]:
-        """Level changes of the drive pin as ``(t_s, level)``, from boot to now."""
-        return self.chip.trace(self.drive_pin)
+    def drive_trace(self, since: float | None = None) -> list[tuple[float, int]]:
+        """Level changes of the drive pin as ``(t_s, level)``, from boot (or from the level at
+        ``since`` [s]) to now."""
+        return self.chip.trace(self.drive_pin, since)
 
-    def sync_trace(self) -> list[tuple[float, int]]:
-        """Level changes of the sync pin as ``(t_s, level)``, from boot to now."""
-        return self.chip.trace(self.sync_pin)
+    def sync_trace(self, since: float | None = None) -> list[tuple[float, int]]:
+        """Level changes of the sync pin as ``(t_s, level)``, from boot (or from the level at
+        ``since`` [s]) to now."""
+        return self.chip.trace(self.sync_pin, since)
 
     def drive_level(self, t_s: float) -> int:
         """Drive level at host time ``t_s`` (not later than now)."""

@@ -24,6 +24,8 @@ Read back what the supply did, on the host's ``time.monotonic()`` clock:
 
 from __future__ import annotations
 
+import bisect
+
 import re
 import threading
 import time
@@ -101,9 +103,12 @@ class SimulatedKa3005p(ServedDevice):
 
     # -- recorded output -------------------------------------------------------------------
 
-    def history(self) -> list[SupplyState]:
+    def history(self, since: float | None = None) -> list[SupplyState]:
+        """Every state the supply has had, oldest first; with ``since`` [s] only from the
+        state in force then on."""
         with self._lock:
-            return list(self._history)
+            start = 0 if since is None else max(0, bisect.bisect_right(self._history, since, key=lambda s: s.t_s) - 1)
+            return self._history[start:]
 
     @property
     def state(self) -> SupplyState:

@@ -61,7 +61,7 @@ def test_force_falls_as_the_capsule_moves_away():
 
 
 def test_recorded_drive_follows_pwm_and_supply():
-    drive = RecordedDrive(lambda: [(0.0, 0), (1.0, 1), (1.5, 0), (2.0, 1)], lambda: [(0.0, 0.0), (0.5, 3.0), (1.8, 4.0)])
+    drive = RecordedDrive(lambda since: [(0.0, 0), (1.0, 1), (1.5, 0), (2.0, 1)], lambda since: [(0.0, 0.0), (0.5, 3.0), (1.8, 4.0)])
     assert drive.segments(0.2, 3.0) == [(0.2, 0.0), (1.0, 3.0), (1.5, 0.0), (2.0, 4.0)]
     assert drive.segments(1.2, 1.4) == [(1.2, 3.0)]
 

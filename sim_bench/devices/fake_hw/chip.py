@@ -9,6 +9,8 @@ exact system-clock cycles.
 
 from __future__ import annotations
 
+import bisect
+
 import threading
 import time
 from dataclasses import dataclass, field
@@ -105,11 +107,14 @@ class Chip:
             for machine in self.state_machines.values():
                 machine.advance_to(t_s)
 
-    def trace(self, pin_id: int) -> list[tuple[float, int]]:
-        """Level changes of ``pin_id`` up to now as ``(t_s, level)``, oldest first."""
+    def trace(self, pin_id: int, since: float | None = None) -> list[tuple[float, int]]:
+        """Level changes of ``pin_id`` up to now as ``(t_s, level)``, oldest first; with
+        ``since`` [s] only from the last change at or before it (the level then) on."""
         with self.lock:
             self.sync()
-            return list(self.pin(pin_id).trace)
+            trace = self.pin(pin_id).trace
+            start = 0 if since is None else max(0, bisect.bisect_right(trace, since, key=lambda e: e[0]) - 1)
+            return trace[start:]
 
     def level(self, pin_id: int) -> int:
         with self.lock:
