@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from rig.cli.data_folder import add_data_option, data_folder
+
 
 def _error(message: str) -> int:
     print(f"capsule-rig identify: error: {message}", file=sys.stderr)
@@ -43,7 +45,7 @@ def _run(args: argparse.Namespace, parser) -> int:
     from rig.identification.fit import IdentificationError, check_free
     from rig.identification.data import campaign_histories
     from rig.identification.save import save_identified
-    from rig.data.store import NoDataFolder, RunStore, UnknownCampaign, default_data_dir
+    from rig.data.store import NoDataFolder, RunStore, UnknownCampaign
 
     free = [name.strip() for name in args.free.split(",") if name.strip()]
     per_trial = [name.strip() for name in (args.per_trial or "").split(",") if name.strip()]
@@ -51,7 +53,7 @@ def _run(args: argparse.Namespace, parser) -> int:
         check_free(free, args.friction or "velocity", per_trial)
         if args.workers is not None and (not args.workers.isdigit() or int(args.workers) < 1):
             raise IdentificationError(f"--workers: {args.workers!r} must be a whole number >= 1")
-        store = RunStore(args.out or default_data_dir(), create=False)
+        store = RunStore(data_folder(args, "identify"), create=False)
         trials = [t for campaign in args.ids for t in campaign_histories(store, campaign)]
         if args.calibration is not None:
             calibration = file_calibration(args.calibration)
@@ -113,7 +115,7 @@ def register(commands: argparse._SubParsersAction) -> None:
                                "intestine differs wherever the capsule is put down); their mean and spread are reported")
     identify.add_argument("--friction", choices=("coulomb", "velocity"),
                           help="fit this friction law only (default: both, the lower BIC reported)")
-    identify.add_argument("--out", help="data folder (default $CAPSULE_RIG_DATA or ./runs)")
+    add_data_option(identify)
     identify.add_argument("--calibration", help="start from this calibration file (default: the one recorded with the first campaign)")
     identify.add_argument("--save", metavar="FILE", help="write the identified values into this calibration file")
     identify.add_argument("--bootstrap", type=int, default=20, metavar="N", help="bootstrap resamples over trials (default 20; 0: none)")

@@ -377,10 +377,13 @@ def _horizons(problem: Problem, pairs: list[tuple[np.ndarray, TrialHistory]]) ->
 
 
 def horizons(problem: Problem, scaled: np.ndarray, executor: Executor) -> tuple[Horizon, ...]:
-    """Every trial's :class:`Horizon` at ``scaled``, the trials shared among ``executor``'s workers."""
+    """Every trial's :class:`Horizon` at ``scaled``, the trials shared among ``executor``'s
+    workers (the velocity law's model at the search's step: the horizon asks how the
+    history bends, which the coarser step tells as well)."""
     rows = problem.trial_vectors(scaled) * problem.scales()
+    rough = searching(problem)
     parts = np.array_split(np.arange(len(problem.trials)), min(len(problem.trials), 2 * _workers(executor)))
-    futures = [executor.submit(_horizons, problem, [(rows[i], problem.trials[i]) for i in part]) for part in parts]
+    futures = [executor.submit(_horizons, rough, [(rows[i], problem.trials[i]) for i in part]) for part in parts]
     return tuple(h for f in futures for h in f.result())
 
 

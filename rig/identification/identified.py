@@ -2,7 +2,8 @@
 
 With one friction law named, that law is fitted. With none, both are: Coulomb first over
 the free parameters it has, then the velocity law from the Coulomb values (the paper
-found the two dynamics "almost the same") in a box a tenth as wide; the law with the
+found the two dynamics "almost the same") in a box a tenth as wide, polished from its two
+best points instead of four; the law with the
 lower BIC is reported, with the evidence. The reported law's uncertainty is then checked
 by a bootstrap over trials (the larger of the two standard deviations is stated) and its
 prediction error measured on held-out settings.
@@ -160,7 +161,8 @@ def identify(trials: list[TrialHistory], base: ModelParams, free: list[str], exe
         velocity_problem = Problem(trials, base, tuple(free), "velocity", per_trial=per_trial)
         found = dict(zip(coulomb_free, coulomb.values))
         centre = np.array([found.get(n, s) for n, s in zip(free, velocity_problem.start_values())]) / velocity_problem.scales()
-        velocity = identify_parameters(velocity_problem, executor, points=16, rounds=3, seed=seed, centre=centre, spread=1.15)
+        velocity = identify_parameters(velocity_problem, executor, points=16, rounds=3, keep=2, seed=seed, centre=centre,
+                                       spread=1.15)
         estimates = {"coulomb": coulomb, "velocity": velocity}
     shared = shared_horizons(*(e.horizons for e in estimates.values()))
     criteria = {law: information_criteria(e, shared if len(estimates) > 1 else None) for law, e in estimates.items()}

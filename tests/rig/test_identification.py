@@ -136,7 +136,7 @@ def test_identify_json_and_save_round_trip(tmp_path, capsys):
     data = tmp_path / "runs"
     campaign = _recorded_campaign(data, _trials(params=ModelParams(k=74.4), repeats=1))
     saved = tmp_path / "calibration.json"
-    code = main(["identify", campaign, "--free", "k", "--friction", "coulomb", "--out", str(data), "--workers", "1",
+    code = main(["identify", campaign, "--free", "k", "--friction", "coulomb", "--data", str(data), "--workers", "1",
                  "--bootstrap", "0", "--folds", "0", "--save", str(saved), "--json"])
     assert code == 0
     document = json.loads(capsys.readouterr().out)
@@ -153,6 +153,6 @@ def test_identify_json_and_save_round_trip(tmp_path, capsys):
 
 
 def test_identify_refuses_an_unknown_parameter_by_name(tmp_path, capsys):
-    assert main(["identify", "any", "--free", "k,spring", "--out", str(tmp_path)]) == 2
+    assert main(["identify", "any", "--free", "k,spring", "--data", str(tmp_path)]) == 2
     error = capsys.readouterr().err
     assert "'spring' is not a parameter" in error and "allowed:" in error and "force_scale" in error
