@@ -340,7 +340,10 @@ class World:
         the world's time moved on to ``t`` [s]; the coil's current is kept and the friction
         where the capsule now lies drawn afresh (``trial_scatter``)."""
         with self._lock:
-            self.advance_locked(t)
+            if t > self._time and any(volts != 0.0 for _, volts in self.drive.segments(self._time, t)):
+                self.advance_locked(t)
+            else:
+                self._coast_locked(t)
             self._reset_locked(t)
             factor = 1.0 + self.config.trial_scatter * float(np.clip(self._rng.standard_normal(), -3, 3))
             self.friction_factor = factor
@@ -369,6 +372,18 @@ class World:
     def time(self) -> float:
         """The world's current time [s, rig clock]."""
         return self._time
+
+    def _coast_locked(self, t: float) -> None:
+        """Move the world's time on to ``t`` [s] while nothing drove the coil: its current
+        decays through L/R, and the capsule, about to be put back, is not integrated (a rig
+        left idle for minutes would otherwise integrate every 5 µs of it before the trial)."""
+        if t <= self._time:
+            return
+        if self.config.coil_dynamics and self._inductance > 0:
+            self._state[4] *= math.exp(-(t - self._time) * self.coil.coil_resistance / self._inductance)
+        else:
+            self._state[4] = 0.0
+        self._time = t
 
     def advance_to(self, t: float) -> None:
         """Integrate up to time ``t`` [s] with the drive the instruments produced meanwhile."""

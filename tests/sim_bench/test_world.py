@@ -86,3 +86,19 @@ def test_coil_falloff_follows_the_coil_model_at_the_magnets_distance():
     xm = on[:, 1] + on[:, 2]
     current = ideal_volts(6.8e-3, config) / COIL.coil_resistance
     assert np.allclose(on[:, 3], current * np.abs(COIL.force_per_amp(config.coil_distance + xm)), rtol=1e-3)
+
+
+def test_a_reset_after_an_idle_spell_coasts_and_one_after_a_drive_integrates_it(monkeypatch):
+    config = WorldConfig(scatter=0.0, trial_scatter=0.0, falloff="none")
+    world = World(config, COIL, SquareWaveDrive(0.03, 0.5, 5.0, cycles=3), 0.0)
+    steps = []
+    integrate = world._run_integrator
+    monkeypatch.setattr(world, "_run_integrator", lambda *a: steps.append(a[1:3]) or integrate(*a))
+    world.reset(0.2)
+    assert steps and steps[-1][1] == pytest.approx(0.2)
+    current = world._state[4]
+    steps.clear()
+    world.reset(300.0)
+    assert steps == [] and world.time == 300.0 and world.trajectory().shape[0] == 0
+    assert world._state[4] == pytest.approx(current * np.exp(-(300.0 - 0.2) / COIL.time_constant), abs=1e-300)
+    assert world.capsule_position(300.01)[0] == pytest.approx(0.0)
