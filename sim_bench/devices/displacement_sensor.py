@@ -47,6 +47,7 @@ class SimulatedDisplacementSensor(ServedDevice):
         self._omega_d = omega_n * math.sqrt(1.0 - zeta**2)
         self._rng = np.random.default_rng(seed)
         self._release_at = math.inf
+        self.polls = 0
         self.port = PtyPort()
         self.path = self.port.path
         self._t0 = time.monotonic()
@@ -86,6 +87,7 @@ class SimulatedDisplacementSensor(ServedDevice):
                 command = bytes(buffer[:end]).strip()
                 del buffer[: end + 1]
                 if command == b"M1":
+                    self.polls += 1
                     value_mm = float(self.reading_m(time.monotonic())[0]) * 1e3
                     self.port.write(b"M1,%+08.4f\r" % value_mm)
                 else:

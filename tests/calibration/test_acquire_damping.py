@@ -1,6 +1,8 @@
 """``calibrate damping --acquire`` end to end on the simulated displacement sensor over a real pty."""
 
 import json
+import threading
+import time
 
 import pytest
 
@@ -10,14 +12,27 @@ from sim_bench.params import ModelParams
 
 
 class ReleasingOperator:
-    """Holds the block, then lets it go a moment after being told to."""
+    """Holds the block, then lets it go a moment after being told to: a streaming sensor's
+    samples wait in the port for the host, a polled one is read only while the host polls,
+    so there the block goes once the host has polled the still block for a third of a second."""
 
     def __init__(self, sensor):
         self.sensor = sensor
 
     def __call__(self, prompt: str) -> str:
         assert "hold it still" in prompt
-        self.sensor.release(after_s=0.5)
+        if self.sensor.protocol == "stream":
+            self.sensor.release(after_s=0.5)
+            return ""
+        start, wanted = self.sensor.polls, round(self.sensor.rate_hz / 3)
+
+        def once_polled() -> None:
+            deadline = time.monotonic() + 60
+            while self.sensor.polls < start + wanted and time.monotonic() < deadline:
+                time.sleep(0.01)
+            self.sensor.release(after_s=0.1)
+
+        threading.Thread(target=once_polled, daemon=True).start()
         return ""
 
 
