@@ -302,6 +302,7 @@ class World:
         self._table_f = self._pull_table(self._table_z)
         self._inductance = coil.coil_inductance if config.coil_dynamics else 1e-12
         self._disturbance = config.disturbance()
+        self._track = np.empty((4096, 4))
         self._reset_locked(t_start)
 
     def _friction_law(self) -> np.ndarray:
@@ -332,8 +333,6 @@ class World:
         self._t_reset = t
         self._next_record = t
         self._recorded = 0
-        if not hasattr(self, "_track"):
-            self._track = np.empty((4096, 4))
 
     def reset(self, t: float) -> None:
         """Put the capsule back on its start mark at rest (the operator's job between trials),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from contextlib import contextmanager
 
 import pytest
 
@@ -28,21 +29,31 @@ period_ms = [25.0, 35.0]
 pytestmark = pytest.mark.skipif(shutil.which(CHROMIUM) is None, reason="Debian's chromium package is not installed")
 
 
-@pytest.fixture
-def page(twin_server):
+@contextmanager
+def console_page(base_url: str, height: int = 900):
+    """Headless Chromium on the console at ``base_url``: console errors kept in
+    ``page.problems``, requests beyond the server refused and kept in ``page.outside``."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        page = browser.new_page(viewport={"width": 1280, "height": 900})
+        page = browser.new_page(viewport={"width": 1280, "height": height})
         page.problems = []
         page.outside = []
         page.on("console", lambda message: message.type == "error" and page.problems.append(message.text))
         page.on("pageerror", lambda error: page.problems.append(str(error)))
-        page.route("**/*", lambda route: _local_only(route, twin_server.url, page.outside))
-        page.goto(twin_server.url + "/")
+        page.route("**/*", lambda route: _local_only(route, base_url, page.outside))
+        page.goto(base_url + "/")
+        try:
+            yield page
+        finally:
+            browser.close()
+
+
+@pytest.fixture
+def page(twin_server):
+    with console_page(twin_server.url) as page:
         yield page
-        browser.close()
 
 
 def _local_only(route, base_url: str, outside: list[str]) -> None:
