@@ -12,7 +12,7 @@ from rig.api.service import RigService
 from sim_bench.devices.coil_on_balance import SimulatedCoilCalibrationBench
 from tests.api.conftest import TOKEN, serve
 from tests.api.test_coil_acquisition import hands
-from tests.api.test_console_browser import CHROMIUM, CHROMIUM_ARGS, _local_only
+from tests.api.test_console_browser import CHROMIUM, console_page
 from tests.calibration.test_acquire import TWIN_MOMENT
 
 pytestmark = pytest.mark.skipif(shutil.which(CHROMIUM) is None, reason="Debian's chromium package is not installed")
@@ -25,22 +25,11 @@ SHOWS_A_NEW_PROMPT = ("(last) => !document.getElementById('prompt-box').hidden &
 
 @pytest.fixture
 def page(data_dir):
-    from playwright.sync_api import sync_playwright
-
     live = serve(RigService("sim", data_dir))
-    with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        page = browser.new_page(viewport={"width": 1280, "height": 1000})
-        page.problems = []
-        page.outside = []
-        page.on("console", lambda message: message.type == "error" and page.problems.append(message.text))
-        page.on("pageerror", lambda error: page.problems.append(str(error)))
-        page.route("**/*", lambda route: _local_only(route, live.url, page.outside))
-        page.goto(live.url + "/")
+    with console_page(live.url, height=1000) as page:
         page.click("text=coil calibration")
         page.wait_for_url("**/console/calibration")
         yield page
-        browser.close()
     live.stop()
 
 
@@ -77,8 +66,7 @@ def test_the_page_runs_the_acquisition_confirming_each_prompt_and_shows_the_fit(
         assert page.inner_text("#acq-progress-text") == "17 / 17 rows written"
         low, high = map(float, re.search(r"^coil_moment = .* A m\^2 +\(95 %: ([\d.]+) … ([\d.]+)\)",
                                          page.inner_text("#fit-headline")).groups())
-        centre, half = (low + high) / 2, (high - low) / 2
-        assert abs(TWIN_MOMENT - centre) <= 1.5 * half, (low, high)
+        assert (low + high) / 2 == pytest.approx(TWIN_MOMENT, rel=1e-4), (low, high)
         assert "coil_axial_offset" in page.inner_text("#fit-estimates")
         page.wait_for_function("document.getElementById('fit-plot').naturalWidth > 0")
         assert float(page.inner_text("#reading")) == pytest.approx(25.31, abs=0.01)
