@@ -74,18 +74,26 @@ class Gains:
 class ForceTrim:
     """A slow second actuator, the drive amplitude P_d [N] within ``box_N`` [min, max]: it moves
     so that the feedback's correction returns to zero and the actuated parameter to the
-    feedforward's setting (mid-ranging), by ``rate_per_s`` [1/s] of relative force per relative
-    speed correction. It takes up what drifts slowly beyond the actuated parameter's reach (the
-    coil's pull falling as the capsule moves away, a lasting change of friction); the
-    speed loop answers the fast part. The model's A_f (``max_force_N`` of the table) is that
-    of the table's force, not of the trimmed one."""
+    feedforward's setting (mid-ranging). The wanted P_d moves by ``rate_per_s`` [1/s] of
+    relative force per relative speed correction; the commanded P_d follows it in steps of at
+    least ``step`` [-] (relative), at most one per ``interval_s`` [s], as a supply is best set
+    while its output is on. Each step hands its effect over: the model's elasticity of V_avg to
+    P_d says how much faster the step makes the capsule, and the PI's integral gives that much
+    back at once, so that the amplitude and the actuated parameter do not both answer the same
+    error (which overshoots). It takes up what drifts slowly beyond the actuated parameter's
+    reach (the coil's pull falling as the capsule moves away, a lasting change of friction);
+    the speed loop answers the fast part. The model's A_f (``max_force_N`` of the table) is
+    that of the table's force, not of the trimmed one."""
 
     box_N: tuple[float, float]
-    rate_per_s: float = 0.2
+    rate_per_s: float = 0.5
+    step: float = 0.03
+    interval_s: float = 1.0
 
     def __post_init__(self):
         low, high = self.box_N
-        if not (0 < low <= high and math.isfinite(high) and self.rate_per_s > 0):
+        if not (0 < low <= high and math.isfinite(high) and self.rate_per_s > 0 and 0 <= self.step < 1
+                and self.interval_s >= 0):
             raise ValueError(f"force trim out of range: {self}")
 
 
@@ -122,6 +130,8 @@ class VelocityController:
         self.filter = VelocityFilter(window_s)
         self._force = feedforward.force_N if force_trim is None else min(max(feedforward.force_N, force_trim.box_N[0]),
                                                                           force_trim.box_N[1])
+        self._force_wanted = self._force
+        self._force_stepped: float | None = None
         self._segment: Segment | None = None
         self._integral = 0.0
         self._measured: float | None = None
@@ -229,7 +239,7 @@ class VelocityController:
         if not held:
             self._integral = candidate
         if self.force_trim is not None:
-            self._trim(proportional + self._integral, t_s - self._last_decision)
+            self._trim(proportional + self._integral, t_s, t_s - self._last_decision)
         self._command, clamped = self._drive(self._target + proportional + self._integral)
         self._saturated = held or clamped
         if abs(error) <= self.guard.deviation_m_s:
@@ -243,11 +253,22 @@ class VelocityController:
                     f"{self._target * 1e3:.3f} mm/s, more than {self.guard.deviation_m_s * 1e3:.3f} mm/s off for "
                     f"{t_s - self._deviating_since:.3f} s")
 
-    def _trim(self, correction: float, dt: float) -> None:
-        """Move P_d by the relative speed correction [m/s] over ``dt`` [s] (:class:`ForceTrim`)."""
-        low, high = self.force_trim.box_N
-        relative = correction / max(abs(self._target), 1e-12)
-        self._force = min(max(self._force * math.exp(self.force_trim.rate_per_s * relative * dt), low), high)
+    def _trim(self, correction: float, t_s: float, dt: float) -> None:
+        """Move the wanted P_d by the relative speed correction [m/s] over ``dt`` [s], and step the
+        commanded P_d towards it, handing the step's effect over from the integral (:class:`ForceTrim`)."""
+        trim = self.force_trim
+        low, high = trim.box_N
+        relative = correction / self._target if abs(self._target) > 1e-12 else 0.0
+        self._force_wanted = min(max(self._force_wanted * math.exp(trim.rate_per_s * relative * dt), low), high)
+        ratio = self._force_wanted / self._force
+        due = self._force_stepped is None or t_s - self._force_stepped >= trim.interval_s
+        large = abs(ratio - 1.0) >= trim.step or (ratio != 1.0 and self._force_wanted in (low, high))
+        if not (due and large):
+            return
+        elasticity = self.feedforward.elasticity_at(self._actuated())
+        if math.isfinite(elasticity):
+            self._integral -= self._target * elasticity * math.log(ratio)
+        self._force, self._force_stepped = self._force_wanted, t_s
 
     def _halt(self, stop: Stop) -> Stop:
         self._stop = stop
@@ -281,6 +302,7 @@ class VelocityController:
             "measured_m_s": self._measured, "error_m_s": self._error, "integral_m_s": self._integral,
             "feedforward": feedforward, "command": u, "command_period_s": self._command.period_s,
             "command_duty": self._command.duty, "command_force_N": self._command.force_N,
+            "force_wanted_N": self._force_wanted,
             "model_velocity_m_s": self.model_velocity, "saturated": self._saturated,
             "segment": list(self._segment.u_range), "stopped": None if self._stop is None else self._stop.reason,
         }

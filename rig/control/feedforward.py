@@ -11,7 +11,9 @@ a mode change in the orbit leaves) is bridged: the three are one segment whose s
 the monotone envelope, so the command steps over the dip rather than stopping at it.
 Points the caller excludes (a model A_f above ``max_force_N``, a setting ``allowed``
 refuses, an orbit the model did not converge to) end a segment, so no command of a
-segment lies in an excluded stretch.
+segment lies in an excluded stretch. The table also keeps, at each point, how V_avg
+answers the drive amplitude (its elasticity d ln|V| / d ln P_d), which a trim of P_d needs
+to hand its effect over from the actuated parameter.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import numpy as np
 ACTUATED = ("duty", "period")
 BRIDGE_FRACTION = 0.25
 """A reversal whose speed span is below this fraction of both neighbouring runs' is bridged."""
+ELASTICITY_STEP = 0.05
+"""The relative step in P_d over which the model's elasticity of V_avg is taken [-]."""
 
 
 @dataclass(frozen=True)
@@ -83,11 +87,13 @@ class FeedforwardTable:
     ``actuate`` is ``"duty"`` (``u`` the duty [-], ``fixed`` the period [s]) or
     ``"period"`` (``u`` the period [s], ``fixed`` the duty [-]); ``force_N`` is the drive
     amplitude P_d [N]. ``u`` must ascend and span the box; ``usable`` marks the points a
-    command may use (default all).
+    command may use (default all); ``elasticity`` is d ln|V_avg| / d ln P_d [-] at each point
+    (NaN where unknown, the default).
     """
 
     def __init__(self, actuate: str, fixed: float, force_N: float, u: Sequence[float], velocity: Sequence[float],
-                 max_force: Sequence[float] | None = None, usable: Sequence[bool] | None = None):
+                 max_force: Sequence[float] | None = None, usable: Sequence[bool] | None = None,
+                 elasticity: Sequence[float] | None = None):
         if actuate not in ACTUATED:
             raise ValueError(f"actuate={actuate!r} must be one of {ACTUATED}")
         self.actuate, self.fixed, self.force_N = actuate, float(fixed), float(force_N)
@@ -95,9 +101,11 @@ class FeedforwardTable:
         self.velocity = np.asarray(velocity, dtype=float)
         self.max_force = np.full(self.u.size, np.nan) if max_force is None else np.asarray(max_force, dtype=float)
         self.usable = np.ones(self.u.size, bool) if usable is None else np.asarray(usable, dtype=bool)
+        self.elasticity = np.full(self.u.size, np.nan) if elasticity is None else np.asarray(elasticity, dtype=float)
         if not (self.u.ndim == 1 and self.u.size >= 2 and self.velocity.shape == self.u.shape
-                and self.max_force.shape == self.u.shape and self.usable.shape == self.u.shape):
-            raise ValueError("u, velocity, max_force and usable must be 1-D of the same length, at least 2")
+                and self.max_force.shape == self.u.shape and self.usable.shape == self.u.shape
+                and self.elasticity.shape == self.u.shape):
+            raise ValueError("u, velocity, max_force, usable and elasticity must be 1-D of the same length, at least 2")
         if not np.all(np.diff(self.u) > 0):
             raise ValueError("u must ascend strictly")
         self.usable &= np.isfinite(self.velocity)
@@ -118,6 +126,10 @@ class FeedforwardTable:
     def velocity_at(self, u: float) -> float:
         """The model's V_avg [m/s] at actuated value ``u``, interpolated."""
         return float(np.interp(u, self.u, self.velocity))
+
+    def elasticity_at(self, u: float) -> float:
+        """The model's d ln|V_avg| / d ln P_d [-] at actuated value ``u``, interpolated (NaN where unknown)."""
+        return float(np.interp(u, self.u, self.elasticity))
 
     def _split(self) -> list[Segment]:
         """Maximal runs of usable points with V_avg strictly monotone (a turning point belongs to
@@ -179,7 +191,8 @@ class FeedforwardTable:
         over ``box`` of the actuated parameter. The coil's time constant ``time_constant_s`` [s]
         shapes the force as on the bench. A point is unusable where the orbit did not converge,
         where its A_f exceeds ``max_force_N`` [N], or where ``allowed(period_s, duty)`` is false
-        (the rig's safety limits, say)."""
+        (the rig's safety limits, say). The elasticity to P_d is taken from a second orbit at
+        ``ELASTICITY_STEP`` more force, NaN where either orbit did not converge or is at rest."""
         from sim_bench.model import steady_state
         from sim_bench.params import Excitation
 
@@ -188,10 +201,15 @@ class FeedforwardTable:
             raise ValueError(f"box {box} must have min < max")
         u = np.linspace(low, high, points)
         velocity, max_force, usable = np.empty(points), np.empty(points), np.ones(points, bool)
+        elasticity = np.full(points, np.nan)
         for i, value in enumerate(u):
             period, duty = (fixed, value) if actuate == "duty" else (value, fixed)
             orbit = steady_state(params, Excitation(period=period, duty=duty, force=force_N, time_constant=time_constant_s))
             velocity[i], max_force[i] = orbit.velocity, orbit.max_force
             usable[i] = (orbit.converged and (max_force_N is None or orbit.max_force <= max_force_N)
                          and (allowed is None or allowed(period, duty)))
-        return cls(actuate, fixed, force_N, u, velocity, max_force, usable)
+            stronger = steady_state(params, Excitation(period=period, duty=duty, force=force_N * (1 + ELASTICITY_STEP),
+                                                       time_constant=time_constant_s))
+            if orbit.converged and stronger.converged and orbit.velocity * stronger.velocity > 0:
+                elasticity[i] = np.log(stronger.velocity / orbit.velocity) / np.log1p(ELASTICITY_STEP)
+        return cls(actuate, fixed, force_N, u, velocity, max_force, usable, elasticity)

@@ -27,10 +27,9 @@ RETUNE_DUTY_STEP = 1e-4
 """A new command retunes the source only when its duty moves by more than this [-] ..."""
 RETUNE_PERIOD_STEP_S = 1e-6
 """... or its period by more than this [s]."""
-FORCE_STEP = 0.02
-"""A new amplitude resets the supply voltage when it moves by more than this fraction ..."""
 SUPPLY_INTERVAL_S = 1.0
-"""... at most this often [s]."""
+"""A new amplitude resets the supply voltage at most this often [s] (the controller's trim
+steps no more often, :class:`rig.control.ForceTrim`)."""
 
 Controller = VelocityController | PositionController
 
@@ -129,7 +128,7 @@ class ControlLoop:
         if isinstance(decision, Stop):
             self._halt(stop_kind(decision), decision.reason)
         elif isinstance(decision, Command):
-            if abs(decision.force_N - self._force_posted) > FORCE_STEP * self._force_posted:
+            if decision.force_N != self._force_posted:
                 with self._lock:
                     self._force_posted = decision.force_N
                     self._force_wanted = (decision.force_N, decision.period_s, decision.duty)

@@ -91,6 +91,26 @@ def test_the_force_trim_takes_up_a_slow_drift_beyond_the_actuated_box():
     assert not any(s["saturated"] for s in states[len(states) // 4:])       # the duty kept inside its reach
 
 
+def test_each_step_of_the_force_trim_hands_its_effect_over_from_the_integral():
+    def hold(elasticity):
+        table = FeedforwardTable("duty", 0.035, 6.8e-3, U, 4e-3 - 3e-3 * (U - 0.3) / 0.6, np.full(U.size, 0.011),
+                                 elasticity=np.full(U.size, elasticity))
+        trim = ForceTrim((0.5 * table.force_N, 2.5 * table.force_N))
+        controller = VelocityController(TARGET, table, force_trim=trim, guard=Guard(deviation_s=30.0, deviation_m_s=5e-3))
+        plant = SteppingCapsule(table, controller.command, lambda t, x: 0.7 if t >= 2.0 else 1.0)
+        times, truth, decisions, _ = run(controller, plant, 12.0)
+        return window_speeds(times, truth, 3.0, 12.0, 0.5) / TARGET, commands(decisions), trim
+
+    speeds, issued, trim = hold(2.0)            # the plant's own elasticity: its speed goes as P_d squared
+    assert np.all(np.abs(speeds - 1.0) < 0.05)
+    assert issued[-1].force_N > 1.15 * 6.8e-3
+    steps = [(i, c.force_N) for i, c in enumerate(issued) if i and c.force_N != issued[i - 1].force_N]
+    assert all(abs(f / issued[i - 1].force_N - 1) >= trim.step for i, f in steps)
+    assert all(b - a >= trim.interval_s / 0.035 - 1 for (a, _), (b, _) in zip(steps, steps[1:]))
+    unhanded, _, _ = hold(float("nan"))          # no elasticity known: the integral and the trim both answer
+    assert unhanded.max() > 1.10
+
+
 def test_the_target_changes_live():
     table = falling_table()
     controller = VelocityController(TARGET, table)

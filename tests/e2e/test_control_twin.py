@@ -19,8 +19,9 @@ def test_velocity_hold_through_a_friction_step(tmp_path):
     status, recording = run_on_twin(tmp_path, {"mode": "velocity", "target_mm_s": 2.5, "duration_s": 8.0},
                                     world={"friction_step_time_s": 4.0, "friction_step_factor": 1.15})
     assert status.state == "completed", status.message
-    means = second_means(recording, 3.0, 8.0)
+    means = second_means(recording, 2.0, 8.0)
     assert abs(np.mean(means) - 2.5) <= 0.125, means
+    assert np.all(np.abs(np.array(means) / 2.5 - 1.0) <= 0.15), means     # ±10 % on a quiet machine, 9.4 % beside two CPU burners
     commands = recording.on("/control/command")
     assert commands and all(0.3 <= c["duty"] <= 0.9 for c in commands)
     frame, in_rig = latencies(recording)
