@@ -23,6 +23,9 @@ from sim_bench.coil import CoilDrive
 from sim_bench.params import ModelParams
 
 TRUTH_INTERVAL_S = 2e-3
+"""The twin's truth (``/twin/truth``) every this long [s]."""
+LIVE_RECORD_S = 30.0
+"""The live twin's world keeps its full-rate trajectory this far back [s] (the camera films the present)."""
 CALIBRATED_AS = {"resistance_ohm": "coil_resistance", "inductance_H": "coil_inductance", "axial_offset_mm": "coil_axial_offset",
                  "magnet_moment_A_m2": "coil_moment", "position_mm": "coil_magnet_position"}
 """``[coil]`` settings of the rig configuration and the calibration-file values they replace."""
@@ -157,7 +160,8 @@ def build_twin(config: RigConfig) -> Rig:
     coil = coil_calibration(config)
     params = config.model_params()
     world_params, world_coil = twin_physics(config, coil)
-    world_config = WorldConfig(**{"params": world_params, "coil_distance": coil.position, **config.twin.world})
+    world_config = WorldConfig(**{"params": world_params, "coil_distance": coil.position, "record_window_s": LIVE_RECORD_S,
+                                  "history_dt": TRUTH_INTERVAL_S, **config.twin.world})
     board = SimulatedBoard()
     supply_device = SimulatedKa3005p(load_ohm=coil.coil_resistance)
     opened: list = []
@@ -182,10 +186,8 @@ def build_twin(config: RigConfig) -> Rig:
         raise
 
     def truth(t0: float, t1: float) -> np.ndarray:
-        rows = world.trajectory()
-        rows = rows[(rows[:, 0] >= t0) & (rows[:, 0] <= t1)]
-        step = max(1, int(round(TRUTH_INTERVAL_S / world_config.record_dt)))
-        return rows[::step]
+        rows = world.history()
+        return rows[(rows[:, 0] >= t0) & (rows[:, 0] <= t1)]
 
     def truth_values() -> dict:
         values = world.trial_values()

@@ -97,6 +97,11 @@ class WorldConfig(BaseModel):
     seed: int = 0
     dt: float = Field(5e-6, gt=0, le=1e-4, description="integration step [s]")
     record_dt: float = Field(2.5e-4, gt=0, description="interval of the recorded trajectory [s]")
+    record_window_s: float | None = Field(None, gt=0, allow_inf_nan=False,
+                                          description="keep the trajectory at record_dt only this far back [s], for a "
+                                                      "live twin filmed for minutes (None: all since the reset)")
+    history_dt: float = Field(2e-3, gt=0, allow_inf_nan=False,
+                              description="interval of the trajectory's long-term record, history() [s]")
     friction_step_time_s: float = Field(0.0, ge=0, allow_inf_nan=False,
                                         description="time after the capsule was put on its start mark from which "
                                                     "friction_step_factor applies [s]")
@@ -303,6 +308,8 @@ class World:
         self._inductance = coil.coil_inductance if config.coil_dynamics else 1e-12
         self._disturbance = config.disturbance()
         self._track = np.empty((4096, 4))
+        self._history = np.empty((1024, 4))
+        self._history_every = max(1, int(round(config.history_dt / config.record_dt)))
         self._reset_locked(t_start)
 
     def _friction_law(self) -> np.ndarray:
@@ -333,6 +340,8 @@ class World:
         self._t_reset = t
         self._next_record = t
         self._recorded = 0
+        self._kept = 0
+        self._total = 0
 
     def reset(self, t: float) -> None:
         """Put the capsule back on its start mark at rest (the operator's job between trials),
@@ -405,14 +414,19 @@ class World:
 
     def _record(self, rows: np.ndarray) -> None:
         """Append trajectory rows to the trial's record, a buffer that doubles when full (the
-        camera reads it at every frame: no copy of the whole record per read)."""
-        end = self._recorded + rows.shape[0]
-        if end > self._track.shape[0]:
-            grown = np.empty((max(end, 2 * self._track.shape[0]), 4))
-            grown[: self._recorded] = self._track[: self._recorded]
-            self._track = grown
-        self._track[self._recorded:end] = rows
-        self._recorded = end
+        camera reads it at every frame: no copy of the whole record per read), and every
+        ``history_dt`` of them to the history; with ``record_window_s``, rows older than that
+        are let go from the record once it spans twice as long."""
+        every = self._history_every
+        first = (-self._total) % every
+        self._history, self._kept = _appended(self._history, self._kept, rows[first::every])
+        self._track, self._recorded = _appended(self._track, self._recorded, rows)
+        self._total += rows.shape[0]
+        window = self.config.record_window_s
+        if window is not None and self._track[self._recorded - 1, 0] - self._track[0, 0] > 2 * window:
+            drop = int(np.searchsorted(self._track[: self._recorded, 0], self._track[self._recorded - 1, 0] - window))
+            self._track[: self._recorded - drop] = self._track[drop: self._recorded]
+            self._recorded -= drop
 
     def _run_integrator(self, state: np.ndarray, t0: float, t1: float, volts: float, next_record: float,
                    out: np.ndarray) -> tuple[int, float]:
@@ -433,18 +447,40 @@ class World:
             self._run_integrator(self._state.copy(), 0.0, 4 * self.config.dt, 0.0, 0.0, out)
 
     def trajectory(self) -> np.ndarray:
-        """Rows (t [s], x_capsule [m], x_relative [m], force [N]) recorded since the last reset."""
+        """Rows (t [s], x_capsule [m], x_relative [m], force [N]) recorded since the last reset
+        every ``record_dt`` (with ``record_window_s``: at least that far back)."""
         with self._lock:
             return self._track[: self._recorded].copy()
 
+    def history(self) -> np.ndarray:
+        """The same rows every ``history_dt`` since the last reset, however long ago."""
+        with self._lock:
+            return self._history[: self._kept].copy()
+
     def capsule_position(self, times: np.ndarray | float) -> np.ndarray:
-        """Capsule displacement [m] from its start mark at ``times`` [s] (advancing as needed)."""
+        """Capsule displacement [m] from its start mark at ``times`` [s] (advancing as needed;
+        from the history where the record has let the time go)."""
         times = np.atleast_1d(np.asarray(times, dtype=float))
         with self._lock:
             self.advance_locked(float(times.max()))
             if self._recorded == 0:
                 return np.zeros(times.shape)
             rows = self._track[: self._recorded]
+            if times.min() < rows[0, 0] and self._kept:
+                older = self._history[: self._kept]
+                rows = np.concatenate([older[older[:, 0] < rows[0, 0]], rows])
             first = max(0, int(np.searchsorted(rows[:, 0], times.min())) - 1)
             last = int(np.searchsorted(rows[:, 0], times.max(), side="right")) + 1
             return np.interp(times, rows[first:last, 0], rows[first:last, 1])
+
+
+def _appended(buffer: np.ndarray, used: int, rows: np.ndarray) -> tuple[np.ndarray, int]:
+    """``rows`` written after the first ``used`` rows of ``buffer``, which doubles when full;
+    (the buffer, rows used)."""
+    end = used + rows.shape[0]
+    if end > buffer.shape[0]:
+        grown = np.empty((max(end, 2 * buffer.shape[0]), buffer.shape[1]))
+        grown[:used] = buffer[:used]
+        buffer = grown
+    buffer[used:end] = rows
+    return buffer, end

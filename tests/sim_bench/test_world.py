@@ -102,3 +102,17 @@ def test_a_reset_after_an_idle_spell_coasts_and_one_after_a_drive_integrates_it(
     assert steps == [] and world.time == 300.0 and world.trajectory().shape[0] == 0
     assert world._state[4] == pytest.approx(current * np.exp(-(300.0 - 0.2) / COIL.time_constant), abs=1e-300)
     assert world.capsule_position(300.01)[0] == pytest.approx(0.0)
+
+
+def test_a_windowed_record_lets_old_rows_go_and_keeps_the_history():
+    drive = SquareWaveDrive(35e-3, 0.8, ideal_volts(6.8e-3, WorldConfig()))
+    full = World(WorldConfig(seed=3), COIL, drive, 0.0)
+    windowed = World(WorldConfig(seed=3, record_window_s=1.0), COIL, drive, 0.0)
+    for t in np.arange(0.1, 6.0, 1 / 60):              # as a camera reads it, frame by frame
+        assert windowed.capsule_position(t)[0] == full.capsule_position(t)[0]
+    rows, kept = full.trajectory(), windowed.trajectory()
+    assert 1.0 <= kept[-1, 0] - kept[0, 0] <= 2.0 and np.array_equal(kept, rows[-kept.shape[0]:])
+    history = windowed.history()
+    assert np.array_equal(history, rows[::8]) and np.array_equal(history, full.history())
+    old = np.array([0.5, 1.25, 2.0])
+    assert np.allclose(windowed.capsule_position(old), full.capsule_position(old), atol=2e-6)
