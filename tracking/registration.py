@@ -200,7 +200,8 @@ class TemplateTracker:
         if self._coarse is None or min(span_x, span_y) <= 4 * _SEARCH_MARGIN:
             return self._match(image)
         f = _SEARCH_SHRINK
-        small = cv2.resize(image, (image.shape[1] // f, image.shape[0] // f), interpolation=cv2.INTER_AREA)
+        height, width = image.shape[0] // f, image.shape[1] // f      # whole cells: OpenCV's fast integer-scale path
+        small = cv2.resize(image[: height * f, : width * f], (width, height), interpolation=cv2.INTER_AREA)
         coarse = cv2.matchTemplate(small.astype(np.float32), self._coarse, cv2.TM_CCOEFF_NORMED)
         _, _, _, (cx, cy) = cv2.minMaxLoc(coarse)
         x0, y0 = max(cx * f - _SEARCH_MARGIN, 0), max(cy * f - _SEARCH_MARGIN, 0)
