@@ -111,6 +111,17 @@ def test_each_step_of_the_force_trim_hands_its_effect_over_from_the_integral():
     assert unhanded.max() > 1.10
 
 
+def test_the_force_trim_raises_the_amplitude_for_a_capsule_held_going_backwards():
+    backward = -(4e-3 - 3e-3 * (U - 0.3) / 0.6)
+    table = FeedforwardTable("duty", 0.035, 6.8e-3, U, backward, np.full(U.size, 0.011), elasticity=np.full(U.size, 2.0))
+    controller = VelocityController(-TARGET, table, force_trim=ForceTrim((0.5 * table.force_N, 2.5 * table.force_N)),
+                                    guard=Guard(deviation_s=30.0, deviation_m_s=5e-3))
+    plant = SteppingCapsule(table, controller.command, lambda t, x: math.exp(x / 0.025))     # falling 4 %/mm behind
+    times, truth, decisions, _ = run(controller, plant, 8.0)
+    assert np.all(np.abs(window_speeds(times, truth, 2.0, 8.0) / -TARGET - 1.0) < 0.05)
+    assert commands(decisions)[-1].force_N > 1.15 * table.force_N
+
+
 def test_the_target_changes_live():
     table = falling_table()
     controller = VelocityController(TARGET, table)
