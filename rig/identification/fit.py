@@ -49,6 +49,13 @@ depends on the parameters, so the search with one value for all trials runs with
 horizon at the start, and from that search's best on every horizon keeps the shorter of
 it and those before it (:func:`identify_parameters`): a fit that compared points on
 frames chaotic at some of them would prefer those where the frames are regular.
+
+Multistart: the search keeps the best point of each of several basins
+(:func:`global_search`), and those points, then the least-squares fits from them, are
+compared by χ² over the residuals every one of them predicts (:func:`common_costs`), not
+each within its own horizon: a point whose horizon is shorter leaves out the frames it
+predicts worst, and its χ² over fewer residuals would make it look the better fit. The
+chosen point's own horizon then serves the fit.
 """
 
 from __future__ import annotations
@@ -87,13 +94,24 @@ SEARCH_STEP = 2e-5
 and its uncertainty taken at the problem's own step."""
 PER_TRIAL_SPREAD = 1.1
 """Search box of a per-trial value round the common one: ×/÷ 1.1, three times a 3 % trial-to-trial spread."""
-PROFILE_SPREAD = 1.1
-"""Box of the shared parameters' search with per-trial ones: ×/÷ 1.1 round the search with one value for all trials."""
+PROFILE_SPREAD = 1.2
+"""Box of the shared parameters' search with per-trial ones: ×/÷ 1.2 round the search with one value for all
+trials, whose k lies up to 14 % off (3 % trial-to-trial friction fitted with one μ)."""
 LINEARITY = 1e-3
 """Relative step of each free parameter over which a trial's predicted history must stay linear."""
 HORIZON = 0.25
 """A frame is predictable while its second difference over ±LINEARITY stays within this fraction of its σ."""
 HORIZON_PASSES = 3
+FINISH_EVALUATIONS = 8
+"""Evaluations of the fit's finishing at the problem's own step from its optimum at
+:data:`SEARCH_STEP` (the two steps' histories differ by a fraction of σ, so a few
+Gauss–Newton steps finish it)."""
+XTOL = 1e-6
+"""Relative step of the scaled parameters at which a least-squares fit stops: a twentieth of
+the smallest relative uncertainty met (μ to 2e-5 from 44 trials without scatter)."""
+FTOL = 1e-6
+"""Relative change of χ² at which a least-squares fit stops: 0.004 at χ² = 4000, a parameter
+shift of a twentieth of its uncertainty."""
 
 
 class IdentificationError(ValueError):
@@ -419,15 +437,40 @@ class LocalFit:
     message: str
 
 
-def fit_from(problem: Problem, start: np.ndarray, max_evaluations: int = 200) -> LocalFit:
-    """``least_squares`` (trust region reflective, bounded) from scaled ``start`` (runs in a worker)."""
+def fit_from(problem: Problem, start: np.ndarray, max_evaluations: int = 200, executor: Executor | None = None) -> LocalFit:
+    """``least_squares`` (trust region reflective, bounded) from scaled ``start`` (runs in a
+    worker; given an ``executor``, in the caller with every evaluation's trials shared among
+    its workers)."""
     low, high = problem.solver_bounds()
     start = np.clip(problem.solver(start), low + 1e-9, high - 1e-9)
     pattern = problem.sparsity()
-    result = least_squares(problem.residuals, start, bounds=(low, high), diff_step=DIFF_STEP, x_scale=1.0,
-                           max_nfev=max_evaluations, xtol=1e-8, ftol=1e-10,
+    function = problem.residuals if executor is None or _workers(executor) < 2 else _SharedResiduals(problem, executor)
+    result = least_squares(function, start, bounds=(low, high), diff_step=DIFF_STEP, x_scale=1.0,
+                           max_nfev=max_evaluations, xtol=XTOL, ftol=FTOL,
                            **({} if pattern is None else {"jac_sparsity": pattern}))
     return LocalFit(start, result.x, float(2 * result.cost), bool(result.status > 0), int(result.nfev), str(result.message))
+
+
+class _SharedResiduals:
+    """``problem.residuals`` with the trials dealt among ``executor``'s workers."""
+
+    def __init__(self, problem: Problem, executor: Executor):
+        self.problem, self.executor = problem, executor
+        self.parts = np.array_split(np.arange(len(problem.trials)), min(len(problem.trials), _workers(executor)))
+        self.problems = [problem.with_trials([problem.trials[i] for i in part]) for part in self.parts]
+
+    def __call__(self, scaled: np.ndarray) -> np.ndarray:
+        scaled = self.problem.solver(scaled)
+        shared, q = len(self.problem.shared), len(self.problem.per_trial)
+        own = scaled[shared:].reshape(len(self.problem.trials), q)
+        futures = [self.executor.submit(_residuals, p, np.concatenate([scaled[:shared], own[part].ravel()]))
+                   for p, part in zip(self.problems, self.parts)]
+        return np.concatenate([f.result() for f in futures])
+
+
+def _residuals(problem: Problem, scaled: np.ndarray) -> np.ndarray:
+    """``problem.residuals(scaled)`` (runs in a worker)."""
+    return problem.residuals(scaled)
 
 
 def _costs(problem: Problem, points: np.ndarray) -> np.ndarray:
@@ -436,31 +479,53 @@ def _costs(problem: Problem, points: np.ndarray) -> np.ndarray:
 
 
 def global_search(problem: Problem, executor: Executor, points: int, rounds: int, seed: int, spread: float = START_SPREAD,
-                  centre: np.ndarray | None = None, keep: int = 4) -> np.ndarray:
-    """The ``keep`` best of ``rounds`` rounds of ``points`` Sobol points (one scaled value per
-    free parameter, the same in every trial).
+                  centre: np.ndarray | None = None, keep: int = 3) -> np.ndarray:
+    """The best point of each of up to ``keep`` basins, best first, after ``rounds`` rounds
+    of Sobol points (one scaled value per free parameter, the same in every trial).
 
     The first round fills the box centre / spread .. centre × spread (centre: the start in
-    force); each next round a box a third as wide around the best point so far. The cost
-    jumps where an orbit changes (grazing, period doubling), so the search samples it
-    rather than following its gradient.
+    force) with ``points`` points. Its best points that lie outside one another's next box
+    (:func:`_branches`) each start a branch; each next round samples ``points`` / branches
+    points in a box a third as wide around its branch's best so far. The cost jumps where
+    an orbit changes (grazing, period doubling), so the search samples it rather than
+    following its gradient; narrowing round one best point alone locks onto whichever
+    basin the first round happened to sample best, and a basin beside it that the first
+    round sampled worse is lost.
     """
     low, high = problem.bounds()
     centre = np.ones(len(problem.free)) if centre is None else centre
     half = np.full(len(problem.free), np.log(spread))
     sobol = qmc.Sobol(len(problem.free), scramble=True, seed=seed)
-    tried, costs = [centre[None, :]], [_costs(problem, centre[None, :])]
-    for _ in range(rounds):
-        unit = sobol.random(points)
-        candidates = np.clip(centre * np.exp((2 * unit - 1) * half), low + 1e-6, high - 1e-6)
-        chunks = np.array_split(candidates, max(1, min(points, 4 * _workers(executor))))
-        tried.append(candidates)
-        costs.append(np.concatenate([f.result() for f in [executor.submit(_costs, problem, c) for c in chunks]]))
-        every, cost = np.vstack(tried), np.concatenate(costs)
-        centre = every[np.argmin(cost)]
+    first = np.vstack([centre[None, :], np.clip(centre * np.exp((2 * sobol.random(points) - 1) * half), low + 1e-6, high - 1e-6)])
+    cost = _spread_costs(problem, executor, first)
+    branches = [(first[i], cost[i]) for i in _branches(first, cost, half / 3.0, keep)]
+    per_branch = max(4, points // max(len(branches), 1))
+    for _ in range(rounds - 1):
         half = half / 3.0
-    every, cost = np.vstack(tried), np.concatenate(costs)
-    return every[np.argsort(cost)[:keep]]
+        candidates = [np.clip(best * np.exp((2 * sobol.random(per_branch) - 1) * half), low + 1e-6, high - 1e-6)
+                      for best, _ in branches]
+        cost = _spread_costs(problem, executor, np.vstack(candidates)).reshape(len(branches), per_branch)
+        branches = [(c[np.argmin(k)], k.min()) if k.min() < lowest else (best, lowest)
+                    for (best, lowest), c, k in zip(branches, candidates, cost)]
+    return np.array([best for best, _ in sorted(branches, key=lambda pair: pair[1])])
+
+
+def _branches(tried: np.ndarray, cost: np.ndarray, half: np.ndarray, count: int) -> list[int]:
+    """Indices of up to ``count`` of the lowest-cost rows of ``tried`` (scaled), each outside
+    the box of log half-width ``half`` round every one chosen before it."""
+    chosen: list[int] = []
+    for i in np.argsort(cost):
+        if len(chosen) == count or not np.isfinite(cost[i]):
+            break
+        if all(np.any(np.abs(np.log(tried[i] / tried[j])) > half) for j in chosen):
+            chosen.append(int(i))
+    return chosen
+
+
+def _spread_costs(problem: Problem, executor: Executor, points: np.ndarray) -> np.ndarray:
+    """χ² at each row of scaled ``points``, the rows shared among ``executor``'s workers."""
+    chunks = np.array_split(points, max(1, min(len(points), 4 * _workers(executor))))
+    return np.concatenate([f.result() for f in [executor.submit(_costs, problem, c) for c in chunks]])
 
 
 def per_trial_search(problem: Problem, reduced: np.ndarray, seed: int, points: int = 8, rounds: int = 3,
@@ -498,30 +563,41 @@ def per_trial_search(problem: Problem, reduced: np.ndarray, seed: int, points: i
     return np.concatenate([reduced[shared], *chosen]), total
 
 
-def profiled_search(problem: Problem, executor: Executor, centre: np.ndarray, seed: int, points: int = 8, rounds: int = 2,
+def profiled_search(problem: Problem, executor: Executor, centre: np.ndarray, seed: int, points: int = 16, rounds: int = 2,
                     spread: float = PROFILE_SPREAD, keep: int = 2) -> np.ndarray:
-    """The ``keep`` best solver vectors of a search over the shared parameters with every
-    trial's per-trial values searched at each point (:func:`per_trial_search`): the box
-    centre / spread .. centre × spread round ``centre`` (scaled, one per free parameter),
-    a third as wide each round round the best so far. A search with one value for all
-    trials finds the shared values biased by the trials' differences."""
+    """The best solver vector of each of up to ``keep`` basins, best first, of a search over
+    the shared parameters with every trial's per-trial values searched at each point
+    (:func:`per_trial_search`): ``points`` points in the box centre / spread .. centre ×
+    spread round ``centre`` (scaled, one per free parameter), then round each basin's best
+    (:func:`_branches`) ``points`` / (2 × basins) a round in a box a third as wide. A search
+    with one value for all trials finds the shared values biased by the trials' differences."""
     shared = [problem.free.index(n) for n in problem.shared]
     low, high = problem.bounds()
     sobol = qmc.Sobol(max(len(shared), 1), scramble=True, seed=seed)
-    tried = [executor.submit(per_trial_search, problem, centre, seed).result()]
     half = np.full(len(shared), np.log(spread))
-    for _ in range(rounds if shared else 0):
-        best = min(tried, key=lambda pair: pair[1])[0]
-        base = centre.copy()
-        base[shared] = best[:len(shared)]
-        candidates = []
-        for unit in sobol.random(points):
-            point = base.copy()
-            point[shared] = np.clip(base[shared] * np.exp((2 * unit - 1) * half), low[shared] + 1e-6, high[shared] - 1e-6)
-            candidates.append(point)
-        tried += [f.result() for f in [executor.submit(per_trial_search, problem, c, seed) for c in candidates]]
+
+    def around(base: np.ndarray, count: int, width: np.ndarray) -> list[np.ndarray]:
+        out = []
+        for unit in sobol.random(count):
+            point = centre.copy()
+            point[shared] = np.clip(base * np.exp((2 * unit - 1) * width), low[shared] + 1e-6, high[shared] - 1e-6)
+            out.append(point)
+        return out
+
+    def searched(candidates: list[np.ndarray]) -> list[tuple[np.ndarray, float]]:
+        return [f.result() for f in [executor.submit(per_trial_search, problem, c, seed) for c in candidates]]
+
+    first = searched([centre] + (around(centre[shared], points, half) if shared and rounds else []))
+    if not shared or not rounds:
+        return np.array([first[0][0]])
+    tried = np.array([vector[:len(shared)] for vector, _ in first])
+    branches = [first[i] for i in _branches(tried, np.array([cost for _, cost in first]), half / 3.0, keep)]
+    for _ in range(rounds - 1):
         half = half / 3.0
-    return np.array([vector for vector, _ in sorted(tried, key=lambda pair: pair[1])[:keep]])
+        count = max(2, points // (2 * len(branches)))
+        branches = [min([(vector, cost)] + searched(around(vector[:len(shared)], count, half)), key=lambda pair: pair[1])
+                    for vector, cost in branches]
+    return np.array([vector for vector, _ in sorted(branches, key=lambda pair: pair[1])])
 
 
 def _workers(executor: Executor) -> int:
@@ -530,9 +606,35 @@ def _workers(executor: Executor) -> int:
 
 
 def polish(problem: Problem, executor: Executor, points: np.ndarray, max_evaluations: int = 200) -> list[LocalFit]:
-    """One :func:`fit_from` per start, submitted to ``executor``."""
+    """One :func:`fit_from` per start, submitted to ``executor``; a single start in the
+    caller with its evaluations shared among the workers."""
+    if len(points) == 1:
+        return [fit_from(problem, points[0], max_evaluations, executor)]
     futures = [executor.submit(fit_from, problem, p, max_evaluations) for p in points]
     return [f.result() for f in futures]
+
+
+def common_costs(full: Problem, candidates: list[np.ndarray], executor: Executor,
+                 before: tuple[Horizon, ...] = ()) -> tuple[np.ndarray, tuple[Horizon, ...]]:
+    """χ² of each candidate (solver vectors of ``full``) over the residuals every candidate
+    predicts, and those residuals' horizons: per trial the shortest of the candidates'
+    horizons and ``before``'s.
+
+    A candidate's own horizon leaves out the frames it predicts worst, so χ² summed within
+    each candidate's own horizon favours the candidate that predicts least; over one set of
+    residuals the costs are likelihoods of the same data. Without a residual every
+    candidate predicts, each is compared by χ² per residual within its own horizon.
+    """
+    own = [horizons(full, c, executor) for c in candidates]
+    common = shared_horizons(*([before] if before else []), *own)
+    try:
+        problem = within(full, common)
+    except IdentificationError:
+        alone = [within(full, h) for h in own]
+        return np.array([float(_costs(p, p.carry(full.solver(c), full)[None, :])[0]) / p.size
+                         for p, c in zip(alone, candidates)]), common
+    rows = np.array([problem.carry(c, full) for c in candidates])
+    return _spread_costs(problem, executor, rows), common
 
 
 @dataclass(frozen=True)
@@ -691,18 +793,26 @@ def fixed_parameter_shifts(problem: Problem, scaled: np.ndarray, uncertainties: 
     return {n: -inverse @ f.result() for n, f in zip(names, futures)}
 
 
-def identify_parameters(problem: Problem, executor: Executor, points: int = 32, rounds: int = 5, keep: int = 4,
+def identify_parameters(problem: Problem, executor: Executor, points: int = 32, rounds: int = 4, keep: int = 3,
                         seed: int = 0, centre: np.ndarray | None = None, spread: float = START_SPREAD) -> Estimate:
-    """Global search, least squares from its ``keep`` best points, the covariance at the best
-    fit; each trial within its horizon. The horizon at the start (``centre``) serves the
-    search with one value for all trials; from that search's best on, each further one (at
-    the profiled search's best, at the fit, until it stays, at most :data:`HORIZON_PASSES`
-    times) keeps per trial the shorter of it and the horizons before it, so that points are
-    compared only on frames every point the fit went through predicts."""
+    """Global search over up to ``keep`` basins, least squares from their best points, the
+    covariance at the best fit; each trial within its horizon.
+
+    The horizon at the start (``centre``) serves the search with one value for all trials.
+    The basins' best points, and after the least squares its fits, are compared on the
+    residuals all of them predict (:func:`common_costs`); from the chosen point on, each
+    further horizon (at the profiled search's best, at the fit, until it stays, at most
+    :data:`HORIZON_PASSES` times) keeps per trial the shorter of it and the horizons before
+    it, so that points are compared only on frames every point the fit went through
+    predicts. The velocity law is searched and its horizons followed at
+    :data:`SEARCH_STEP`, the fit finished at the problem's own step."""
     full = problem
     scales = full.scales()
+    coarse = searching(full)
     rough = searching(within(full, horizons(full, np.ones(len(full.free)) if centre is None else centre, executor)))
     starts = global_search(rough, executor, points, rounds, seed, spread, centre, keep)
+    if len(starts) > 1:
+        starts = starts[np.argsort(common_costs(coarse, list(starts), executor)[0], kind="stable")]
     found = horizons(full, starts[0], executor)
     rough = searching(within(full, found))
     if problem.per_trial:
@@ -711,18 +821,22 @@ def identify_parameters(problem: Problem, executor: Executor, points: int = 32, 
         previous, rough = rough, searching(within(full, found))
         starts = np.array([rough.carry(start, previous) for start in starts])
     fits = polish(rough, executor, starts)
-    best = min(fits, key=lambda f: f.cost)
-    agreeing = sum(f.cost <= best.cost * (1 + 1e-3) + 1e-9 for f in fits)
-    problem = within(full, found)
-    if rough.step != problem.step:
-        best = polish(problem, executor, best.scaled[None, :])[0]
+    if len(fits) > 1:
+        costs, _ = common_costs(coarse, [full.carry(f.scaled, rough) for f in fits], executor, found)
+    else:
+        costs = np.array([fits[0].cost])
+    best = fits[int(np.argmin(costs))]
+    agreeing = int(np.sum(costs <= costs.min() * (1 + 1e-3) + 1e-9))
     for _ in range(HORIZON_PASSES):
-        again = shared_horizons(found, horizons(full, full.carry(best.scaled, problem), executor))
+        again = shared_horizons(found, horizons(full, full.carry(best.scaled, rough), executor))
         if [h.kept for h in again] == [h.kept for h in found]:
             break
-        following = within(full, again)
-        best = polish(following, executor, following.carry(best.scaled, problem)[None, :])[0]
-        found, problem = again, following
+        following = searching(within(full, again))
+        best = polish(following, executor, following.carry(best.scaled, rough)[None, :])[0]
+        found, rough = again, following
+    problem = within(full, found)
+    if rough.step != problem.step:
+        best = polish(problem, executor, problem.carry(best.scaled, rough)[None, :], FINISH_EVALUATIONS)[0]
     scaled_covariance, identifiable, reasons = covariance_at(problem, best.scaled)
     r = problem.residuals(best.scaled)
     raw = r * np.concatenate([t.sigma if t.has_history else [t.velocity_sigma or 1e-4] for t in problem.trials])

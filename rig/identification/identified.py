@@ -2,8 +2,8 @@
 
 With one friction law named, that law is fitted. With none, both are: Coulomb first over
 the free parameters it has, then the velocity law from the Coulomb values (the paper
-found the two dynamics "almost the same") in a box a tenth as wide, polished from its two
-best points instead of four; the law with the
+found the two dynamics "almost the same") in a box a tenth as wide, over two basins instead
+of three; the law with the
 lower BIC is reported, with the evidence. The reported law's uncertainty is then checked
 by a bootstrap over trials (the larger of the two standard deviations is stated) and its
 prediction error measured on held-out settings.

@@ -3,13 +3,16 @@ per-trial parameters, fixed parameters' uncertainty, the predictability horizon,
 JSON, --save and its error messages."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from calibration.file import CalibrationFile
 from rig.cli import main
-from rig.identification.fit import IdentificationError, Problem, check_free, identify_parameters, trial_horizon
+from rig.identification import fit
+from rig.identification.fit import (Horizon, IdentificationError, Problem, check_free, common_costs, global_search,
+                                    identify_parameters, trial_horizon, within)
 from rig.identification.data import TrialHistory
 from rig.identification.identified import identify
 from rig.identification.inline_executor import InlineExecutor
@@ -95,6 +98,39 @@ def test_a_chaotic_trial_is_fitted_only_up_to_its_horizon_and_a_regular_one_whol
         kept[period_ms] = trial_horizon(problem, values, trial)
     assert 3 <= kept[25.0].kept < t.size and kept[25.0].time == pytest.approx(t[kept[25.0].kept])
     assert kept[35.0].kept == t.size and kept[35.0].time is None and not kept[35.0].left_out
+
+
+def test_candidates_are_compared_on_the_residuals_all_of_them_predict(monkeypatch):
+    """A candidate whose own horizon leaves out the frames it gets wrong looks better by χ²
+    within its own horizon; over the frames both predict the better fit wins."""
+    trials = _trials(repeats=1)
+    spoilt = trials[0]
+    x = spoilt.x.copy()
+    x[4:] += 10 * SIGMA_M * np.random.default_rng(2).standard_normal(x.size - 4)
+    trials[0] = type(spoilt)(**{**spoilt.__dict__, "x": x})
+    problem = Problem(tuple(trials), ModelParams(), ("k", "mu"))
+    right = np.array([TRUTH.k, TRUTH.mu]) / problem.scales()
+    off = right * np.array([1.01, 1.0])
+    whole = tuple(Horizon("synthetic", t.trial, t.times.size, t.times.size, None) for t in trials)
+    short = (replace(whole[0], kept=4, time=float(trials[0].times[4])), *whole[1:])
+    monkeypatch.setattr(fit, "horizons", lambda full, scaled, executor: whole if scaled[0] == right[0] else short)
+    own = [float(np.sum(within(problem, h).residuals(c) ** 2)) for c, h in ((right, whole), (off, short))]
+    assert own[1] < own[0]
+    costs, common = common_costs(problem, [right, off], InlineExecutor())
+    assert costs[0] < costs[1] and [h.kept for h in common] == [h.kept for h in short]
+
+
+def test_the_search_keeps_the_best_point_of_each_basin():
+    """On a cost with two basins the search narrows round both and returns the deeper first."""
+    class TwoBasins(Problem):
+        def residuals(self, scaled):
+            u = np.log(np.asarray(scaled, dtype=float)[0])
+            return np.array([min((u - 0.3) ** 2 + 1e-4, (u + 0.3) ** 2) * 100.0])
+
+    problem = TwoBasins(tuple(_trials(repeats=1)), ModelParams(), ("k",))
+    starts = global_search(problem, InlineExecutor(), points=16, rounds=4, seed=3, spread=2.0, keep=2)
+    assert len(starts) == 2
+    assert np.log(starts[0][0]) == pytest.approx(-0.3, abs=0.02) and np.log(starts[1][0]) == pytest.approx(0.3, abs=0.02)
 
 
 @pytest.mark.parametrize("names, friction, per_trial, words", [
