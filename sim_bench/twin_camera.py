@@ -1,9 +1,11 @@
 """The twin's camera: films the world live, as a camera films the bench.
 
 Between :meth:`TwinCamera.start` and :meth:`TwinCamera.stop` a thread renders frame
-``k`` at host time ``t_start + k / fps`` once the world (and the instruments' recorded
-output it integrates) has reached that time, so every frame shows what the instruments
-actually did. If rendering falls behind real time the frames keep their exact
+``k`` at host time ``t_start + k / fps`` once its exposure has ended and the world (and
+the instruments' recorded output it integrates) has reached that time, so every frame
+shows what the instruments actually did; it is delivered ``LATENCY_S`` after the end of
+its exposure (a camera's read-out and transfer, during which the twin renders), or as
+soon as it is rendered if that takes longer. If rendering falls behind real time the frames keep their exact
 timestamps and :meth:`stop` waits for the last of them. Given a ``sink``, each frame goes
 to it as it is rendered instead of being kept, and the camera films live as a bench
 camera does: when rendering falls more than ``LIVE_BUFFER_FRAMES`` behind real time (a
@@ -23,6 +25,7 @@ from sim_bench.camera import SyntheticCamera, Trajectory
 from sim_bench.world import World
 
 LATENCY_S = 0.01
+"""From the end of a frame's exposure to its delivery [s]."""
 LIVE_BUFFER_FRAMES = 4
 
 
@@ -100,17 +103,20 @@ class TwinCamera:
                 if stop_at is not None and t > stop_at:
                     return
                 now = time.monotonic()
-                wait = t + half_exposure + LATENCY_S - now
+                wait = t + half_exposure - now
                 if wait > 0:
                     time.sleep(min(wait, 0.05))
                     continue
-                if self._sink is not None and -wait > LIVE_BUFFER_FRAMES / self.fps:
+                if self._sink is not None and -wait > LIVE_BUFFER_FRAMES / self.fps + LATENCY_S:
                     due = int((now - half_exposure - LATENCY_S - t_start) * self.fps)
                     self.dropped += due - k
                     k = due
                     continue
                 hidden = any(a <= t - t_start <= b for a, b in self.occlusions)
                 image, _ = self.renderer.render(t, self._trajectory, occluded=hidden, index=k)
+                early = t + half_exposure + LATENCY_S - time.monotonic()
+                if early > 0:
+                    time.sleep(early)
                 if self._sink is not None:
                     self._sink((image, t))
                 else:
