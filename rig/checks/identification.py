@@ -120,6 +120,7 @@ def _line(result, truth: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rig.checks.identification", description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20, help="seeds of the coverage and law-choice checks (default 20)")
+    parser.add_argument("--first-seed", type=int, default=0, help="the first of the seeds (default 0), to extend a run")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--fps", type=float, default=60.0, help="camera frame rate [1/s] (default 60)")
     parser.add_argument("--sigma-mm", type=float, default=0.02, help="tracker noise per frame [mm] (default 0.02)")
@@ -134,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         scattered = plain.model_copy(update={"scatter": SCATTER, "trial_scatter": SCATTER})
         stated = {name: SCATTER * getattr(ModelParams(), name) for name in ("c", "k1", "k2")}
         covered = {"k": 0, "mu": 0, "both": 0}
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             trials, truth = campaign(scattered.model_copy(update={"seed": seed}), PERIODS_MS, 2, args.fps, sigma, seed)
             result = identify(trials, ModelParams(), ["k", "mu"], pool, friction="coulomb", seed=seed, uncertainties=stated,
                               per_trial=["mu"])
@@ -147,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{covered['mu']}/{args.seeds}, both in {covered['both']}/{args.seeds} seeds", flush=True)
 
         right = 0
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             law = "coulomb" if seed % 2 == 0 else "velocity"
             world = plain.model_copy(update={"friction": "coulomb" if law == "coulomb" else "velocity-scaled"})
             trials, _ = campaign(world, PERIODS_MS, 2, args.fps, sigma, seed)
