@@ -15,8 +15,8 @@ import ctypes.util
 
 M_MMAP_THRESHOLD = -3
 """glibc's ``mallopt`` parameter number for the mmap threshold."""
-FRAME_THRESHOLD_BYTES = 128 * 1024
-"""Allocations from this size on get a mapping of their own (glibc's initial threshold; a 640 x 360 grey frame is 230 kB)."""
+FRAME_THRESHOLD_BYTES = 256 * 1024
+"""Allocations from this size on get a mapping of their own (a 640 x 360 grey frame is 230 kB)."""
 
 
 def map_frames() -> bool:
