@@ -16,7 +16,6 @@ from rig.data.recording import REPORT_SUMMARY_ATTACHMENT
 from rig.config import RigConfig
 from rig.ports.prediction import ModelPredictor
 from rig.ports.rig import Rig
-from rig.engine.heap import map_frames
 from rig.engine.runner import CampaignEngine
 from rig.data.store import RunStore, default_data_dir
 from rig.ports.tracker import VideoTracker
@@ -59,7 +58,6 @@ def report_and_attach(store: RunStore, campaign_id: str, predictor: ModelPredict
 def open_session(kind: str, config: RigConfig, data_dir: str | Path | None = None) -> Session:
     """Connect the rig (``sim`` or ``bench``) and build its engine over the data folder
     (default :func:`rig.data.store.default_data_dir`)."""
-    map_frames()
     store = RunStore(default_data_dir() if data_dir is None else data_dir)
     store.reconcile()
     rig = build_rig(kind, config)
