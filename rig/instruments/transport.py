@@ -161,8 +161,12 @@ class SerialTransport(Transport):
             connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
     def _set_timeout(self, timeout_s: float) -> None:
+        """The port's read timeout [s]; setting it reconfigures the port, which fails on one that vanished."""
         if self._port.timeout != timeout_s:
-            self._port.timeout = timeout_s
+            try:
+                self._port.timeout = timeout_s
+            except PORT_FAILURES as error:
+                raise self._fail("setting its timeout", error) from error
 
     def _fail(self, action: str, error: Exception) -> PortError:
         return PortError(f"{self.name}: port {self.url!r} failed while {action}: {error}")

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from rig.instruments.errors import ReplyTimeout
+from rig.instruments.errors import PortError, ReplyTimeout
 from rig.instruments.transport import SerialTransport
 from sim_bench.devices.pty_port import PtyPort
 
@@ -82,3 +82,15 @@ def test_lines_arriving_together_are_read_one_by_one_and_the_rest_kept_for_other
     finally:
         transport.close()
         port.close()
+
+
+@pytest.mark.parametrize("read", [lambda t: t.read_line(timeout_s=0.123), lambda t: t.read_exact(1, timeout_s=0.123)])
+def test_a_port_that_vanished_is_a_port_error_whatever_the_read_asks_of_it(read):
+    port = PtyPort()
+    transport = SerialTransport(port.path, timeout_s=0.5)
+    try:
+        port.close()
+        with pytest.raises(PortError, match=port.path):
+            read(transport)
+    finally:
+        transport.close()
