@@ -5,8 +5,8 @@ Between :meth:`TwinCamera.start` and :meth:`TwinCamera.stop` a thread renders fr
 the instruments' recorded output it integrates) has reached that time, so every frame
 shows what the instruments actually did; it is delivered ``LATENCY_S`` after the end of
 its exposure (a camera's read-out and transfer, during which the twin renders), or as
-soon as it is rendered if that takes longer. If rendering falls behind real time the frames keep their exact
-timestamps and :meth:`stop` waits for the last of them. Given a ``sink``, each frame goes
+soon as it is rendered if that takes longer. If rendering falls behind real time the
+frames keep their exact timestamps and :meth:`stop` waits for the last of them. Given a ``sink``, each frame goes
 to it as it is rendered instead of being kept, and the camera films live as a bench
 camera does: when rendering falls more than ``LIVE_BUFFER_FRAMES`` behind real time (a
 busy computer), the frames it cannot deliver in time are dropped (:attr:`TwinCamera.dropped`)

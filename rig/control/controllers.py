@@ -76,8 +76,8 @@ class ForceTrim:
     so that the feedback's correction returns to zero and the actuated parameter to the
     feedforward's setting (mid-ranging). The wanted P_d moves by ``rate_per_s`` [1/s] of
     relative force per relative speed correction; the commanded P_d follows it in steps of at
-    least ``step`` [-] (relative), at most one per ``interval_s`` [s], as a supply is best set
-    while its output is on. Each step hands its effect over: the model's elasticity of V_avg to
+    least ``step`` [-] (relative), at most one per ``interval_s`` [s], since each setting of a
+    supply whose output is on risks a lost reply, on which its driver switches it off. Each step hands its effect over: the model's elasticity of V_avg to
     P_d says how much faster the step makes the capsule, and the PI's integral gives that much
     back at once, so that the amplitude and the actuated parameter do not both answer the same
     error (which overshoots). It takes up what drifts slowly beyond the actuated parameter's
