@@ -8,12 +8,23 @@ non-finite input or a singular system, ``ValueError`` when the eigenvalues do no
 converge). Compiling these takes a fraction of a second, where numba's general
 implementations (any shape, layout and dtype, with formatted error messages) took most of
 the steady-state kernels' compile time. The routines are bound by name (an LLVM symbol
-registered when this module loads), so the kernels calling them stay cacheable. Every
+registered when this module loads), so the kernels calling them stay cacheable. The
+routines come from SciPy's ``cython_lapack`` extension, loaded on its own, as is the
+``cython_blas`` that numba's first compiled call imports: importing either through
+``scipy.linalg`` loads that whole package, and NumPy's ``f2py`` with it, half a second
+of a ``model point`` command. Every
 argument of a LAPACK routine is a pointer, given here as an address into an array that
 the call is followed by a use of (:func:`_held`), so that the array outlives the call.
 """
 
 from __future__ import annotations
+
+import importlib
+import importlib.machinery
+import importlib.util
+import os
+import sys
+from types import ModuleType
 
 import llvmlite.binding as llvm
 import numpy as np
@@ -24,10 +35,43 @@ _NO_VECTORS = 78
 """LAPACK's job letter ``N`` (no eigenvectors), as a byte"""
 
 
+_CYTHON_LAPACK = "scipy.linalg.cython_lapack"
+
+
+def _load_alone(name: str) -> ModuleType:
+    """SciPy's Cython extension module ``scipy.linalg.<name>``, loaded from its file
+    without the ``scipy.linalg`` package and registered under its full name, so that a
+    later import of it, or of that package, uses this one (an extension module
+    initialises once per process)."""
+    full_name = f"scipy.linalg.{name}"
+    if full_name in sys.modules:
+        return sys.modules[full_name]
+    folder = os.path.join(importlib.util.find_spec("scipy").submodule_search_locations[0], "linalg")
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        path = os.path.join(folder, name + suffix)
+        if os.path.exists(path):
+            break
+    else:
+        return importlib.import_module(full_name)
+    spec = importlib.util.spec_from_file_location(full_name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[full_name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[full_name]
+        raise
+    return module
+
+
+_load_alone("cython_lapack")
+_load_alone("cython_blas")
+
+
 def _routine(name: str, arguments: int) -> types.ExternalFunction:
     """SciPy's LAPACK ``name``, taking ``arguments`` pointers (passed as addresses)."""
     symbol = f"sim_bench_lapack_{name}"
-    llvm.add_symbol(symbol, get_cython_function_address("scipy.linalg.cython_lapack", name))
+    llvm.add_symbol(symbol, get_cython_function_address(_CYTHON_LAPACK, name))
     return types.ExternalFunction(symbol, types.void(*([types.uintp] * arguments)))
 
 

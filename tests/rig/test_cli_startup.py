@@ -56,3 +56,23 @@ def test_commands_listed_without_their_modules_read_as_with_them():
     assert set(everything) >= {"model", "sim", "track", "run", "demo", "runs", "calibrate", "serve", "identify"}
     for command in everything:
         assert listing(build_parser([command])) == everything
+
+
+def test_model_point_loads_lapack_without_the_scipy_linalg_package(tmp_path):
+    code = (
+        "import contextlib, io, json, sys\n"
+        "from rig.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    status = main(['model', 'point', '--period-ms', '26.839', '--duty', '0.8', '--force-mN', '6.8'])\n"
+        "alone = 'scipy.linalg' not in sys.modules and 'numpy.f2py' not in sys.modules\n"
+        "lapack = sys.modules['scipy.linalg.cython_lapack']\n"
+        "import numpy as np, scipy.linalg\n"
+        "from scipy.linalg import cython_lapack\n"
+        "x = scipy.linalg.solve(np.array([[2.0, 1.0], [1.0, 3.0]]), np.array([3.0, 5.0]))\n"
+        "print(json.dumps([status, alone, cython_lapack is lapack, x.tolist()]))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    status, alone, shared, x = json.loads(done.stdout.strip().splitlines()[-1])
+    assert status == 0 and alone and shared
+    assert x == pytest.approx([0.8, 1.4])
