@@ -162,8 +162,6 @@ def perspective_fit(markers: dict[int, np.ndarray], marker_mm: float) -> MarkerF
     marker becomes a square of edge ``marker_mm`` (least squares over all corners,
     each marker's position and rotation free). Bench x is the markers' mean printed x.
     """
-    from scipy.optimize import least_squares
-
     if len(markers) < 4:
         raise TrackingError(f"perspective correction needs at least 4 markers, found {len(markers)}")
     ideal = _square(marker_mm)
@@ -182,15 +180,62 @@ def perspective_fit(markers: dict[int, np.ndarray], marker_mm: float) -> MarkerF
         h = g @ norm
         return _procrustes(_apply(h, flat).reshape(corners.shape), ideal)[1].ravel()
 
-    sol = least_squares(residuals, g0.ravel()[:8], method="lm", x_scale="jac")
-    h = np.append(sol.x, 1.0).reshape(3, 3) @ norm
+    x, fun = levenberg_marquardt(residuals, g0.ravel()[:8])
+    h = np.append(x, 1.0).reshape(3, 3) @ norm
     angles = _procrustes(_apply(h, flat).reshape(corners.shape), ideal)[0]
     angle = float(np.arctan2(np.mean(np.sin(angles)), np.mean(np.cos(angles))))
     ca, sa = np.cos(angle), np.sin(angle)
     h = np.array([[ca, sa, 0.0], [-sa, ca, 0.0], [0.0, 0.0, 1.0]]) @ h
     n_corners = 4 * len(corners)
     dof = max(2 * n_corners - 8 - 3 * len(corners) + 3, 1)
-    sigma_mm = float(np.sqrt(np.sum(sol.fun**2) / dof))
+    sigma_mm = float(np.sqrt(np.sum(fun**2) / dof))
     rel = np.sqrt(2.0) * sigma_mm / (marker_mm * np.sqrt(n_corners))
-    rms_mm = float(np.sqrt(np.mean(sol.fun**2) * 2.0))
+    rms_mm = float(np.sqrt(np.mean(fun**2) * 2.0))
     return MarkerFit(h / h[2, 2], float(rel), rms_mm * scale, True, tuple(ids))
+
+
+def levenberg_marquardt(residuals, x0: np.ndarray, max_iterations: int = 200,
+                        rtol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares of ``residuals(x)`` from ``x0`` by Levenberg-Marquardt with
+    Marquardt's diagonal scaling and a central-difference Jacobian: the minimiser and
+    its residuals. For the few parameters of a plane fit; SciPy's ``least_squares``
+    does the same, but importing ``scipy.optimize`` is a second of the ``track``
+    command's start-up. Stops when a step lowers the sum of squares by less than
+    ``rtol`` of it, or no step lowers it."""
+    x = np.asarray(x0, dtype=np.float64).copy()
+    r = residuals(x)
+    cost = float(r @ r)
+    damping = 1e-3
+    for _ in range(max_iterations):
+        if cost == 0.0:
+            break
+        jac = _central_jacobian(residuals, x)
+        normal, gradient = jac.T @ jac, jac.T @ r
+        scale = np.maximum(np.diag(normal), 1e-30)
+        while damping < 1e12:
+            step = np.linalg.solve(normal + damping * np.diag(scale), -gradient)
+            trial = residuals(x + step)
+            trial_cost = float(trial @ trial)
+            if trial_cost < cost:
+                break
+            damping *= 10.0
+        else:
+            break
+        x, r, gained, cost = x + step, trial, cost - trial_cost, trial_cost
+        damping = max(damping / 10.0, 1e-12)
+        if gained <= rtol * cost:
+            break
+    return x, r
+
+
+def _central_jacobian(residuals, x: np.ndarray) -> np.ndarray:
+    """d residuals / d x by central differences, steps of the cube root of the
+    machine epsilon relative to each parameter."""
+    steps = np.cbrt(np.finfo(np.float64).eps) * np.maximum(np.abs(x), 1.0)
+    columns = []
+    for i, h in enumerate(steps):
+        up, down = x.copy(), x.copy()
+        up[i] += h
+        down[i] -= h
+        columns.append((residuals(up) - residuals(down)) / (2.0 * h))
+    return np.stack(columns, axis=1)
