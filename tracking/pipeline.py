@@ -201,6 +201,7 @@ def track_video(
     tracker, box = _template(first_gray, outline, roi)
     follower = _Follower(tracker, np.array([box[0] + tracker.ref[0], box[1] + tracker.ref[1]]), min_confidence,
                          12 if max_step_px is None else int(np.ceil(max_step_px)) + 6)
+    sparse = _SparseWhileLost(follower)
     leds = LedRecorder(sync_roi) if sync else None
     times, rows = [t_first], [(follower.start[0], follower.start[1], 0.0, 0.0, 1.0)]
     if leds is not None:
@@ -211,9 +212,10 @@ def track_video(
         if leds is not None:
             leds.add(frame)
         times.append(t)
-        rows.append(follower.follow(frame))
+        rows.extend(sparse.feed(frame))
         if progress is not None:
             progress(len(times), total)
+    rows.extend(sparse.flush())
     xs, ys, sx, sy, conf = (np.array(col, dtype=np.float64) for col in zip(*rows))
     return _finish(np.array(times, dtype=np.float64), xs, ys, sx, sy, conf, geometry, follower.start, leds, box,
                    info, fps, exposure_s, window, velocity_method, velocity_window_frames)
@@ -252,6 +254,47 @@ class _Follower:
             return pos[0], pos[1], fix.sigma_x, fix.sigma_y, fix.confidence
         self.lost_run += 1
         return np.nan, np.nan, np.nan, np.nan, 0.0 if fix is None else fix.confidence
+
+
+_SPARSE_AFTER_FRAMES = 6
+"""frames lost in a row after which a film is searched only every _SPARSE_EVERY-th frame"""
+_SPARSE_EVERY = 4
+
+
+class _SparseWhileLost:
+    """A film's frames through a :class:`_Follower`, searched sparsely while the capsule
+    has been gone for a while (out of view, covered): the whole-area search of a lost
+    frame costs several times a tracked one. Frames between searches wait; when a search
+    finds the capsule again, the follower is put back as it was before that frame and
+    follows every waiting frame, then that one, exactly as if each had been searched.
+    A capsule seen only in waiting frames (fewer than ``_SPARSE_EVERY`` in a row) is
+    reported lost, as a spike of that length would be."""
+
+    def __init__(self, follower: _Follower):
+        self.follower = follower
+        self.waiting: list[np.ndarray] = []
+
+    def feed(self, frame: np.ndarray) -> list[tuple[float, float, float, float, float]]:
+        """Rows of the frames settled by this one, in order (none while it waits)."""
+        follower = self.follower
+        if follower.lost_run >= _SPARSE_AFTER_FRAMES and len(self.waiting) < _SPARSE_EVERY - 1:
+            self.waiting.append(frame)
+            return []
+        if not self.waiting:
+            return [follower.follow(frame)]
+        before = follower.last.copy(), follower.prev, follower.lost_run
+        row = follower.follow(frame)
+        waiting, self.waiting = self.waiting, []
+        if np.isnan(row[0]):
+            follower.lost_run += len(waiting)
+            return [(np.nan, np.nan, np.nan, np.nan, 0.0)] * len(waiting) + [row]
+        follower.last, follower.prev, follower.lost_run = before
+        return [follower.follow(f) for f in [*waiting, frame]]
+
+    def flush(self) -> list[tuple[float, float, float, float, float]]:
+        """Rows of the frames still waiting at the end of the film, each searched."""
+        waiting, self.waiting = self.waiting, []
+        return [self.follower.follow(f) for f in waiting]
 
 
 def _outline_in(first: np.ndarray, markers, roi) -> CapsuleOutline | None:

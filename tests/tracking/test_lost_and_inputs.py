@@ -181,3 +181,16 @@ def test_codec_without_luma_plane_falls_back_to_colour(films_dir):
     assert r.frames == len(frames) and r.frames_lost == 0
     truth = f.truth_px - f.truth_px[0]
     assert np.max(np.abs(r.x_px - r.x_px[0] - truth[:, 0])) < 0.1
+
+
+def test_sparse_search_while_lost_gives_the_rows_of_a_search_in_every_frame(films_dir, monkeypatch):
+    import tracking.pipeline as pipeline
+
+    t, x = ramp(5e-3, 0.0)
+    f = film(films_dir, "occluded_twice", CameraConfig(**SMALL), t, x, 0.0, 1.6, occlusions=[(0.3, 0.62), (0.9, 1.23)])
+    sparse = track_video(f.path, marker_mm=8.0)
+    monkeypatch.setattr(pipeline, "_SPARSE_EVERY", 1)
+    dense = track_video(f.path, marker_mm=8.0)
+    assert np.array_equal(sparse.lost, f.occluded) and sparse.frames_lost > 30
+    assert np.array_equal(sparse.x_mm, dense.x_mm, equal_nan=True)
+    assert np.array_equal(sparse.lost, dense.lost)
