@@ -77,12 +77,13 @@ class ForceTrim:
     feedforward's setting (mid-ranging). The wanted P_d moves by ``rate_per_s`` [1/s] of
     relative force per relative speed correction; the commanded P_d follows it in steps of at
     least ``step`` [-] (relative), at most one per ``interval_s`` [s], since each setting of a
-    supply whose output is on risks a lost reply, on which its driver switches it off. Each step hands its effect over: the model's elasticity of V_avg to
-    P_d says how much faster the step makes the capsule, and the PI's integral gives that much
-    back at once, so that the amplitude and the actuated parameter do not both answer the same
-    error (which overshoots). It takes up what drifts slowly beyond the actuated parameter's
-    reach (the coil's pull falling as the capsule moves away, a lasting change of friction);
-    the speed loop answers the fast part. The model's A_f (``max_force_N`` of the table) is
+    supply costs two exchanges on its slow serial line (the setting and its read-back), and a
+    fault that persists switches the output off. Each step hands its effect over: the model's
+    elasticity of V_avg to P_d says how much faster the step makes the capsule, and the PI's
+    integral gives that much back at once, so that the amplitude and the actuated parameter do
+    not both answer the same error (which overshoots). It takes up what drifts slowly beyond
+    the actuated parameter's reach (the coil's pull falling as the capsule moves away, a
+    lasting change of friction); the speed loop answers the fast part. The model's A_f (``max_force_N`` of the table) is
     that of the table's force, not of the trimmed one."""
 
     box_N: tuple[float, float]

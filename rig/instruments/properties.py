@@ -8,14 +8,20 @@ An instrument class declares its settings as class attributes::
 Reading the attribute sends the query through the instrument's ``ask``; assigning it
 checks the range (``SettingOutOfRange`` names the attribute, value and range), sends
 the formatted command through ``write`` and, with ``verify``, reads the value back and
-raises ``ReadbackMismatch`` if it differs by more than ``verify``.
+raises ``ReadbackMismatch`` if it differs by more than ``verify``. A read-back whose reply
+is lost or garbled is asked once more (logged as a warning): the setting was written
+either way, and what counts is the value it then reads back; a second lost reply is
+raised.
 """
 
 from __future__ import annotations
 
+import logging
 from typing import Any, Callable
 
-from rig.instruments.errors import GarbledReply, ReadbackMismatch, SettingOutOfRange
+from rig.instruments.errors import GarbledReply, ReadbackMismatch, ReplyTimeout, SettingOutOfRange
+
+log = logging.getLogger(__name__)
 
 
 class Instrument:
@@ -71,11 +77,21 @@ class Control:
                 raise SettingOutOfRange(self.name, value, low, high, self.unit)
         instrument.write(self.set_command % self.set_process(value))
         if self.verify is not None:
-            actual = self.__get__(instrument)
+            actual = self._read_back(instrument)
             if abs(actual - value) > self.verify:
                 unit = f" {self.unit}" if self.unit else ""
                 raise ReadbackMismatch(f"{instrument.name}: {self.name} set to {value}{unit} "
                                        f"but reads back {actual}{unit}")
+
+
+    def _read_back(self, instrument: Instrument) -> Any:
+        """The value just set, as the instrument reads it back; asked a second time when
+        the first reply is lost or garbled."""
+        try:
+            return self.__get__(instrument)
+        except (ReplyTimeout, GarbledReply) as error:
+            log.warning("%s: the read-back of %s was lost (%s); asking again", instrument.name, self.name, error)
+            return self.__get__(instrument)
 
 
 def control(get_command: str, set_command: str, doc: str, **options: Any) -> Control:

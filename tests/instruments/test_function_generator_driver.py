@@ -67,19 +67,29 @@ def test_exception_in_host_code_switches_the_output_off(generator):
     assert not generator.output_on() and generator.runs()[-1].t_stop_s is not None
 
 
-def test_garbled_reply_raises_and_switches_the_output_off(generator):
+def test_a_read_back_garbled_once_is_asked_again_and_the_setting_kept(generator):
+    with open_pwm_source(generator.dialect, generator.url) as source:
+        source.configure(20e-3, 0.5, 0)
+        generator.faults.garble_replies = 1
+        source.configure(25e-3, 0.4, 0)
+        source.start()
+        assert generator.output_on()
+        source.stop()
+
+
+def test_a_reply_garbled_twice_raises_and_switches_the_output_off(generator):
     with open_pwm_source(generator.dialect, generator.url) as source:
         source.configure(20e-3, 0.5, 0)
         source.start()
-        generator.faults.garble_replies = 1
+        generator.faults.garble_replies = 2
         with pytest.raises(GarbledReply):
             source.stop()
         assert not generator.output_on()
 
 
-def test_missing_reply_times_out(generator):
+def test_replies_missing_twice_time_out(generator):
     with open_pwm_source(generator.dialect, generator.url, timeout_s=0.2) as source:
-        generator.faults.drop_replies = 1
+        generator.faults.drop_replies = 2
         with pytest.raises(ReplyTimeout):
             source.configure(20e-3, 0.5, 3)
 

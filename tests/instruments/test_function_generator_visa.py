@@ -16,8 +16,11 @@ pytest.importorskip("pyvisa_py", reason='the VISA transport needs pip install "c
 test_burst_of_exactly_n_cycles_then_idle_low = suite.test_burst_of_exactly_n_cycles_then_idle_low
 test_continuous_run_until_stopped = suite.test_continuous_run_until_stopped
 test_exception_in_host_code_switches_the_output_off = suite.test_exception_in_host_code_switches_the_output_off
-test_garbled_reply_raises_and_switches_the_output_off = suite.test_garbled_reply_raises_and_switches_the_output_off
-test_missing_reply_times_out = suite.test_missing_reply_times_out
+test_a_read_back_garbled_once_is_asked_again_and_the_setting_kept = (
+    suite.test_a_read_back_garbled_once_is_asked_again_and_the_setting_kept)
+test_a_reply_garbled_twice_raises_and_switches_the_output_off = (
+    suite.test_a_reply_garbled_twice_raises_and_switches_the_output_off)
+test_replies_missing_twice_time_out = suite.test_replies_missing_twice_time_out
 
 
 def visa_socket_address(url: str) -> str:

@@ -86,21 +86,33 @@ def test_a_garbled_readback_raises_and_leaves_the_output_to_the_callers_retry(su
         assert supply_sim.state.output_on
 
 
-def test_a_garbled_reply_to_a_setting_switches_the_output_off(supply_sim):
+@pytest.mark.parametrize("fault", ["garble_replies", "drop_replies"])
+def test_a_setting_whose_read_back_is_lost_once_is_read_again_and_kept(supply_sim, fault, caplog):
+    with Ka3005pSupply(supply_sim.path, timeout_s=0.2) as supply:
+        supply.set_voltage(5.0)
+        supply.output_on()
+        setattr(supply_sim.faults, fault, 1)
+        with caplog.at_level("WARNING", logger="rig.instruments.properties"):
+            supply.set_voltage(6.0)
+        assert supply_sim.state.output_on and supply_sim.state.voltage_set_V == pytest.approx(6.0)
+        assert "read-back of voltage_setpoint was lost" in caplog.text
+
+
+def test_a_garbled_reply_to_a_setting_twice_switches_the_output_off(supply_sim):
     with Ka3005pSupply(supply_sim.path) as supply:
         supply.set_voltage(5.0)
         supply.output_on()
-        supply_sim.faults.garble_replies = 1
+        supply_sim.faults.garble_replies = 2
         with pytest.raises(GarbledReply, match="VSET1"):
             supply.set_voltage(6.0)
         assert not supply_sim.state.output_on
 
 
-def test_missing_reply_times_out_and_switches_the_output_off(supply_sim):
+def test_missing_replies_time_out_and_switch_the_output_off(supply_sim):
     with Ka3005pSupply(supply_sim.path, timeout_s=0.2) as supply:
         supply.set_voltage(5.0)
         supply.output_on()
-        supply_sim.faults.drop_replies = 1
+        supply_sim.faults.drop_replies = 2
         with pytest.raises(ReplyTimeout, match=r"got 0 of 5 bytes"):
             supply.set_voltage(6.0)
         assert not supply_sim.state.output_on
