@@ -97,19 +97,26 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    """Track, write the CSV (and plot), print the figures; 2 on bad input."""
+def _frame_bar():
+    """A progress bar of the frames tracked on stderr, and the callback that moves it."""
     from tqdm import tqdm
 
-    from tracking import load_camera_model, track_video
-
-    bar = tqdm(unit="frame", file=sys.stderr, disable=not sys.stderr.isatty(), leave=False)
+    bar = tqdm(unit="frame", file=sys.stderr, leave=False)
 
     def progress(done: int, total: int | None) -> None:
         if total and bar.total != total:
             bar.total = total
         bar.update(done - bar.n)
 
+    return bar, progress
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    """Track, write the CSV (and plot), print the figures; 2 on bad input (a progress bar
+    only when stderr is a terminal: otherwise tqdm is not even imported)."""
+    from tracking import load_camera_model, track_video
+
+    bar, progress = _frame_bar() if sys.stderr.isatty() else (None, None)
     try:
         options = dict(
             marker_mm=_positive("--marker-mm", args.marker_mm),
@@ -132,7 +139,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         print(f"capsule-rig track: error: {exc}", file=sys.stderr)
         return 2
     finally:
-        bar.close()
+        if bar is not None:
+            bar.close()
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, allow_nan=False, default=_plain))

@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
+import pty
+import select
+import struct
+import subprocess
+import sys
+import termios
+import time
 
 import pytest
 
@@ -58,3 +67,28 @@ def test_track_bad_input_is_one_line_exit_2(tmp_path, extra, message, track_cli)
     assert proc.returncode == 2
     lines = [line for line in proc.stderr.strip().splitlines() if line]
     assert len(lines) == 1 and message in lines[0]
+
+
+def test_the_progress_bar_shows_on_a_terminal_only(small_film, tmp_path):
+    code = ("import sys\nfrom rig.cli import main\n"
+            f"status = main(['track', {str(small_film.path)!r}, '--marker-mm', '8', '--out', {str(tmp_path / 't.csv')!r}])\n"
+            "print('tqdm' in sys.modules, status)\n")
+    plain = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert plain.stdout.splitlines()[-1] == "False 0" and "frame" not in plain.stderr
+    leader, follower = pty.openpty()
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+    written = b""
+    try:
+        shown = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=follower, text=True)
+        deadline = time.monotonic() + 120
+        while (shown.poll() is None and time.monotonic() < deadline) or select.select([leader], [], [], 0.1)[0]:
+            if select.select([leader], [], [], 0.1)[0]:
+                written += os.read(leader, 65536)
+        shown.kill()
+        out = shown.stdout.read()
+        shown.stdout.close()
+    finally:
+        os.close(leader)
+        os.close(follower)
+    assert out.splitlines()[-1] == "True 0"
+    assert b"frame" in written
