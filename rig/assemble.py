@@ -26,6 +26,9 @@ TRUTH_INTERVAL_S = 2e-3
 """The twin's truth (``/twin/truth``) every this long [s]."""
 LIVE_RECORD_S = 30.0
 """The live twin's world keeps its full-rate trajectory this far back [s] (the camera films the present)."""
+LIVE_BOARD_LOG_S = 60.0
+"""The live twin's board keeps its exchange with the driver this far back [s] (a controlled run retunes it at
+every frame; every run's stop and setting are kept)."""
 CALIBRATED_AS = {"resistance_ohm": "coil_resistance", "inductance_H": "coil_inductance", "axial_offset_mm": "coil_axial_offset",
                  "magnet_moment_A_m2": "coil_moment", "position_mm": "coil_magnet_position"}
 """``[coil]`` settings of the rig configuration and the calibration-file values they replace."""
@@ -162,7 +165,7 @@ def build_twin(config: RigConfig) -> Rig:
     world_params, world_coil = twin_physics(config, coil)
     world_config = WorldConfig(**{"params": world_params, "coil_distance": coil.position, "record_window_s": LIVE_RECORD_S,
                                   "history_dt": TRUTH_INTERVAL_S, **config.twin.world})
-    board = SimulatedBoard()
+    board = SimulatedBoard(log_window_s=LIVE_BOARD_LOG_S)
     supply_device = SimulatedKa3005p(load_ohm=coil.coil_resistance)
     opened: list = []
     try:

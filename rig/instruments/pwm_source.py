@@ -19,6 +19,7 @@ from __future__ import annotations
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -27,6 +28,9 @@ from rig.instruments.errors import SettingOutOfRange, Unsupported
 PERIOD_RANGE_S = (5e-3, 0.2)
 DUTY_RANGE = (0.05, 0.95)
 CYCLES_MAX = 0xFFFFFFFF
+EVENTS_KEPT = 1000
+"""The newest events a source keeps in ``events`` (a controlled run retunes it at every frame;
+listeners are given every one)."""
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,7 @@ class PwmSource(ABC):
     def __init__(self) -> None:
         self._listeners: list[Callable[[PwmEvent], None]] = []
         self._listener_lock = threading.Lock()
-        self.events: list[PwmEvent] = []
+        self.events: deque[PwmEvent] = deque(maxlen=EVENTS_KEPT)
 
     def add_listener(self, callback: Callable[[PwmEvent], None]) -> None:
         """Call ``callback(event)`` for every ``PwmEvent`` (from a driver thread)."""

@@ -18,7 +18,10 @@ What the output actually did is read back on the host's ``time.monotonic()`` clo
 - ``drive_trace()`` / ``sync_trace()`` → every level change as ``(t_s, level)``.
 - ``drive_level(t_s)`` → the drive level at host time ``t_s``.
 - ``messages()`` / ``requests()`` → what the board sent / received, as
-  ``(t_s, dict)`` (received lines that are not JSON objects appear as ``{"raw": ...}``).
+  ``(t_s, dict)`` (received lines that are not JSON objects appear as ``{"raw": ...}``);
+  with ``log_window_s`` only that far back, for a live twin driven for minutes (a retune
+  and its event per frame): ``output_runs()`` keeps every run's stop reason and setting
+  however long ago.
 
 A firmware exception ends its loop as on the board (listed in ``crashes``); the
 hardware watchdog then resets the chip and the firmware boots again.
@@ -32,6 +35,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 from sim_bench.devices import fake_hw
@@ -100,11 +104,13 @@ class _FirmwareOutput:
     def write(self, data: bytes) -> int:
         board = self.board
         message = json.loads(data)
+        sent = time.monotonic()
         with board._lock:
-            board._messages.append((time.monotonic(), message))
+            board._note_run(sent, message)
+            board._log(board._messages, (sent, message))
             faults = board.faults
             if "id" in message:
-                command = board._commands.get(message["id"])
+                command = board._commands.pop(message["id"], None)
                 if command in faults.reply_overrides:
                     message = {**message, **faults.reply_overrides[command]}
                     data = (json.dumps(message) + "\n").encode()
@@ -120,9 +126,10 @@ class _FirmwareOutput:
 
 class SimulatedBoard(ServedDevice):
     """The PWM board on a pty; use as a context manager or call ``close()`` (the firmware
-    stops, its output goes low, the pty closes)."""
+    stops, its output goes low, the pty closes). ``log_window_s`` [s]: keep the exchange
+    (``messages()``, ``requests()``) only this far back (None: all since boot)."""
 
-    def __init__(self) -> None:
+    def __init__(self, log_window_s: float | None = None) -> None:
         fake_hw.install()
         from firmware import pulse_pio
 
@@ -133,9 +140,13 @@ class SimulatedBoard(ServedDevice):
         self.path = self.port.path
         self.faults = BoardFaults()
         self._lock = threading.Lock()
-        self._messages: list[tuple[float, dict]] = []
-        self._requests: list[tuple[float, dict]] = []
+        self.log_window_s = log_window_s
+        self._messages: deque[tuple[float, dict]] = deque()
+        self._requests: deque[tuple[float, dict]] = deque()
         self._commands: dict[int, str] = {}
+        self._run_stops: list[tuple[float, dict]] = []
+        self._run_settings: list[tuple[float, dict]] = []
+        self._setting_started = False
         self.crashes: list[tuple[float, str]] = []
         self._hung = threading.Event()
         self._serve(("sim-board-firmware", self._firmware_main), ("sim-board-watchdog", self._supervise))
@@ -184,17 +195,40 @@ class SimulatedBoard(ServedDevice):
         if not isinstance(request, dict):
             request = {"raw": line.decode("utf-8", "replace")}
         with self._lock:
-            self._requests.append((time.monotonic(), request))
+            self._log(self._requests, (time.monotonic(), request))
             if isinstance(request.get("id"), int) and isinstance(request.get("cmd"), str):
                 self._commands[request["id"]] = request["cmd"]
 
+    def _log(self, log: deque[tuple[float, dict]], entry: tuple[float, dict]) -> None:
+        """Append ``(t [s], message)`` to ``log``, letting go what is older than
+        ``log_window_s``; under ``_lock``."""
+        log.append(entry)
+        if self.log_window_s is not None:
+            while log[0][0] < entry[0] - self.log_window_s:
+                log.popleft()
+
+    def _note_run(self, t_s: float, message: dict) -> None:
+        """Keep what :meth:`output_runs` needs of every run however long ago: each
+        ``stopped`` event, and the last reply giving a setting before each ``started``
+        event (and the newest one); under ``_lock``."""
+        if message.get("ok") and "period_cycles" in message:
+            if self._run_settings and not self._setting_started:
+                self._run_settings[-1] = (t_s, message)
+            else:
+                self._run_settings.append((t_s, message))
+            self._setting_started = False
+        elif message.get("evt") == "started":
+            self._setting_started = True
+        elif message.get("evt") == "stopped":
+            self._run_stops.append((t_s, message))
+
     def messages(self) -> list[tuple[float, dict]]:
-        """Every reply and event the firmware sent, with host send time [s]."""
+        """Every reply and event the firmware sent (within ``log_window_s``), with host send time [s]."""
         with self._lock:
             return list(self._messages)
 
     def requests(self) -> list[tuple[float, dict]]:
-        """Every line the board received, with host receive time [s]."""
+        """Every line the board received (within ``log_window_s``), with host receive time [s]."""
         with self._lock:
             return list(self._requests)
 
@@ -226,8 +260,8 @@ class SimulatedBoard(ServedDevice):
         with self.chip.lock:
             drive = self.chip.trace(self.drive_pin)
             sync = self.chip.trace(self.sync_pin)
-        stopped = self.events("stopped")
-        configs = [(t, m) for t, m in self.messages() if m.get("ok") and "period_cycles" in m]
+        with self._lock:
+            stopped, configs = list(self._run_stops), list(self._run_settings)
         runs = []
         for t_start, t_stop in _high_intervals(sync):
             pulses = [p for p in _high_intervals(drive) if t_start <= p[0] and (t_stop is None or p[0] < t_stop)]

@@ -7,7 +7,7 @@ import pytest
 
 from rig.instruments.errors import CommandRejected, SettingOutOfRange, Unsupported
 from rig.instruments.pwm_board import PwmBoard
-from rig.instruments.pwm_source import PwmSource
+from rig.instruments.pwm_source import EVENTS_KEPT, PwmSource
 
 CLOCK_HZ = 125_000_000
 
@@ -102,3 +102,15 @@ def test_a_source_without_retune_says_so():
     with pytest.raises(Unsupported, match="fixed_source: cannot change period and duty while running"):
         Fixed().retune(20e-3, 0.5)
     assert issubclass(Unsupported, NotImplementedError)
+
+
+def test_a_source_keeps_its_newest_events_and_gives_its_listeners_every_one():
+    class Fixed(PwmSource):
+        configure = start = stop = status = close = lambda self, *args: None
+
+    source, heard = Fixed(), []
+    source.add_listener(heard.append)
+    for cycle in range(EVENTS_KEPT + 10):
+        source._emit("retuned", cycles=cycle)
+    assert len(heard) == EVENTS_KEPT + 10
+    assert [event.cycles for event in source.events] == list(range(10, EVENTS_KEPT + 10))

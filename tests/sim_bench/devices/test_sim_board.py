@@ -10,6 +10,7 @@ import time
 import pytest
 
 from rig.instruments.pwm_board import PwmBoard
+from sim_bench.devices.board import SimulatedBoard
 
 
 def wait_for(condition, timeout_s=10.0):
@@ -113,3 +114,29 @@ def test_hung_firmware_is_reset_by_the_hardware_watchdog_and_boots_low(board):
         assert run.reason == "reset" and board.drive_trace()[-1][1] == 0
     with PwmBoard(board.path) as pwm:
         assert pwm.status().state == "idle"
+
+
+def test_a_log_window_lets_the_exchange_go_and_keeps_every_runs_stop_and_setting():
+    with SimulatedBoard(log_window_s=0.3) as board, PwmBoard(board.path) as pwm:
+        pwm.configure(50e-3, 0.4, 0)
+        pwm.start()
+        pwm.stop()
+        pwm.configure(30e-3, 0.6, 0)
+        pwm.start()
+        for duty in (0.62, 0.64, 0.66):
+            pwm.retune(30e-3, duty)
+            time.sleep(0.05)
+        wait_for(lambda: board.output_runs()[-1].cycles_done >= 12)
+        pwm.stop()
+        sent = time.monotonic()
+        while time.monotonic() - sent < 0.6:
+            pwm.ping()
+            time.sleep(0.02)
+        requests, messages = board.requests(), board.messages()
+    assert {r.get("cmd") for _, r in requests} == {"ping"}
+    assert requests[-1][0] - requests[0][0] <= 0.3 and messages[-1][0] - messages[0][0] <= 0.3
+    first, second = board.output_runs()
+    assert (first.reason, second.reason) == ("host", "host")
+    assert first.settings == ((0, pytest.approx(50e-3, abs=1e-9), pytest.approx(0.4, abs=1e-6)),)
+    assert second.settings[0] == (0, pytest.approx(30e-3, abs=1e-9), pytest.approx(0.6, abs=1e-6))
+    assert second.settings[-1][2] == pytest.approx(0.66, abs=1e-6)
