@@ -20,6 +20,9 @@ from .detect import find_capsule
 from .result import TrackResult
 from .sync import LedRecorder
 
+_BLOCK_FRAMES = 4096
+"""frames stored per block of a live track"""
+
 
 @dataclass(frozen=True)
 class LiveFix:
@@ -72,14 +75,30 @@ class LiveTracker:
                                     velocity_window_frames=velocity_window_frames)
         self._leds = LedRecorder(sync_roi, sync_frames) if sync else None
         self._follower: _Follower | None = None
-        self._times: list[float] = []
-        self._rows: list[tuple[float, float, float, float, float]] = []
+        self._blocks: list[np.ndarray] = []
+        self._frames = 0
         self.info = None
 
     @property
     def frames(self) -> int:
         """Frames tracked so far."""
-        return len(self._times)
+        return self._frames
+
+    def _keep(self, t_s: float, row: tuple[float, float, float, float, float]) -> None:
+        """Store a frame's (time [s], x, y, sigma_x, sigma_y [px], confidence) in blocks of
+        ``_BLOCK_FRAMES`` rows of float64: 48 bytes a frame however long the run, where
+        a tuple of Python floats takes five times that."""
+        row_in_block = self._frames % _BLOCK_FRAMES
+        if row_in_block == 0:
+            self._blocks.append(np.empty((_BLOCK_FRAMES, 6)))
+        self._blocks[-1][row_in_block] = (t_s, *row)
+        self._frames += 1
+
+    def _track(self) -> np.ndarray:
+        """Every frame's stored row so far, (frames, 6)."""
+        if not self._blocks:
+            return np.empty((0, 6))
+        return np.concatenate(self._blocks)[:self._frames]
 
     def add(self, frame: np.ndarray, t_s: float, first_bgr: np.ndarray | None = None) -> LiveFix:
         """Track one frame taken at ``t_s`` [s]; ``first_bgr`` is the first frame in colour
@@ -91,9 +110,8 @@ class LiveTracker:
             row = self._follower.follow(frame)
         if self._leds is not None:
             self._leds.add(frame)
-        self._times.append(float(t_s))
-        self._rows.append(row)
-        return self._fix(len(self._times) - 1, float(t_s), row)
+        self._keep(float(t_s), row)
+        return self._fix(self._frames - 1, float(t_s), row)
 
     def _begin(self, first: np.ndarray, first_bgr: np.ndarray) -> None:
         if first_bgr is None or first_bgr.ndim != 3 or first_bgr.shape[2] != 3:
@@ -131,8 +149,8 @@ class LiveTracker:
         both neighbours, time zero at the sync LED, v_avg over ``window`` [s from time zero]."""
         if self._follower is None:
             raise TrackingError("the video has no frames")
-        xs, ys, sx, sy, conf = (np.array(col, dtype=np.float64) for col in zip(*self._rows))
-        return _finish(np.array(self._times, dtype=np.float64), xs, ys, sx, sy, conf, self._geometry,
+        times, xs, ys, sx, sy, conf = self._track().T.copy()
+        return _finish(times, xs, ys, sx, sy, conf, self._geometry,
                        self._follower.start, self._leds, self._box, self.info, self._finish_options["fps"],
                        self._finish_options["exposure_s"], window, self._finish_options["velocity_method"],
                        self._finish_options["velocity_window_frames"])

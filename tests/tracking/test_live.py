@@ -49,3 +49,17 @@ def test_the_sync_search_keeps_only_its_first_frames(frames):
 def test_a_tracker_without_frames_says_so():
     with pytest.raises(Exception, match="no frames"):
         LiveTracker().result()
+
+
+def test_a_track_stored_across_many_blocks_reads_back_whole(frames, monkeypatch):
+    import tracking.live as live_module
+
+    whole = track_video(iter(frames))
+    monkeypatch.setattr(live_module, "_BLOCK_FRAMES", 7)
+    live = LiveTracker()
+    for image, t in frames:
+        live.add(image, t)
+    assert len(live._blocks) == -(-len(frames) // 7)
+    final = live.result()
+    for name in ("t_s", "x_mm", "sigma_x_mm", "confidence", "lost"):
+        np.testing.assert_array_equal(getattr(final, name), getattr(whole, name), err_msg=name)
