@@ -66,6 +66,18 @@ def run(data: Path, camera: dict, control: dict, world: dict | None = None, occl
     return status, read_recording(status.mcap_path, topics=CONTROL_TOPICS), dropped, memory
 
 
+def hold_growth(memory: list[float], hold_s: float, settle_s: float = 60.0) -> str:
+    """How resident memory [MB], sampled every second from the run's start, grew while the
+    hold itself ran: a straight line fitted from ``settle_s`` (the rig prepared, the
+    trial under way) to ``hold_s`` (before the final analysis, whose peak is transient)."""
+    during = np.asarray(memory[int(settle_s):int(hold_s)], dtype=np.float64)
+    if during.size < 10:
+        return "memory during the hold: too short a hold to fit"
+    slope_per_s = np.polyfit(np.arange(during.size, dtype=np.float64), during, 1)[0]
+    return (f"memory during the hold ({settle_s:.0f}-{hold_s:.0f} s): {during[0]:.0f} MB to {during[-1]:.0f} MB, "
+            f"fitted growth {60.0 * slope_per_s:.2f} MB/min")
+
+
 def truth(recording) -> tuple[np.ndarray, np.ndarray]:
     """The twin's true capsule displacement [mm] against time since the first pulse [s]."""
     rows = recording.on("/twin/truth")
@@ -143,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{time.monotonic() - started:.0f} s): resident {memory[0]:.0f} MB at 1 s, "
                   f"median of the first quarter {np.median(memory[:quarter]):.0f} MB, of the last quarter "
                   f"{np.median(memory[-quarter:]):.0f} MB, peak {max(memory):.0f} MB")
+            print(hold_growth(memory, seconds))
     return 0
 
 
