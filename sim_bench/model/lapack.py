@@ -12,9 +12,9 @@ registered when this module loads), so the kernels calling them stay cacheable. 
 routines come from SciPy's ``cython_lapack`` extension, loaded on its own, as is the
 ``cython_blas`` that numba's first compiled call imports: importing either through
 ``scipy.linalg`` loads that whole package, and NumPy's ``f2py`` with it, half a second
-of a ``model point`` command. Every
-argument of a LAPACK routine is a pointer, given here as an address into an array that
-the call is followed by a use of (:func:`_held`), so that the array outlives the call.
+of a ``model point`` command. Every argument of a LAPACK routine is a pointer, given here
+as an address into an array that the call is followed by a use of (:func:`_held`), so
+that the array outlives the call.
 """
 
 from __future__ import annotations
