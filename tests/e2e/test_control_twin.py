@@ -20,8 +20,7 @@ def test_velocity_hold_through_a_friction_step(tmp_path):
                                     world={"friction_step_time_s": 4.0, "friction_step_factor": 1.15})
     assert status.state == "completed", status.message
     means = second_means(recording, 2.0, 8.0)
-    assert abs(np.mean(means) - 2.5) <= 0.125, means
-    assert np.all(np.abs(np.array(means) / 2.5 - 1.0) <= 0.15), means     # ±10 % on a quiet machine, 9.4 % beside two CPU burners
+    assert abs(np.mean(means) - 2.5) <= 0.125, means     # each 1 s mean within ±10 %: rig.checks.live_control
     commands = recording.on("/control/command")
     assert commands and all(0.3 <= c["duty"] <= 0.9 for c in commands)
     frame, in_rig = latencies(recording)
