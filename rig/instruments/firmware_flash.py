@@ -23,8 +23,8 @@ from rig.instruments.pwm_board import PwmBoard
 BOARD_PACKAGE = "/firmware"
 ENTRY_POINT = ("pico_main.py", "/main.py")
 BANNER = b"raw REPL; CTRL-B to exit\r\n"
-REPL_WAIT_S = 1.0
-"""How long the board has to answer Ctrl-A with the raw REPL's banner [s]."""
+REPL_WAIT_S = 3.0
+"""How long the board's line may stay quiet before it answers Ctrl-A with the raw REPL's banner [s]."""
 QUIET_S = 0.3
 """Silence that ends the protocol's answer to the probe [s]."""
 JUMPER = ("fit the maintenance jumper (GP15 to GND), reset the board (unplug and plug it in) and try again; "

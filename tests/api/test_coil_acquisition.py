@@ -103,6 +103,8 @@ def test_coil_acquisition_from_the_console_recovers_the_twins_moment(server, ben
         prompts = []
         done = operate(client, bench.setup, ident, prompts=prompts)
         final = wait_for_state_of(client, ident)
+    wait_until(lambda: (states := [e["state"] for e in events.named("acquisition") if e["id"] == ident])
+               and states[-1] in FINAL, 10)
     events.stop()
 
     assert done["state"] in ("fitting", "completed") and final["state"] == "completed", final["error"]

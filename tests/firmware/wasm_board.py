@@ -98,6 +98,7 @@ class WasmBoard:
 
     def close(self) -> None:
         self._closed.set()
+        self._threads[0].join()
         self._node.stdin.close()
         self._node.kill()
         self._node.wait()
