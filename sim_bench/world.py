@@ -54,6 +54,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from sim_bench.model.fixed_step import capsule_step
 from sim_bench.params import ModelParams
+from sim_bench.row_spool import RowSpool
 
 
 class DriveSource(Protocol):
@@ -308,7 +309,7 @@ class World:
         self._inductance = coil.coil_inductance if config.coil_dynamics else 1e-12
         self._disturbance = config.disturbance()
         self._track = np.empty((4096, 4))
-        self._history = np.empty((1024, 4))
+        self._history = RowSpool(4)
         self._history_every = max(1, int(round(config.history_dt / config.record_dt)))
         self._reset_locked(t_start)
 
@@ -340,7 +341,7 @@ class World:
         self._t_reset = t
         self._next_record = t
         self._recorded = 0
-        self._kept = 0
+        self._history.clear()
         self._total = 0
 
     def reset(self, t: float) -> None:
@@ -419,7 +420,7 @@ class World:
         are let go from the record once it spans twice as long."""
         every = self._history_every
         first = (-self._total) % every
-        self._history, self._kept = _appended(self._history, self._kept, rows[first::every])
+        self._history.extend(rows[first::every])
         self._track, self._recorded = _appended(self._track, self._recorded, rows)
         self._total += rows.shape[0]
         window = self.config.record_window_s
@@ -453,9 +454,10 @@ class World:
             return self._track[: self._recorded].copy()
 
     def history(self) -> np.ndarray:
-        """The same rows every ``history_dt`` since the last reset, however long ago."""
+        """The same rows every ``history_dt`` since the last reset, however long ago (the
+        older ones are kept in a temporary file, :class:`RowSpool`)."""
         with self._lock:
-            return self._history[: self._kept].copy()
+            return self._history.rows()
 
     def capsule_position(self, times: np.ndarray | float) -> np.ndarray:
         """Capsule displacement [m] from its start mark at ``times`` [s] (advancing as needed;
@@ -466,8 +468,8 @@ class World:
             if self._recorded == 0:
                 return np.zeros(times.shape)
             rows = self._track[: self._recorded]
-            if times.min() < rows[0, 0] and self._kept:
-                older = self._history[: self._kept]
+            if times.min() < rows[0, 0] and len(self._history):
+                older = self._history.rows()
                 rows = np.concatenate([older[older[:, 0] < rows[0, 0]], rows])
             first = max(0, int(np.searchsorted(rows[:, 0], times.min())) - 1)
             last = int(np.searchsorted(rows[:, 0], times.max(), side="right")) + 1

@@ -62,6 +62,9 @@ LIVE_VELOCITY_S = 1.0
 CONTROL_POLL_S = 0.05
 LOGGED = ("rig", "sim_bench", "calibration", "tracking")
 """Loggers whose warnings and errors a campaign records on ``/log``."""
+PWM_EVENTS_KEPT = ("started", "stopped")
+"""The PWM source's events a trial keeps to find its first pulse and its stop (not its
+retunes: a controlled run has one per frame)."""
 
 
 class CampaignBusy(RuntimeError):
@@ -480,6 +483,8 @@ class CampaignEngine:
             log.warning("the supply readback was not recorded: %s", error)
 
     def _on_pwm(self, event) -> None:
+        if event.kind not in PWM_EVENTS_KEPT:
+            return
         with self._lock:
             self._pwm_events.append(event)
 

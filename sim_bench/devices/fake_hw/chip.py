@@ -10,9 +10,9 @@ exact system-clock cycles.
 from __future__ import annotations
 
 import bisect
-
 import threading
 import time
+from array import array
 from dataclasses import dataclass, field
 
 SYSTEM_CLOCK_HZ = 125_000_000
@@ -31,11 +31,18 @@ def current_chip() -> "Chip":
 
 @dataclass
 class PinState:
-    """One GPIO: its function (``"sio"`` or ``"pio"``), level and level history."""
+    """One GPIO: its function (``"sio"`` or ``"pio"``), level and level history: the
+    times [s] of its changes and the levels they set, packed (9 bytes a change, which a
+    run retuned at every frame makes tens of per second for as long as it runs)."""
 
     function: str = "sio"
     level: int = 0
-    trace: list[tuple[float, int]] = field(default_factory=list)
+    times: array = field(default_factory=lambda: array("d"))
+    levels: bytearray = field(default_factory=bytearray)
+
+    def changed(self, t_s: float, level: int) -> None:
+        self.times.append(t_s)
+        self.levels.append(level)
 
 
 class ChipClock:
@@ -83,7 +90,8 @@ class Chip:
         """The state of GPIO ``pin_id``; a pin first touched starts low, as at reset."""
         with self.lock:
             if pin_id not in self.pins:
-                self.pins[pin_id] = PinState(trace=[(self.boot_s, 0)])
+                self.pins[pin_id] = PinState()
+                self.pins[pin_id].changed(self.boot_s, 0)
             return self.pins[pin_id]
 
     def set_function(self, pin_id: int, function: str) -> None:
@@ -98,7 +106,7 @@ class Chip:
             if pin.function != function or pin.level == level:
                 return
             pin.level = level
-            pin.trace.append((t_s, level))
+            pin.changed(t_s, level)
 
     def sync(self, t_s: float | None = None) -> None:
         """Bring every running state machine up to ``t_s`` (default now)."""
@@ -112,9 +120,9 @@ class Chip:
         ``since`` [s] only from the last change at or before it (the level then) on."""
         with self.lock:
             self.sync()
-            trace = self.pin(pin_id).trace
-            start = 0 if since is None else max(0, bisect.bisect_right(trace, since, key=lambda e: e[0]) - 1)
-            return trace[start:]
+            pin = self.pin(pin_id)
+            start = 0 if since is None else max(0, bisect.bisect_right(pin.times, since) - 1)
+            return list(zip(pin.times[start:], pin.levels[start:]))
 
     def level(self, pin_id: int) -> int:
         with self.lock:
