@@ -570,13 +570,15 @@ class CampaignEngine:
 
     def _set_control_force(self, force: float, period: float, duty: float) -> float:
         """The supply voltage [V] for amplitude ``force`` [N] at (period [s], duty), set while
-        the drive runs; ``TrialFailed`` when the rig's limits refuse it."""
+        the drive runs; ``TrialFailed`` when the rig's limits refuse it. Not retried: the
+        driver asks a lost read-back again itself, and a setting that still fails has
+        switched the output off, which the run must not carry on without."""
         probe = dataclasses.replace(self._plan_trial, force=force, period=period, duty=duty)
         refused = check_trials([probe], self.rig.coil, self.rig.limits)
         if refused:
             raise TrialFailed(f"the controller's amplitude {force * 1e3:.2f} mN is refused: {refused[0]}")
         voltage = trial_drive(probe, self.rig.coil, self.rig.limits).voltage
-        retried(self.rig.supply.set_voltage, voltage)
+        self.rig.supply.set_voltage(voltage)
         self._voltage_set = voltage
         log.info("controlled run: P_d %.3f mN, supply %.3f V", force * 1e3, voltage)
         return voltage

@@ -14,7 +14,8 @@ from rig.engine.plan import parse_plan
 from rig.engine.runner import CampaignEngine
 from rig.data.store import RunStore
 from sim_bench.params import ModelParams
-from tests.rig.engine_fakes import FakeBench
+from rig.instruments.errors import ReadbackMismatch
+from tests.rig.engine_fakes import Failure, FakeBench
 from tests.rig.test_engine import Collected
 
 PERIOD_S, FORCE_N = 0.036, 6.8e-3
@@ -130,3 +131,15 @@ def test_a_run_stopped_before_its_window_has_frames_is_stopped_not_failed(model_
     assert bench.coil_safe
     result = status.results[0]
     assert result["status"] == "stopped" and result["message"].startswith("stopped by the operator"), result
+
+
+def test_an_amplitude_the_supply_fails_to_set_stops_the_run_at_once_without_a_retry(model_table, tmp_path):
+    failing = Failure("set_voltage", ReadbackMismatch("fake supply: voltage set to 3 V but reads back 0 V"), after=1)
+    bench = FakeBench(slower_than_model(model_table, 0.6), supply_failure=failing)
+    bench.camera.fps = 60.0
+    engine, status, seen = run(bench, tmp_path, control_plan(mode="velocity", target_mm_s=2.5, duration_s=8.0))
+    assert status.state == "aborted" and "could not be set" in status.message, status.message
+    assert bench.coil_safe
+    (stop,) = seen.of(ControlStop)
+    assert stop.reason == "limit" and stop.t_s < 7.0
+    assert failing.calls.count("set_voltage") == 2
