@@ -253,7 +253,12 @@ class _Follower:
             self.lost_run = 0
             return pos[0], pos[1], fix.sigma_x, fix.sigma_y, fix.confidence
         self.lost_run += 1
-        return np.nan, np.nan, np.nan, np.nan, 0.0 if fix is None else fix.confidence
+        return _lost_row(0.0 if fix is None else fix.confidence)
+
+
+def _lost_row(confidence: float = 0.0) -> tuple[float, float, float, float, float]:
+    """The row of a frame the capsule was not found in, with the best match's ``confidence``."""
+    return np.nan, np.nan, np.nan, np.nan, confidence
 
 
 _SPARSE_AFTER_FRAMES = 6
@@ -287,7 +292,7 @@ class _SparseWhileLost:
         waiting, self.waiting = self.waiting, []
         if np.isnan(row[0]):
             follower.lost_run += len(waiting)
-            return [(np.nan, np.nan, np.nan, np.nan, 0.0)] * len(waiting) + [row]
+            return [_lost_row()] * len(waiting) + [row]
         follower.last, follower.prev, follower.lost_run = before
         return [follower.follow(f) for f in [*waiting, frame]]
 
