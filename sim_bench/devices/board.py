@@ -146,7 +146,7 @@ class SimulatedBoard(ServedDevice):
         self._commands: dict[int, str] = {}
         self._run_stops: list[tuple[float, dict]] = []
         self._run_settings: list[tuple[float, dict]] = []
-        self._setting_started = False
+        self._setting: tuple[float, dict] | None = None
         self.crashes: list[tuple[float, str]] = []
         self._hung = threading.Event()
         self._serve(("sim-board-firmware", self._firmware_main), ("sim-board-watchdog", self._supervise))
@@ -209,16 +209,12 @@ class SimulatedBoard(ServedDevice):
 
     def _note_run(self, t_s: float, message: dict) -> None:
         """Keep what :meth:`output_runs` needs of every run however long ago: each
-        ``stopped`` event, and the last reply giving a setting before each ``started``
-        event (and the newest one); under ``_lock``."""
+        ``stopped`` event, and the setting in force (the last reply giving one) at each
+        ``started`` event; under ``_lock``."""
         if message.get("ok") and "period_cycles" in message:
-            if self._run_settings and not self._setting_started:
-                self._run_settings[-1] = (t_s, message)
-            else:
-                self._run_settings.append((t_s, message))
-            self._setting_started = False
-        elif message.get("evt") == "started":
-            self._setting_started = True
+            self._setting = (t_s, message)
+        elif message.get("evt") == "started" and self._setting is not None:
+            self._run_settings.append(self._setting)
         elif message.get("evt") == "stopped":
             self._run_stops.append((t_s, message))
 
