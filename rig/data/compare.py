@@ -46,7 +46,9 @@ TRIAL_AXES = {"period_ms": "actual_period_ms", "duty": "actual_duty", "force_mN"
 PLANE_POINTS = 41
 HISTORY_TRIALS = 3
 HISTORY_SAMPLE_RATE = 1000.0
-"""[Hz] samples of the model displacement drawn beside a measured history"""
+"""[Hz] samples of the model displacement drawn beside a measured history ..."""
+HISTORY_POINTS = 4000
+"""... and at most this many points of each line of a history (a controlled run lasts minutes)"""
 HISTORY_TOPICS = ("/tracking/capsule", "/twin/truth")
 """What the history figure reads of the recording (the picked trials only)"""
 SETTING_COLUMNS = ("setting", "period_ms", "duty", "force_mN", "delivered_force_mN", "n", "measured_mean_mm_s",
@@ -265,8 +267,9 @@ def _draw_history(ax, trial: dict, tracks: list[dict], truths: list[dict], predi
         ax.plot(tt, xt - np.interp(0.0, tt, xt), ":", color="0.3", lw=1, label="twin ground truth")
     window = (trial["window_start_s"], trial["window_end_s"])
     force, tau = delivered_excitation([trial])
+    end = _history_end(trial)
     tm, xm = predictor.displacement(trial["actual_period_ms"] * 1e-3, trial["actual_duty"], force * 1e-3,
-                                    max(window[1], 0.1), HISTORY_SAMPLE_RATE, tau * 1e-3)
+                                    end, min(HISTORY_SAMPLE_RATE, HISTORY_POINTS / end), tau * 1e-3)
     ax.plot(tm, xm * 1e3, "-", color="tab:blue", lw=1.2, label="model from rest, delivered excitation")
     ax.axvspan(*window, color="tab:green", alpha=0.07, label="v_avg window")
     ax.set_title(f"trial {trial['trial']}: T = {trial['actual_period_ms']:.2f} ms, D = {trial['actual_duty']:.3f}, "
@@ -293,6 +296,11 @@ def with_difference(trial: dict) -> dict:
     """The trial with ``difference_mm_s`` = measured − model v_avg (None when either is missing)."""
     measured, model = trial.get("velocity_mm_s"), trial.get("model_velocity_mm_s")
     return {**trial, "difference_mm_s": None if measured is None or model is None else measured - model}
+
+
+def _history_end(trial: dict) -> float:
+    """How far a trial's history is drawn [s since the first pulse]: to its window's end."""
+    return max(trial["window_end_s"], 0.1)
 
 
 def _history_picks(trials: list[dict]) -> list[dict]:
@@ -436,7 +444,9 @@ def _figures(folder: Path, row, agreement: Agreement, trials: list[dict], predic
         figures.insert(0, "search.png")
     picks = _history_picks(trials)
     if picks and Path(row.mcap_path).exists():
-        recording = read_recording(row.mcap_path, HISTORY_TOPICS, trials=[t["trial"] for t in picks])
+        span_s = max(_history_end(t) for t in picks)
+        recording = read_recording(row.mcap_path, HISTORY_TOPICS, trials=[t["trial"] for t in picks],
+                                   thin_s=span_s / HISTORY_POINTS)
         _history_figure(folder / "histories.png", recording, picks, predictor)
         figures.append("histories.png")
     return figures, facts

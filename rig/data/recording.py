@@ -276,20 +276,43 @@ def first_message(path: str | Path, topic: str) -> dict | None:
     return None
 
 
-def read_recording(path: str | Path, topics: Iterable[str] | None = None, trials: Iterable[int] | None = None) -> Recording:
+def read_recording(path: str | Path, topics: Iterable[str] | None = None, trials: Iterable[int] | None = None,
+                   thin_s: float | None = None) -> Recording:
     """Read the whole messages of a campaign file, finished or truncated by a crash.
 
     ``topics``: decode only these (None: every topic). ``trials``: only the messages logged
     while these trials ran, from each one's ``/trial/spec`` to the next trial's (None: the
-    whole file). A finished file is read through its summary and chunk index, so chunks
-    holding none of the messages asked for (the camera's, mostly) are neither read nor
-    decompressed; a truncated one is streamed, decoding only what was asked for.
+    whole file). ``thin_s`` [s]: of each topic, only the first message in each interval of
+    that much log time (a figure of a long run; None: every message). A finished file is
+    read through its summary and chunk index, so chunks holding none of the messages asked
+    for (the camera's, mostly) are neither read nor decompressed; a truncated one is
+    streamed, decoding only what was asked for.
     """
     path = Path(path)
     wanted = None if topics is None else set(topics)
     chosen = None if trials is None else set(trials)
-    indexed = _read_indexed(path, wanted, chosen)
-    return indexed if indexed is not None else _read_streamed(path, wanted, chosen)
+    keep = _thinning(thin_s)
+    indexed = _read_indexed(path, wanted, chosen, keep)
+    return indexed if indexed is not None else _read_streamed(path, wanted, chosen, keep)
+
+
+def _thinning(thin_s: float | None) -> Callable[[str, int], bool]:
+    """Whether to keep a message of topic and log time [ns]: the first of its topic in
+    each ``thin_s`` [s] of log time (every one when None), in whatever order they come."""
+    if thin_s is None:
+        return lambda topic, log_time: True
+    if not thin_s > 0:
+        raise ValueError(f"thin_s={thin_s}: allowed > 0 s")
+    step, seen = int(thin_s * 1e9), set()
+
+    def keep(topic: str, log_time: int) -> bool:
+        slot = (topic, log_time // step)
+        if slot in seen:
+            return False
+        seen.add(slot)
+        return True
+
+    return keep
 
 
 def spans_by_trial(specs: Iterable[tuple[int, int]]) -> dict[int, list[Span]]:
@@ -415,7 +438,7 @@ def _chunk_data(chunk: Chunk) -> bytes:
     return data
 
 
-def _read_indexed(path: Path, wanted: set[str] | None, trials: set[int] | None) -> Recording | None:
+def _read_indexed(path: Path, wanted: set[str] | None, trials: set[int] | None, keep) -> Recording | None:
     """The file read through its summary; None when it has none (a truncated file) or a
     chunk it needs is damaged."""
     with open(path, "rb") as stream:
@@ -436,6 +459,7 @@ def _read_indexed(path: Path, wanted: set[str] | None, trials: set[int] | None) 
                 RecordedMessage(channels[m.channel_id].topic, *(schemas.get(channels[m.channel_id].schema_id) or ("", {})),
                                 json.loads(m.data), m.log_time)
                 for m in (_chunk_messages(stream, summary, ids, spans) if ids and spans != [] else ())
+                if keep(channels[m.channel_id].topic, m.log_time)
             ]
             messages.sort(key=lambda m: m.log_time)
             return Recording(
@@ -463,7 +487,7 @@ def _ends_finished(stream) -> bool:
     return size >= 2 * len(MAGIC) + FOOTER_BYTES and tail[0] == Opcode.FOOTER and tail[-len(MAGIC):] == MAGIC
 
 
-def _read_streamed(path: Path, wanted: set[str] | None, trials: set[int] | None) -> Recording:
+def _read_streamed(path: Path, wanted: set[str] | None, trials: set[int] | None, keep) -> Recording:
     """Every whole record of the file in order, up to the first damaged one."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -498,6 +522,7 @@ def _read_streamed(path: Path, wanted: set[str] | None, trials: set[int] | None)
     if trials is not None:
         spans = trial_spans(specs, trials)
         messages = [m for m in messages if _within(m.log_time, spans)]
+    messages = [m for m in messages if keep(m.topic, m.log_time)]
     messages.sort(key=lambda m: m.log_time)
     return Recording(
         path=path,

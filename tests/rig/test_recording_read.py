@@ -1,6 +1,7 @@
 """Reading a recording by topic and trial through its index: the chunks holding nothing asked
 for are not read, and the answer is the one a whole read gives."""
 
+import pytest
 from mcap.reader import make_reader
 
 from rig.data.recording import CampaignRecorder, read_recording
@@ -87,3 +88,26 @@ def test_a_truncated_file_answers_a_topic_and_trial_read_alike(tmp_path):
     assert not truncated.complete
     assert [m.data for m in truncated.messages] == [m.data for m in finished.messages]
     assert {m.data["trial"] for m in truncated.messages} == {1}
+
+
+def test_a_thinned_read_keeps_the_first_message_of_each_topic_in_each_interval(tmp_path):
+    path = campaign_file(tmp_path / "c.mcap", trials=2, frames=40)
+    whole = read_recording(path, ["/tracking/capsule", "/trial/spec"])
+    thinned = read_recording(path, ["/tracking/capsule", "/trial/spec"], thin_s=10e-9)
+    expected, seen = [], set()
+    for m in whole.messages:
+        if (m.topic, m.log_time // 10) not in seen:
+            seen.add((m.topic, m.log_time // 10))
+            expected.append(m)
+    assert len(expected) < len(whole.messages) // 2
+    assert [(m.topic, m.log_time, m.data) for m in thinned.messages] == [(m.topic, m.log_time, m.data) for m in expected]
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) - 200])
+    truncated = read_recording(path, ["/tracking/capsule", "/trial/spec"], trials=[1], thin_s=10e-9)
+    assert [m.data for m in truncated.messages] == [m.data for m in expected if m.data["trial"] == 1]
+
+
+def test_a_thinning_interval_must_be_positive(tmp_path):
+    path = campaign_file(tmp_path / "c.mcap", trials=1, frames=2)
+    with pytest.raises(ValueError, match="thin_s=0"):
+        read_recording(path, thin_s=0)
