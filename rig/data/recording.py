@@ -107,19 +107,21 @@ class CampaignRecorder:
     def write(self, topic: str, message: dict, t_ns: int | None = None) -> None:
         """Record ``message`` on ``topic`` at log time ``t_ns`` (now when omitted)."""
         t_ns = time.time_ns() if t_ns is None else int(t_ns)
-        data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+        self._add(topic, json.dumps(message, separators=(",", ":"), allow_nan=False).encode(), t_ns)
+
+    def _add(self, topic: str, data: bytes, t_ns: int) -> None:
         with self._lock:
             if self._closed:
                 raise RuntimeError(f"recording {self.path} is closed")
             self._writer.add_message(self._channels[topic], log_time=t_ns, data=data, publish_time=t_ns)
 
     def write_image(self, jpeg: bytes, t_ns: int, frame_id: str = "camera") -> None:
-        """Record one JPEG camera frame as ``foxglove.CompressedImage``."""
-        self.write(
-            IMAGE_TOPIC,
-            {"timestamp": stamp(t_ns), "frame_id": frame_id, "format": "jpeg", "data": base64.b64encode(jpeg).decode()},
-            t_ns,
-        )
+        """Record one JPEG camera frame as ``foxglove.CompressedImage``. The base64 text needs
+        no JSON escaping, so it is joined to the encoded fields as bytes (a frame's hundred
+        kilobytes are neither decoded nor scanned by the encoder)."""
+        t_ns = int(t_ns)
+        head = json.dumps({"timestamp": stamp(t_ns), "frame_id": frame_id, "format": "jpeg"}, separators=(",", ":"))
+        self._add(IMAGE_TOPIC, b"".join((head[:-1].encode(), b',"data":"', base64.b64encode(jpeg), b'"}')), t_ns)
 
     def write_markers(self, tracked: "TrackedTrial", wall_ns: Callable[[float], int], marker_mm: float) -> None:
         """The trial's tracked positions on ``/camera/annotations``, one message per frame at
