@@ -49,6 +49,9 @@ def test_whole_campaign_submit_events_pause_resume_recording_report(twin_server)
 
         final = wait_for_state(client, campaign_id, FINAL)
         assert final["state"] == "completed", final
+        wait_until(lambda: len(events.named("trial_finished")) >= 3
+                   and (states := [e["state"] for e in events.named("campaign") if e["id"] == campaign_id])
+                   and states[-1] == "completed", 10)
         assert final["progress"] == {"done": 3, "total": 3, "current_trial": None}
         assert [t["status"] for t in final["trials"]] == ["ok", "ok", "ok"]
         assert final["sweep"]["parameter"] == "period_ms"
@@ -84,9 +87,6 @@ def test_whole_campaign_submit_events_pause_resume_recording_report(twin_server)
         ring = image[int(round(position["y_px"])), int(round(position["x_px"])) + 16].astype(int)
         assert np.abs(ring - np.array(MARK_COLOUR)).max() < 80, ring
 
-    wait_until(lambda: len(events.named("trial_finished")) >= 3
-               and (states := [e["state"] for e in events.named("campaign") if e["id"] == campaign_id])
-               and states[-1] == "completed", 10)
     events.stop()
     assert events.content_type.startswith("text/event-stream")
     started = [e for e in events.named("trial_started") if e["campaign_id"] == campaign_id]
