@@ -369,6 +369,7 @@ class CampaignEngine:
         with self._lock:
             self._status.report_path = report_path
             self._status.current_trial = None
+        self.events.drain()             # what the campaign published reaches its listeners before its end does
         self._set_state(state, message)
         self._publish("campaign_finished", state=state, message=message, report_path=report_path,
                       mcap_path=self._status.mcap_path)
