@@ -43,7 +43,7 @@ def test_whole_campaign_submit_events_pause_resume_recording_report(twin_server)
         paused = wait_for_state(client, campaign_id, {"paused"} | FINAL)
         assert paused["state"] == "paused"
         done_while_paused = paused["progress"]["done"]
-        assert done_while_paused == 1
+        assert 1 <= done_while_paused < 3                  # the running trial finishes first
         assert client.get(f"/campaigns/{campaign_id}").json()["progress"]["done"] == done_while_paused
         assert client.post(f"/campaigns/{campaign_id}/resume").status_code == 202
 

@@ -10,7 +10,7 @@ import pytest
 from mcap.reader import make_reader
 
 from campaign_helpers import capsule_rig, write_plan
-from rig.data.recording import read_recording
+from rig.data.recording import read_recording, spans_by_trial
 from rig.data.store import RunStore
 
 
@@ -23,7 +23,7 @@ def test_a_twin_campaign_opens_in_foxglove_and_exports_its_films(tmp_path):
     assert run.returncode == 0, stderr
     [campaign] = RunStore(out).campaigns()
 
-    recording = read_recording(campaign.mcap_path, ["/camera/image", "/camera/annotations", "/trial/result"])
+    recording = read_recording(campaign.mcap_path, ["/camera/image", "/camera/annotations", "/trial/result", "/trial/spec"])
     images = [m.log_time for m in recording.messages if m.topic == "/camera/image"]
     annotations = {m.log_time: m.data for m in recording.messages if m.topic == "/camera/annotations"}
     assert images and set(images) == set(annotations)
@@ -42,10 +42,13 @@ def test_a_twin_campaign_opens_in_foxglove_and_exports_its_films(tmp_path):
     stdout, stderr = export.communicate(timeout=120)
     assert export.returncode == 0, stderr
     frames = {r["trial"]: r["frames"] for r in recording.on("/trial/result")}
+    spans = spans_by_trial((m.log_time, m.data["trial"]) for m in recording.messages if m.topic == "/trial/spec")
     for trial, count in frames.items():
+        filmed = [t for t in images if any(start <= t < (end or t + 1) for start, end in spans[trial])]
         capture = cv2.VideoCapture(str(tmp_path / "films" / f"{campaign.id}_trial{trial:03d}.avi"))
         decoded = 0
         while capture.read()[0]:
             decoded += 1
         assert decoded == count
-        assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(30.0, rel=0.05)
+        mean_rate = (len(filmed) - 1) / ((filmed[-1] - filmed[0]) * 1e-9)     # 30 fps less what the twin dropped
+        assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(mean_rate, rel=0.01) and mean_rate <= 30.0 * 1.05

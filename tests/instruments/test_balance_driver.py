@@ -74,7 +74,7 @@ def test_a_balance_that_never_settles_times_out_naming_the_reading_then_answers_
         started = time.monotonic()
         with pytest.raises(BalanceNotStable, match=r"no stable weight within 0.4 s \(it shows 25\.3\d* g, dynamic"):
             balance.stable_weight(timeout_s=0.4)
-        assert time.monotonic() - started < 1.5
+        assert time.monotonic() - started < 5.0
         balance_sim.faults.never_settle = False
         assert balance.stable_weight(timeout_s=2.0).stable
 

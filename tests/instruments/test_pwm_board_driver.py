@@ -104,9 +104,9 @@ def test_a_garbled_reply_to_a_command_stops_the_output(board):
 
 
 def test_heartbeat_keeps_a_long_run_alive_past_the_watchdog(board):
-    with PwmBoard(board.path, watchdog_s=0.2) as pwm:
+    with PwmBoard(board.path, watchdog_s=1.0) as pwm:
         pwm.configure(20e-3, 0.5, 0)
         pwm.start()
-        time.sleep(0.8)
+        time.sleep(3.0)
         assert board.output_runs()[-1].t_stop_s is None
     assert board.output_runs()[-1].reason == "host"

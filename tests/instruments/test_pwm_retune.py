@@ -49,16 +49,16 @@ def test_a_retune_while_running_gives_whole_periods_then_the_new_setting(board):
 
 def test_a_finite_run_still_ends_after_its_cycles_whatever_the_retunes(board):
     with PwmBoard(board.path) as pwm:
-        pwm.configure(10e-3, 0.5, 100)
+        pwm.configure(10e-3, 0.5, 400)
         pwm.start()
         for number, period_s in enumerate((6e-3, 8e-3), start=1):
             wait_for(lambda: board.output_runs() and board.output_runs()[-1].cycles_done >= 5 * number)
             pwm.retune(period_s, 0.25)
             wait_for(lambda: len(retuned(pwm)) == number)
         wait_for(lambda: not pwm.running)
-        assert pwm.status().cycles == 100
+        assert pwm.status().cycles == 400
     (run,) = board.output_runs()
-    assert [e.reason for e in pwm.events if e.kind == "stopped"] == ["done"] and run.cycles_done == 100
+    assert [e.reason for e in pwm.events if e.kind == "stopped"] == ["done"] and run.cycles_done == 400
     assert [(cycles(period), duty) for _, period, duty in run.settings] == [
         (1_250_000, 0.5), (750_000, 0.25), (1_000_000, 0.25)]
     assert [first for first, _, _ in run.settings][1:] == [e.cycles for e in retuned(pwm)]

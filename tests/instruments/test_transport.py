@@ -52,11 +52,11 @@ def read_line(transport):
 
 @pytest.mark.parametrize("prompt, late", [(b"", b"apple\n"), (b"ap", b"ple\n")], ids=["all late", "partly late"])
 def test_a_reply_after_its_timeout_is_dropped_not_read_by_the_next_query(prompt, late):
-    instrument = LateInstrument({b"A?": (prompt, late), b"B?": (b"banana\n", b"")}, late_s=0.4)
+    instrument = LateInstrument({b"A?": (prompt, late), b"B?": (b"banana\n", b"")}, late_s=1.0)
     transport = SerialTransport(instrument.port.path, timeout_s=0.3)
     try:
-        with pytest.raises(ReplyTimeout):
-            transport.query(b"A?\n", read_line(transport))
+        with pytest.raises(ReplyTimeout):              # the rest comes 0.7 s after the timeout, within the quiet 2 s
+            transport.query(b"A?\n", read_line(transport), quiet_s=2.0)
         assert transport.query(b"B?\n", read_line(transport)) == b"banana"
         assert transport.query(b"B?\n", read_line(transport)) == b"banana"
     finally:

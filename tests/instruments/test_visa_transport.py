@@ -105,15 +105,15 @@ def test_timeouts_in_seconds_become_visa_milliseconds_rounded_up(timeout_s, mill
 def test_a_reply_after_its_timeout_is_dropped_not_read_by_the_next_query(kind, prompt, late):
     replies = {b"A?": (prompt, late), b"B?": (b"banana\n", b"")}
     if kind == "socket":
-        instrument = TcpInstrument(replies, late_s=0.4)
+        instrument = TcpInstrument(replies, late_s=1.0)
         address = instrument.address
     else:
-        instrument = LateInstrument(replies, late_s=0.4)
+        instrument = LateInstrument(replies, late_s=1.0)
         address = f"ASRL{instrument.port.path}::INSTR"
     transport = VisaTransport(address, timeout_s=0.3)
     try:
-        with pytest.raises(ReplyTimeout):
-            transport.query(b"A?\n", read_line(transport))
+        with pytest.raises(ReplyTimeout):              # the rest comes 0.7 s after the timeout, within the quiet 2 s
+            transport.query(b"A?\n", read_line(transport), quiet_s=2.0)
         assert transport.query(b"B?\n", read_line(transport)) == b"banana"
         assert transport.query(b"B?\n", read_line(transport)) == b"banana"
     finally:

@@ -101,15 +101,17 @@ def test_pause_resume_and_abort_act_at_trial_boundaries(session):
             pass
     engine.pause()
     assert wait_for(lambda: engine.status().state == "paused")
+    paused_after = engine.status().trials_done
+    assert paused_after in (1, 2)                          # the running trial finishes first
     time.sleep(0.5)
-    assert engine.status().trials_done == 1
+    assert engine.status().trials_done == paused_after
     assert coil_is_safe(session.rig)
     engine.resume()
-    assert wait_for(lambda: engine.status().trials_done >= 2)
+    assert wait_for(lambda: engine.status().trials_done >= paused_after + 1)
     engine.abort()
     assert engine.wait(30)
     status = engine.status()
-    assert status.state == "aborted" and status.trials_done in (2, 3)
+    assert status.state == "aborted" and paused_after + 1 <= status.trials_done < 4
     assert all(r["status"] == "ok" for r in status.results)
     assert len(session.store.trials(campaign_id)) == status.trials_done
     assert coil_is_safe(session.rig)

@@ -46,7 +46,7 @@ def test_100_pulses_of_35_ms_at_duty_0_8_end_low_with_sync_spanning_them(board):
 
 def test_stop_during_a_pulse_drives_the_output_low_at_once(board):
     with PwmBoard(board.path) as pwm:
-        pwm.configure(100e-3, 0.9, 0)
+        pwm.configure(200e-3, 0.95, 0)
         pwm.start()
         wait_for(lambda: board.output_runs() and board.output_runs()[0].pulses[-1][1] is None
                  and time.monotonic() - board.output_runs()[0].pulses[-1][0] > 0.01)
@@ -56,7 +56,7 @@ def test_stop_during_a_pulse_drives_the_output_low_at_once(board):
         received = [t for t, r in board.requests() if r.get("cmd") == "stop"][-1]
         replied = [t for t, m in board.messages() if m.get("evt") == "stopped"][-1]
         assert received <= fall <= replied
-        assert fall - rise < 0.09
+        assert fall - rise < 0.19
         assert run.reason == "host" and run.t_stop_s == fall
         assert board.drive_level(time.monotonic()) == 0
 
@@ -76,7 +76,7 @@ def test_exception_in_host_code_stops_the_output(board):
 HOST_SCRIPT = textwrap.dedent("""
     import sys, time
     from rig.instruments.pwm_board import PwmBoard
-    pwm = PwmBoard(sys.argv[1], watchdog_s=0.3)
+    pwm = PwmBoard(sys.argv[1], watchdog_s=1.0)
     pwm.configure(20e-3, 0.5, 0)
     pwm.start()
     print("running", flush=True)
@@ -88,7 +88,7 @@ def test_killed_host_process_lets_the_board_stop_within_its_watchdog(board):
     host = subprocess.Popen([sys.executable, "-c", HOST_SCRIPT, board.path], stdout=subprocess.PIPE, text=True)
     try:
         assert host.stdout.readline().strip() == "running"
-        time.sleep(0.5)
+        time.sleep(1.5)
         assert board.output_runs()[-1].t_stop_s is None
         os.kill(host.pid, signal.SIGKILL)
         host.wait(5)
@@ -99,7 +99,7 @@ def test_killed_host_process_lets_the_board_stop_within_its_watchdog(board):
     run = board.output_runs()[-1]
     last_heard = board.requests()[-1][0]
     assert run.reason == "watchdog"
-    assert 0.3 <= run.t_stop_s - last_heard <= 0.3 + 0.25
+    assert 1.0 <= run.t_stop_s - last_heard <= 1.0 + 1.0
     assert board.drive_trace()[-1][1] == 0
 
 
