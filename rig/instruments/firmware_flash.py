@@ -24,9 +24,10 @@ BOARD_PACKAGE = "/firmware"
 ENTRY_POINT = ("pico_main.py", "/main.py")
 BANNER = b"raw REPL; CTRL-B to exit\r\n"
 REPL_WAIT_S = 3.0
-"""How long the board's line may stay quiet before it answers Ctrl-A with the raw REPL's banner [s]."""
-QUIET_S = 0.3
-"""Silence that ends the protocol's answer to the probe [s]."""
+"""How long the board's line may stay quiet before it answers Ctrl-A with the raw REPL's banner, or,
+serving the protocol, the probe's line with an error [s]."""
+HANDSHAKE_TIMEOUT_S = 3.0
+"""How long ``check``'s hello over the protocol may take [s] (a board just reset boots first)."""
 JUMPER = ("fit the maintenance jumper (GP15 to GND), reset the board (unplug and plug it in) and try again; "
           "firmware/README.md")
 
@@ -163,7 +164,7 @@ class BoardRepl:
         if BANNER in self._read(until=BANNER, quiet_s=REPL_WAIT_S):
             return
         serial.write(b"\n")
-        self._read(until=b"\n", quiet_s=QUIET_S)
+        self._read(until=b"\n", quiet_s=REPL_WAIT_S)
         raise NotAtRepl(f"the board on {self.port} does not answer at its REPL: its firmware serves the protocol; {JUMPER}")
 
     def _read(self, until: bytes, quiet_s: float) -> bytes:
@@ -291,7 +292,7 @@ class CheckReport:
 def handshake(port: str) -> dict:
     """The firmware's ``hello`` reply over the serial protocol (``firmware``, ``version``,
     ``protocol``, ``clock_hz``), through ``PwmBoard``, which stops any output."""
-    board = PwmBoard(port)
+    board = PwmBoard(port, timeout_s=HANDSHAKE_TIMEOUT_S)
     try:
         return {key: value for key, value in board.identity.items() if key not in ("id", "ok")}
     finally:
