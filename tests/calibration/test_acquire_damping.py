@@ -36,16 +36,17 @@ class ReleasingOperator:
         return ""
 
 
-@pytest.mark.parametrize("protocol, rate_hz", [("stream", 1000), ("keyence-lk-g", 300)])
-def test_damping_acquisition_recovers_the_twins_c(tmp_path, monkeypatch, capsys, protocol, rate_hz):
+@pytest.mark.parametrize("protocol, rate_hz, mass_g", [("stream", 1000, 5), ("keyence-lk-g", 300, 20)])
+def test_damping_acquisition_recovers_the_twins_c(tmp_path, monkeypatch, capsys, protocol, rate_hz, mass_g):
     """A streamed sample is timed by its index, so c's interval holds; a polled one by the
     host's clock, whose jitter on a loaded machine (and the simulated controller's own
-    scheduling) is not in the fit's budget: there c must come within 1 %."""
-    with SimulatedDisplacementSensor(protocol, rate_hz=rate_hz, seed=2) as sensor:
+    scheduling) is not in the fit's budget: there c must come within 1 %. The polled block
+    is heavier, so that its decay (9 s) outlasts a host that stops polling for a second or two."""
+    with SimulatedDisplacementSensor(protocol, rate_hz=rate_hz, mass_kg=mass_g * 1e-3, seed=2) as sensor:
         monkeypatch.setattr("builtins.input", ReleasingOperator(sensor))
         csv_path = tmp_path / "free.csv"
         status = main(["calibrate", "damping", "--acquire", str(csv_path), "--sensor", sensor.path,
-                       "--sensor-protocol", protocol, "--rate-hz", str(rate_hz), "--mass-g", "5", "--json"])
+                       "--sensor-protocol", protocol, "--rate-hz", str(rate_hz), "--mass-g", str(mass_g), "--json"])
     assert status == 0, capsys.readouterr().err
     out = capsys.readouterr().out
     assert "decayed: peak-to-peak" in out
@@ -57,7 +58,7 @@ def test_damping_acquisition_recovers_the_twins_c(tmp_path, monkeypatch, capsys,
     else:
         assert result["value"] == pytest.approx(ModelParams().c, rel=0.01)
     assert "# end: decayed" in csv_path.read_text()
-    assert main(["calibrate", "damping", "--resume", str(csv_path), "--sensor", "/dev/null", "--mass-g", "5"]) == 0
+    assert main(["calibrate", "damping", "--resume", str(csv_path), "--sensor", "/dev/null", "--mass-g", str(mass_g)]) == 0
     assert "the record is complete" in capsys.readouterr().out
 
 
