@@ -287,15 +287,15 @@ def read_recording(path: str | Path, topics: Iterable[str] | None = None, trials
     whole file). ``thin_s`` [s]: of each topic, only the first message in each interval of
     that much log time (a figure of a long run; None: every message). A finished file is
     read through its summary and chunk index, so chunks holding none of the messages asked
-    for (the camera's, mostly) are neither read nor decompressed; a truncated one is
-    streamed, decoding only what was asked for.
+    for (the camera's, mostly) are neither read nor decompressed, and thinned messages are
+    not decoded; a truncated one is streamed, decoding every message of the topics asked
+    for, then thinned.
     """
     path = Path(path)
     wanted = None if topics is None else set(topics)
     chosen = None if trials is None else set(trials)
-    keep = _thinning(thin_s)
-    indexed = _read_indexed(path, wanted, chosen, keep)
-    return indexed if indexed is not None else _read_streamed(path, wanted, chosen, keep)
+    indexed = _read_indexed(path, wanted, chosen, _thinning(thin_s))
+    return indexed if indexed is not None else _read_streamed(path, wanted, chosen, _thinning(thin_s))
 
 
 def _thinning(thin_s: float | None) -> Callable[[str, int], bool]:
@@ -303,9 +303,9 @@ def _thinning(thin_s: float | None) -> Callable[[str, int], bool]:
     each ``thin_s`` [s] of log time (every one when None), in whatever order they come."""
     if thin_s is None:
         return lambda topic, log_time: True
-    if not thin_s > 0:
-        raise ValueError(f"thin_s={thin_s}: allowed > 0 s")
-    step, seen = int(thin_s * 1e9), set()
+    if not 0 < thin_s < math.inf:
+        raise ValueError(f"thin_s={thin_s}: allowed a finite number > 0 s")
+    step, seen = max(1, round(thin_s * 1e9)), set()
 
     def keep(topic: str, log_time: int) -> bool:
         slot = (topic, log_time // step)

@@ -109,5 +109,19 @@ def test_a_thinned_read_keeps_the_first_message_of_each_topic_in_each_interval(t
 
 def test_a_thinning_interval_must_be_positive(tmp_path):
     path = campaign_file(tmp_path / "c.mcap", trials=1, frames=2)
-    with pytest.raises(ValueError, match="thin_s=0"):
-        read_recording(path, thin_s=0)
+    for bad in (0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match=f"thin_s={bad}: allowed a finite number > 0 s"):
+            read_recording(path, thin_s=bad)
+
+
+def test_a_thinned_read_of_a_file_with_a_damaged_chunk_keeps_what_the_stream_holds(tmp_path):
+    path = campaign_file(tmp_path / "c.mcap")
+    whole = read_recording(path, ["/tracking/capsule"])
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    tracking = next(i for i, c in summary.channels.items() if c.topic == "/tracking/capsule")
+    damage(path, [c.chunk_start_offset for c in summary.chunk_indexes if tracking in c.message_index_offsets][1])
+    streamed = read_recording(path, ["/tracking/capsule"])
+    thinned = read_recording(path, ["/tracking/capsule"], thin_s=1e-9)
+    assert not thinned.complete and 0 < len(streamed.messages) < len(whole.messages)
+    assert [m.data for m in thinned.messages] == [m.data for m in streamed.messages]
