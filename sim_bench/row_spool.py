@@ -12,9 +12,10 @@ import numpy as np
 class RowSpool:
     """Rows of ``width`` float64 values, oldest first.
 
-    At most ``in_memory`` rows stay in memory; when that many more have come, the older
-    half of them is written to a temporary file (deleted when the spool is cleared,
-    closed or collected). :meth:`rows` reads the file back with the rows in memory.
+    At most ``in_memory`` rows stay in memory: when the buffer is full and another row
+    comes, its older half is written to a temporary file (deleted when the spool is
+    cleared or collected), so memory holds the newest ``in_memory / 2`` to ``in_memory``
+    rows. :meth:`rows` reads the file back with the rows in memory.
     """
 
     def __init__(self, width: int, in_memory: int = 1 << 16):
@@ -43,8 +44,8 @@ class RowSpool:
     def _spill(self, count: int) -> None:
         if self._file is None:
             self._file = tempfile.TemporaryFile(prefix="capsule-rig-rows-")
-        self._file.seek(0, 2)
-        self._file.write(self._buffer[:count].tobytes())
+        self._file.seek(self._spilled * self.width * 8)
+        self._file.write(memoryview(self._buffer[:count]).cast("B"))
         self._buffer[:self._used - count] = self._buffer[count:self._used]
         self._used -= count
         self._spilled += count
@@ -56,17 +57,16 @@ class RowSpool:
             return newest.copy()
         rows = np.empty((self._spilled + self._used, self.width))
         self._file.seek(0)
-        self._file.readinto(memoryview(rows[:self._spilled]).cast("B"))
+        wanted = self._spilled * self.width * 8
+        if self._file.readinto(memoryview(rows[:self._spilled]).cast("B")) != wanted:
+            raise OSError(f"the spool's file {self._file.name!r} holds fewer than its {self._spilled} rows")
         rows[self._spilled:] = newest
         return rows
 
     def clear(self) -> None:
         """Forget every row (the file too)."""
-        self.close()
-        self._used = 0
-
-    def close(self) -> None:
         if self._file is not None:
             self._file.close()
             self._file = None
         self._spilled = 0
+        self._used = 0

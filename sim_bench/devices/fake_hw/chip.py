@@ -32,8 +32,8 @@ def current_chip() -> "Chip":
 @dataclass
 class PinState:
     """One GPIO: its function (``"sio"`` or ``"pio"``), level and level history: the
-    times [s] of its changes and the levels they set, packed (9 bytes a change, which a
-    run retuned at every frame makes tens of per second for as long as it runs)."""
+    times [s] of its changes and the levels they set, packed (9 bytes a change; a drive
+    pin changes twice a period, about 60 times a second, for as long as a run lasts)."""
 
     function: str = "sio"
     level: int = 0
