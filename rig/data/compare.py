@@ -46,9 +46,9 @@ TRIAL_AXES = {"period_ms": "actual_period_ms", "duty": "actual_duty", "force_mN"
 PLANE_POINTS = 41
 HISTORY_TRIALS = 3
 HISTORY_SAMPLE_RATE = 1000.0
-"""[Hz] samples of the model displacement drawn beside a measured history ..."""
+"""[Hz] samples of the model displacement drawn beside a measured history (at most HISTORY_POINTS)"""
 HISTORY_POINTS = 4000
-"""... and at most this many points of each line of a history (a controlled run lasts minutes)"""
+"""At most this many points of each line of a history figure (a controlled run lasts minutes)"""
 HISTORY_TOPICS = ("/tracking/capsule", "/twin/truth")
 """What the history figure reads of the recording (the picked trials only)"""
 SETTING_COLUMNS = ("setting", "period_ms", "duty", "force_mN", "delivered_force_mN", "n", "measured_mean_mm_s",

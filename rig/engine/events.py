@@ -116,11 +116,15 @@ class EventBus:
             self._subscriptions.append(subscription)
         return subscription
 
-    def drain(self, timeout: float = 5.0) -> None:
-        """Wait until every event published so far has been handed to the callbacks."""
+    def drain(self, timeout: float = 5.0) -> bool:
+        """Wait until every event published so far has been handed to the callbacks, at most
+        ``timeout`` [s]; whether they all were (a warning is logged when not)."""
         done = threading.Event()
         self._pending.put(_Marker(done))
-        done.wait(timeout)
+        if done.wait(timeout):
+            return True
+        log.warning("the event bus did not deliver its events within %.1f s: a listener is slow or stuck", timeout)
+        return False
 
     def _remove(self, subscription: Subscription) -> None:
         with self._lock:

@@ -168,10 +168,12 @@ class BoardRepl:
         raise NotAtRepl(f"the board on {self.port} does not answer at its REPL: its firmware serves the protocol; {JUMPER}")
 
     def _read(self, until: bytes, quiet_s: float) -> bytes:
-        """Bytes until ``until`` has arrived or the line stayed quiet for ``quiet_s`` [s]."""
+        """Bytes until ``until`` has arrived, the line stayed quiet for ``quiet_s`` [s] or it
+        chattered for four times that."""
         serial, data = self._transport.serial, b""
         last = time.monotonic()
-        while until not in data and time.monotonic() - last < quiet_s:
+        deadline = last + 4 * quiet_s
+        while until not in data and time.monotonic() - last < quiet_s and time.monotonic() < deadline:
             waiting = serial.in_waiting
             if waiting:
                 data += serial.read(waiting)

@@ -210,7 +210,7 @@ class SimulatedBoard(ServedDevice):
     def _note_run(self, t_s: float, message: dict) -> None:
         """Keep what :meth:`output_runs` needs of every run however long ago: each
         ``stopped`` event, and the setting in force (the last reply giving one) at each
-        ``started`` event; under ``_lock``."""
+        ``started`` event and now; under ``_lock``."""
         if message.get("ok") and "period_cycles" in message:
             self._setting = (t_s, message)
         elif message.get("evt") == "started" and self._setting is not None:
@@ -257,7 +257,8 @@ class SimulatedBoard(ServedDevice):
             drive = self.chip.trace(self.drive_pin)
             sync = self.chip.trace(self.sync_pin)
         with self._lock:
-            stopped, configs = list(self._run_stops), list(self._run_settings)
+            stopped = list(self._run_stops)
+            configs = self._run_settings + ([self._setting] if self._setting is not None else [])
         runs = []
         for t_start, t_stop in _high_intervals(sync):
             pulses = [p for p in _high_intervals(drive) if t_start <= p[0] and (t_stop is None or p[0] < t_stop)]
