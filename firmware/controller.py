@@ -12,7 +12,7 @@ from firmware import protocol
 from firmware.timing import PERIOD_US_MAX, PERIOD_US_MIN, DUTY_MAX, DUTY_MIN, CYCLES_MAX, plan_drive
 
 FIRMWARE = "capsule-pwm"
-VERSION = "1.1.0"
+VERSION = "1.1.1"
 WATCHDOG_MS_DEFAULT = 2000
 WATCHDOG_MS_RANGE = (50, 60000)
 LIMIT_MS_DEFAULT = 600000

@@ -1,5 +1,8 @@
 """Board entry point: USB-serial JSON lines in, replies and events out, watchdogs fed.
 
+Each pass of the loop reads what has arrived, up to a line's end, handles that line,
+then supervises the run (retunes handed to the PIO at period boundaries, its end).
+
 On the Pico the root ``main.py`` calls ``boot()``; the simulated board calls ``run``
 with the two ends of its pseudo-terminal and a ``keep_running`` callable.
 """
@@ -50,6 +53,8 @@ def run(stdin=None, stdout=None, keep_running=None, clock=None):
             messages = []
             if poller.poll(POLL_MS):
                 data = stdin.read(1)
+                while data[-1:] != b"\n" and len(data) <= protocol.MAX_LINE and poller.poll(0):
+                    data += stdin.read(1)
                 for line in reader.feed(data):
                     messages.extend(controller.handle(line))
             messages.extend(controller.poll())

@@ -30,7 +30,7 @@ def test_output_is_low_at_boot(chip, clock):
 
 def test_hello_reports_identity_and_clock(chip, clock):
     reply = send(Controller(PulseOutput(), clock), {"id": 7, "cmd": "hello"})[0]
-    assert reply == {"id": 7, "ok": True, "firmware": "capsule-pwm", "version": "1.1.0",
+    assert reply == {"id": 7, "ok": True, "firmware": "capsule-pwm", "version": "1.1.1",
                      "protocol": protocol.PROTOCOL, "clock_hz": 125_000_000}
 
 

@@ -1,5 +1,6 @@
 """The real firmware on the simulated board, driven by the production driver over a pty."""
 
+import json
 import os
 import signal
 import subprocess
@@ -140,3 +141,18 @@ def test_a_log_window_lets_the_exchange_go_and_keeps_every_runs_stop_and_setting
     assert first.settings == ((0, pytest.approx(50e-3, abs=1e-9), pytest.approx(0.4, abs=1e-6)),)
     assert second.settings[0] == (0, pytest.approx(30e-3, abs=1e-9), pytest.approx(0.6, abs=1e-6))
     assert second.settings[-1][2] == pytest.approx(0.66, abs=1e-6)
+
+
+def test_requests_that_arrive_together_are_each_answered_in_order(board):
+    """The firmware reads what has arrived up to each line's end at once, then handles that line."""
+    burst = b'{"id": 1, "cmd": "ping"}\n{"id": 2, "cmd": "status"}\n{"id": 3, "cmd": "ping"}\n'
+    with open(board.path, "r+b", buffering=0) as port:
+        port.write(burst)
+        replies = b""
+        deadline = time.monotonic() + 10
+        while replies.count(b"\n") < 3 and time.monotonic() < deadline:
+            replies += os.read(port.fileno(), 4096)
+    answered = [json.loads(line) for line in replies.splitlines()]
+    assert [m["id"] for m in answered] == [1, 2, 3] and all(m["ok"] for m in answered)
+    assert answered[1]["state"] == "idle"
+    assert [r.get("id") for _, r in board.requests()][-3:] == [1, 2, 3]
