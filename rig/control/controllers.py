@@ -83,8 +83,8 @@ class ForceTrim:
     integral gives that much back at once, so that the amplitude and the actuated parameter do
     not both answer the same error (which overshoots). It takes up what drifts slowly beyond
     the actuated parameter's reach (the coil's pull falling as the capsule moves away, a
-    lasting change of friction); the speed loop answers the fast part. The model's A_f (``max_force_N`` of the table) is
-    that of the table's force, not of the trimmed one."""
+    lasting change of friction); the speed loop answers the fast part. The model's A_f
+    (``max_force_N`` of the table) is that of the table's force, not of the trimmed one."""
 
     box_N: tuple[float, float]
     rate_per_s: float = 0.5

@@ -83,7 +83,6 @@ class Control:
                 raise ReadbackMismatch(f"{instrument.name}: {self.name} set to {value}{unit} "
                                        f"but reads back {actual}{unit}")
 
-
     def _read_back(self, instrument: Instrument) -> Any:
         """The value just set, as the instrument reads it back; asked a second time when
         the first reply is lost or garbled."""
