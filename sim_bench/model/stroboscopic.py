@@ -15,6 +15,11 @@ event-location noise (``separated``).
 Under the RL excitation every period starts from the periodic current
 (``modes.periodic_drive``), which the current returns to after each period, so
 the map stays a map of z alone.
+
+``find_orbit``'s own steps (``_newton``, ``_orbit_period``, ``_measure_orbit``) are
+inlined into it by numba: compiled each on its own, every one of them would link in
+and optimise the whole period kernel again, about a fifth of the steady-state
+kernels' compile time.
 """
 
 from __future__ import annotations
@@ -155,7 +160,7 @@ def _spectral_radius(jac):
     return rho
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermediate):
     """Newton on P^n(z) = z from z_start; returns (found, residual, displacement).
 
@@ -192,7 +197,7 @@ def _newton(p, period, duty, force, z_start, n, tol, z_fix, stats, jac, intermed
     return False, np.inf, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _orbit_period(p, period, duty, force, n, tol, z_fix, res, stats, jac, intermediate):
     """Period of the orbit through a fixed point z_fix of P^n found with residual ``res``.
 
@@ -236,7 +241,7 @@ def _write(out, z, xc, dxc, mult, periods, residual, stats, rho):
     out[O_RHO] = rho
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _measure_orbit(p, period, duty, force, z, n, xc, periods, residual, out, max_mult):
     """Write the results for the orbit of n periods starting at z (capsule at xc), all but
     O_CONVERGED and O_NEWTON."""
