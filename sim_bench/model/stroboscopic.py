@@ -17,9 +17,9 @@ Under the RL excitation every period starts from the periodic current
 the map stays a map of z alone.
 
 ``find_orbit``'s own steps (``_newton``, ``_orbit_period``, ``_measure_orbit``) are
-inlined into it by numba: compiled each on its own, every one of them would link in
-and optimise the whole period kernel again, about a fifth of the steady-state
-kernels' compile time.
+inlined into it by numba: compiled each on its own (typed, linked with what it calls,
+optimised, given a Python entry point and cached), they made the steady-state kernels'
+compile half as long again.
 """
 
 from __future__ import annotations
